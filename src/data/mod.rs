@@ -1,0 +1,3 @@
+//! Interaction data: the dataset folder format, the procedural generator, OMOMO import.
+
+pub mod dataset;

@@ -1,0 +1,1 @@
+//! Evaluation: every metric of METRICS.md and the report tables.

@@ -1,0 +1,1 @@
+//! Object geometry: triangle meshes, OBJ import, the 15-object catalogue, BPS features, signed distance.

@@ -1,0 +1,1 @@
+//! Output formats: MCAP (Foxglove scenes), PNG rendering, configuration.

@@ -1,0 +1,8 @@
+//! Human motion: skeleton, rotations, forward kinematics, the frame vector, key actions and
+//! the conversion to simulator body states.
+
+pub mod features;
+pub mod fk;
+pub mod kinematics;
+pub mod rotation;
+pub mod skeleton;

@@ -1,0 +1,1 @@
+//! Neural-network building blocks on the GPU engine: linear, norms, attention, MLP, embeddings, DiT.

@@ -1,0 +1,2 @@
+//! Physics environments on rapier: humanoid, world, PD control, observations, rewards, terminations,
+//! parallel worlds.
