@@ -200,6 +200,22 @@ impl Skeleton {
     }
 }
 
+/// Half extents (m) of the flat hand block (palm + fingers as one box) of the neutral body, in the
+/// wrist's frame at rest: x forward (hand width), y along the arm (hand length), z up (thickness).
+/// The simulator's hand shapes and the P_hand sample points both use this block.
+pub const NEUTRAL_HAND_HALF_EXTENTS_M: Vec3 = Vec3::new(0.045, 0.09, 0.0125);
+
+impl Skeleton {
+    /// The hand block of the left (`left = true`) or right hand: centre relative to the wrist joint
+    /// in the wrist's frame, and half extents, both in metres. The block spans from the wrist to the
+    /// fingertips (the palm joint 22/23 lies at its middle) and its lower face touches the palm joint.
+    pub fn hand_block(&self, left: bool) -> (Vec3, Vec3) {
+        let palm = self.offsets[if left { joint::LEFT_PALM } else { joint::RIGHT_PALM }];
+        let half = NEUTRAL_HAND_HALF_EXTENTS_M * (self.shape.height_m / NEUTRAL_HEIGHT_M);
+        (Vec3::new(palm.x, palm.y, palm.z + half.z), half)
+    }
+}
+
 /// Vertical drop from pelvis to left ankle (m).
 fn leg_length(offsets: &[Vec3; NUM_JOINTS]) -> f32 {
     -(offsets[joint::LEFT_HIP].z + offsets[joint::LEFT_KNEE].z + offsets[joint::LEFT_ANKLE].z)
@@ -247,6 +263,16 @@ mod tests {
         let n = Skeleton::neutral();
         assert!((long_arms.bone_length(joint::LEFT_ELBOW) / n.bone_length(joint::LEFT_ELBOW) - 1.1).abs() < 1e-5);
         assert_eq!(long_arms.bone_length(joint::SPINE1), n.bone_length(joint::SPINE1));
+    }
+
+    #[test]
+    fn hand_block_covers_the_palm_joint() {
+        let s = Skeleton::neutral();
+        let (c, h) = s.hand_block(false);
+        let palm = s.offsets[joint::RIGHT_PALM];
+        assert!((c.z - h.z - palm.z).abs() < 1e-6, "lower face at the palm joint");
+        assert!((c.y - palm.y).abs() < 1e-6 && c.y < 0.0, "right hand extends along -y");
+        assert_eq!(s.hand_block(true).0.y, -c.y);
     }
 
     #[test]
