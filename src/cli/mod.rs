@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 mod motion;
+mod task;
 
 #[derive(Parser)]
 #[command(name = "hoi-gpu", version, about = "Physically realistic human-object interaction generation (SimGenHOI)")]
@@ -16,6 +17,9 @@ struct Cli {
 enum Command {
     /// Print the skeleton (joint names, parents, rest offsets) of a body shape.
     Skeleton(motion::SkeletonArgs),
+    /// Tracking task: reward/observation/termination config and the observation layout.
+    #[command(subcommand)]
+    Task(task::TaskCommand),
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.
@@ -23,6 +27,7 @@ pub fn run() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Skeleton(a) => motion::skeleton(a),
+        Command::Task(c) => task::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
