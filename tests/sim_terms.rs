@@ -140,6 +140,16 @@ mod reward_terms {
     }
 
     #[test]
+    fn exploded_state_earns_zero_not_nan() {
+        let cfg = TaskConfig::default();
+        let reference = scene(6);
+        let mut sim = reference.clone();
+        sim.object.ang_vel.z = f32::INFINITY;
+        let r = reward(&cfg, &sim, &matching_contacts(&reference), &reference);
+        assert_eq!((r.total, r.human, r.obj_ang_vel, r.body_pos), (0.0, 0.0, 0.0, 0.0));
+    }
+
+    #[test]
     fn contact_labels_read_the_right_bodies() {
         let mut c = Contacts::NONE;
         c.floor[joint::LEFT_PALM] = true;

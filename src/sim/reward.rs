@@ -12,10 +12,12 @@
 //! term is 0.
 //!
 //! Inputs are the state reached after the policy step (t+1), the contacts measured there, and the
-//! reference frame t+1.
+//! reference frame t+1. A non-finite simulated state (an explosion, which also terminates the
+//! episode) earns 0 in every term, so no NaN reaches the returns.
 
 use super::config::{TaskConfig, TermCoefficients, TermWeights};
 use super::obs::{expects_contact, rotation_angle, rotation_difference, Contacts};
+use super::termination::state_is_finite;
 use crate::motion::kinematics::{BodyState, SimState};
 
 /// Every weighted term (each between 0 and its weight) and the sums, for logging.
@@ -84,6 +86,9 @@ pub fn contact_agreement(cfg: &TaskConfig, contacts: &Contacts, reference: &SimS
 
 /// The reward of the simulated state `sim` (with measured `contacts`) against `reference`.
 pub fn reward(cfg: &TaskConfig, sim: &SimState, contacts: &Contacts, reference: &SimState) -> RewardTerms {
+    if !state_is_finite(sim) {
+        return RewardTerms::default();
+    }
     let r = &cfg.reward;
     let body = TrackingErrors::of(cfg.key_joints.iter().map(|&j| (&sim.bodies[j], &reference.bodies[j])));
     let [body_pos, body_rot, body_vel, body_ang_vel] = body.weighted(&r.human, &r.human_k);
