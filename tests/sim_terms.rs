@@ -44,12 +44,12 @@ fn scene(seed: u64) -> SimState {
 
 /// Contacts that agree with `s.contact` (palms on the object, feet on the floor as labelled).
 fn matching_contacts(s: &SimState) -> Contacts {
-    let mut c = Contacts::NONE;
-    c.object[joint::LEFT_PALM] = s.contact[0] > 0.5;
-    c.object[joint::RIGHT_PALM] = s.contact[1] > 0.5;
-    c.floor[joint::LEFT_FOOT] = s.contact[2] > 0.5;
-    c.floor[joint::RIGHT_FOOT] = s.contact[3] > 0.5;
-    c
+    let bit = |on: f32, body: usize| if on > 0.5 { 1 << body } else { 0 };
+    Contacts {
+        object: bit(s.contact[0], joint::LEFT_PALM) | bit(s.contact[1], joint::RIGHT_PALM),
+        floor: bit(s.contact[2], joint::LEFT_FOOT) | bit(s.contact[3], joint::RIGHT_FOOT),
+        object_floor: false,
+    }
 }
 
 fn close(a: f32, b: f32, tol: f32) -> bool {
@@ -75,6 +75,10 @@ mod reward_terms {
         // 0.5·(0.5 + 0.3 + 0.1 + 0.1 + 0.2) + 0.5·(0.5 + 0.3 + 0.1 + 0.1) = 0.6 + 0.5
         assert!(close(r.total, 1.1, 1e-6), "{}", r.total);
         assert!(close(r.human, 1.2, 1e-6) && close(r.object, 1.0, 1e-6));
+        let named = r.named();
+        let terms: f32 = named[..9].iter().map(|(_, v)| v).sum();
+        assert!(close(terms, r.human + r.object, 1e-6));
+        assert_eq!(named[11], ("total", r.total));
     }
 
     #[test]
@@ -133,7 +137,7 @@ mod reward_terms {
             let mut reference = scene(5);
             reference.contact[0] = f32::from(u8::from(expected));
             let mut contacts = Contacts::NONE;
-            contacts.object[joint::LEFT_WRIST] = touching;
+            contacts.object = u32::from(touching) << joint::LEFT_WRIST;
             let r = reward(&cfg, &reference, &contacts, &reference);
             assert_eq!(r.contact, cfg.reward.contact * xnor, "expected {expected}, touching {touching}");
         }
@@ -151,12 +155,13 @@ mod reward_terms {
 
     #[test]
     fn contact_labels_read_the_right_bodies() {
-        let mut c = Contacts::NONE;
-        c.floor[joint::LEFT_PALM] = true;
+        let mut c = Contacts { floor: 1 << joint::LEFT_PALM, ..Contacts::NONE };
         assert!(!c.label(0), "a palm on the floor is not hand-object contact");
-        c.object[joint::RIGHT_PALM] = true;
-        c.floor[joint::RIGHT_ANKLE] = true;
+        c.object |= 1 << joint::RIGHT_PALM;
+        c.floor |= 1 << joint::RIGHT_ANKLE;
         assert_eq!([c.label(0), c.label(1), c.label(2), c.label(3)], [false, true, false, true]);
+        assert_eq!(c.labels(), [0.0, 1.0, 0.0, 1.0]);
+        assert!(c.touches_object(joint::RIGHT_PALM) && !c.touches_object(joint::LEFT_PALM));
     }
 
     #[test]
@@ -422,10 +427,10 @@ mod termination {
         let reference = scene(52);
         let mut contacts = matching_contacts(&reference);
         for b in [joint::LEFT_ANKLE, joint::RIGHT_ANKLE, joint::LEFT_FOOT, joint::RIGHT_FOOT] {
-            contacts.floor[b] = true;
+            contacts.floor |= 1 << b;
         }
         assert_eq!(check(&cfg, Mode::Training, &reference, &contacts, &reference), None);
-        contacts.floor[joint::RIGHT_KNEE] = true;
+        contacts.floor |= 1 << joint::RIGHT_KNEE;
         assert_eq!(
             check(&cfg, Mode::Training, &reference, &contacts, &reference),
             Some(Termination::FloorContact { body: joint::RIGHT_KNEE })
@@ -456,9 +461,9 @@ mod termination {
         cfg.guided_contacts = vec![0];
         let reference = scene(54);
         let mut touching = matching_contacts(&reference);
-        touching.object[joint::LEFT_PALM] = true;
+        touching.object |= 1 << joint::LEFT_PALM;
         let mut missing = touching;
-        missing.object[joint::LEFT_PALM] = false;
+        missing.object &= !(1 << joint::LEFT_PALM);
         let mut state = TerminationState::new();
         let mut step = |c: &Contacts| state.check(&cfg, Mode::Training, &reference, c, &reference, &[]);
         for _ in 0..10 {

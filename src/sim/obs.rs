@@ -46,21 +46,38 @@ pub const CONTACT_LABEL_BODIES: [[usize; 2]; 4] = [
     [joint::RIGHT_ANKLE, joint::RIGHT_FOOT],
 ];
 
-/// What the simulator measured this step: which bodies touch the object, which touch the floor.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
+/// What the simulator measured this step: which bodies touch the object, which touch the floor
+/// (bit j = body j), and whether the object touches the floor.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Contacts {
-    pub object: [bool; NUM_JOINTS],
-    pub floor: [bool; NUM_JOINTS],
+    pub object: u32,
+    pub floor: u32,
+    pub object_floor: bool,
 }
 
 impl Contacts {
     /// No body touches anything.
-    pub const NONE: Contacts = Contacts { object: [false; NUM_JOINTS], floor: [false; NUM_JOINTS] };
+    pub const NONE: Contacts = Contacts { object: 0, floor: 0, object_floor: false };
+
+    /// Whether body `b` touches the object.
+    pub fn touches_object(&self, b: usize) -> bool {
+        self.object & (1 << b) != 0
+    }
+
+    /// Whether body `b` touches the floor.
+    pub fn touches_floor(&self, b: usize) -> bool {
+        self.floor & (1 << b) != 0
+    }
 
     /// Measured state of contact label `label` (0..4, see [`CONTACT_LABEL_BODIES`]).
     pub fn label(&self, label: usize) -> bool {
-        let touching = if label < 2 { &self.object } else { &self.floor };
-        CONTACT_LABEL_BODIES[label].iter().any(|&b| touching[b])
+        let mask = if label < 2 { self.object } else { self.floor };
+        CONTACT_LABEL_BODIES[label].iter().any(|&b| mask & (1 << b) != 0)
+    }
+
+    /// The four labels as the frame vector stores them (0 or 1).
+    pub fn labels(&self) -> [f32; 4] {
+        std::array::from_fn(|l| f32::from(u8::from(self.label(l))))
     }
 }
 
@@ -346,6 +363,10 @@ pub struct RunningNorm {
     /// Sum of squared deviations from the mean.
     m2: Vec<f64>,
     clip: f32,
+    /// f32 mean and 1/sqrt(var + ε), refreshed whenever the statistics change, so that
+    /// `normalize` is a plain multiply-add per float.
+    shift: Vec<f32>,
+    scale: Vec<f32>,
 }
 
 /// ε added to the variance before the square root, so constant dimensions stay finite.
@@ -362,7 +383,15 @@ pub struct NormState {
 impl RunningNorm {
     /// An empty normaliser for `dim`-float observations.
     pub fn new(dim: usize, clip: f32) -> RunningNorm {
-        RunningNorm { count: 0.0, mean: vec![0.0; dim], m2: vec![0.0; dim], clip }
+        let mut n = RunningNorm { count: 0.0, mean: vec![0.0; dim], m2: vec![0.0; dim], clip, shift: Vec::new(), scale: Vec::new() };
+        n.refresh();
+        n
+    }
+
+    /// Recomputes the cached shift and scale from the statistics.
+    fn refresh(&mut self) {
+        self.shift = self.mean();
+        self.scale = (0..self.dim()).map(|i| (1.0 / (self.var_at(i) + NORM_EPSILON).sqrt()) as f32).collect();
     }
 
     pub fn dim(&self) -> usize {
@@ -399,6 +428,7 @@ impl RunningNorm {
                 self.m2[i] += delta * (f64::from(x) - self.mean[i]);
             }
         }
+        self.refresh();
         Ok(())
     }
 
@@ -415,6 +445,7 @@ impl RunningNorm {
             self.m2[i] += other.m2[i] + delta * delta * self.count * other.count / n;
         }
         self.count = n;
+        self.refresh();
         Ok(())
     }
 
@@ -423,9 +454,8 @@ impl RunningNorm {
         let dim = self.dim();
         ensure!(dim > 0 && x.len() % dim == 0, "{} floats is not a whole number of {dim}-float observations", x.len());
         for row in x.chunks_exact_mut(dim) {
-            for (i, v) in row.iter_mut().enumerate() {
-                let z = (f64::from(*v) - self.mean[i]) / (self.var_at(i) + NORM_EPSILON).sqrt();
-                *v = (z as f32).clamp(-self.clip, self.clip);
+            for ((v, m), s) in row.iter_mut().zip(&self.shift).zip(&self.scale) {
+                *v = ((*v - m) * s).clamp(-self.clip, self.clip);
             }
         }
         Ok(())
@@ -442,11 +472,15 @@ impl RunningNorm {
         ensure!(state.count.is_finite() && state.count >= 0.0, "normaliser count {} must be finite and >= 0", state.count);
         ensure!(state.var.iter().all(|v| v.is_finite() && *v >= 0.0), "normaliser variance has a negative or non-finite entry");
         ensure!(state.mean.iter().all(|m| m.is_finite()), "normaliser mean has a non-finite entry");
-        Ok(RunningNorm {
+        let mut n = RunningNorm {
             count: state.count,
             mean: state.mean.iter().map(|&m| f64::from(m)).collect(),
             m2: state.var.iter().map(|&v| f64::from(v) * state.count).collect(),
             clip,
-        })
+            shift: Vec::new(),
+            scale: Vec::new(),
+        };
+        n.refresh();
+        Ok(n)
     }
 }

@@ -40,6 +40,26 @@ pub struct RewardTerms {
     pub total: f32,
 }
 
+impl RewardTerms {
+    /// Every field with a snake_case name, terms first then sums (for logs and curves).
+    pub fn named(&self) -> [(&'static str, f32); 12] {
+        [
+            ("body_pos", self.body_pos),
+            ("body_rot", self.body_rot),
+            ("body_vel", self.body_vel),
+            ("body_ang_vel", self.body_ang_vel),
+            ("contact", self.contact),
+            ("obj_pos", self.obj_pos),
+            ("obj_rot", self.obj_rot),
+            ("obj_vel", self.obj_vel),
+            ("obj_ang_vel", self.obj_ang_vel),
+            ("human", self.human),
+            ("object", self.object),
+            ("total", self.total),
+        ]
+    }
+}
+
 /// Mean squared errors of one tracked group: position (m²), rotation (rad²), velocity (m²/s²),
 /// angular velocity (rad²/s²).
 #[derive(Clone, Copy, Debug, PartialEq, Default)]

@@ -158,7 +158,7 @@ impl TerminationState {
                 return Some(Termination::BodyTooFar { body: j, dist_m });
             }
         }
-        if let Some(body) = (0..sim.bodies.len()).find(|&b| contacts.floor[b] && !t.floor_contact_bodies.contains(&b)) {
+        if let Some(body) = (0..sim.bodies.len()).find(|&b| contacts.touches_floor(b) && !t.floor_contact_bodies.contains(&b)) {
             return Some(Termination::FloorContact { body });
         }
         let mean_dist_m = keypoint_deviation(keypoints, &sim.object, &reference.object);
