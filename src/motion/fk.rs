@@ -33,3 +33,106 @@ pub fn forward(skel: &Skeleton, root: Vec3, local: &[Quat; NUM_ROT_JOINTS]) -> G
     }
     GlobalPose { positions, rotations }
 }
+
+/// Inverse kinematics in the sense of "global -> local": the root translation and the local
+/// rotations (`local[j] = global[parent]⁻¹ · global[j]`, `local[0] = global[0]`) that
+/// [`forward`] turns back into `pose`. Positions other than the root are not read: they follow
+/// from the skeleton, so a pose whose bone lengths differ from the skeleton's comes back with the
+/// skeleton's lengths.
+pub fn inverse(pose: &GlobalPose) -> (Vec3, [Quat; NUM_ROT_JOINTS]) {
+    let g = &pose.rotations;
+    let local = std::array::from_fn(|j| match PARENTS[j] {
+        None => g[j].normalize(),
+        Some(parent) => (g[parent].normalize().conjugate() * g[j].normalize()).normalize(),
+    });
+    (pose.positions[0], local)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::motion::rotation::test_rng::Rng;
+    use crate::motion::skeleton::BodyShape;
+
+    fn random_skeleton(rng: &mut Rng) -> Skeleton {
+        Skeleton::from_shape(BodyShape {
+            height_m: rng.range(1.55, 1.9),
+            leg: rng.range(0.9, 1.1),
+            arm: rng.range(0.9, 1.1),
+            width: rng.range(0.9, 1.1),
+        })
+    }
+
+    fn same_rotation(a: Quat, b: Quat) -> bool {
+        a.dot(b).abs() > 1.0 - 1e-5
+    }
+
+    #[test]
+    fn rest_pose_reproduces_rest_positions() {
+        let skel = Skeleton::neutral();
+        let root = Vec3::new(0.3, -1.0, 0.95);
+        let pose = forward(&skel, root, &[Quat::IDENTITY; NUM_ROT_JOINTS]);
+        for (p, r) in pose.positions.iter().zip(skel.rest_positions()) {
+            assert!((*p - (root + r)).length() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn forward_of_inverse_and_inverse_of_forward_are_identities() {
+        let mut rng = Rng::new(11);
+        for _ in 0..100 {
+            let skel = random_skeleton(&mut rng);
+            let root = rng.vec3(2.0);
+            let local: [Quat; NUM_ROT_JOINTS] = std::array::from_fn(|_| rng.rotation());
+            let pose = forward(&skel, root, &local);
+            // IK ∘ FK = identity on local rotations.
+            let (root_back, local_back) = inverse(&pose);
+            assert_eq!(root_back, root);
+            for j in 0..NUM_ROT_JOINTS {
+                assert!(same_rotation(local_back[j], local[j]), "joint {j}");
+            }
+            // FK ∘ IK = identity on the global pose.
+            let again = forward(&skel, root_back, &local_back);
+            for j in 0..NUM_JOINTS {
+                assert!((again.positions[j] - pose.positions[j]).length() < 1e-5, "joint {j}");
+            }
+            for j in 0..NUM_ROT_JOINTS {
+                assert!(same_rotation(again.rotations[j], pose.rotations[j]), "joint {j}");
+            }
+        }
+    }
+
+    #[test]
+    fn inverse_recovers_independent_global_rotations() {
+        // Global rotations drawn independently of any local pose: IK then FK must give them back.
+        let mut rng = Rng::new(12);
+        let skel = random_skeleton(&mut rng);
+        let rotations: [Quat; NUM_ROT_JOINTS] = std::array::from_fn(|_| rng.rotation());
+        let given = GlobalPose { positions: [Vec3::new(0.0, 0.0, 1.0); NUM_JOINTS], rotations };
+        let (root, local) = inverse(&given);
+        let pose = forward(&skel, root, &local);
+        for j in 0..NUM_ROT_JOINTS {
+            assert!(same_rotation(pose.rotations[j], rotations[j]), "joint {j}");
+        }
+        // Bones follow the skeleton: each child sits at its parent plus the parent-rotated offset.
+        for j in 1..NUM_JOINTS {
+            let parent = PARENTS[j].expect("non-root");
+            let expected = pose.positions[parent] + rotations[rotation_joint(parent)] * skel.offsets[j];
+            assert!((pose.positions[j] - expected).length() < 1e-5, "joint {j}");
+        }
+    }
+
+    #[test]
+    fn palms_move_rigidly_with_their_wrists() {
+        let mut rng = Rng::new(13);
+        let skel = Skeleton::neutral();
+        let local: [Quat; NUM_ROT_JOINTS] = std::array::from_fn(|_| rng.small_rotation(1.0));
+        let pose = forward(&skel, Vec3::ZERO, &local);
+        for (palm, wrist) in [(22, 20), (23, 21)] {
+            let d = pose.positions[palm] - pose.positions[wrist];
+            assert!((d.length() - skel.bone_length(palm)).abs() < 1e-6);
+            assert!((pose.rotations[wrist].inverse() * d - skel.offsets[palm]).length() < 1e-6);
+            assert_eq!(rotation_joint(palm), wrist);
+        }
+    }
+}
