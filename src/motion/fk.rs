@@ -51,7 +51,7 @@ pub fn inverse(pose: &GlobalPose) -> (Vec3, [Quat; NUM_ROT_JOINTS]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::motion::rotation::test_rng::Rng;
+    use crate::motion::test_support::Rng;
     use crate::motion::skeleton::BodyShape;
 
     fn random_skeleton(rng: &mut Rng) -> Skeleton {

@@ -6,3 +6,5 @@ pub mod fk;
 pub mod kinematics;
 pub mod rotation;
 pub mod skeleton;
+#[cfg(test)]
+mod test_support;

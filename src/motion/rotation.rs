@@ -116,74 +116,9 @@ fn canonical_hemisphere(q: Quat) -> Quat {
     if q.w < 0.0 { -q } else { q }
 }
 
-/// Seeded random numbers and rotations for property tests of the motion modules.
-#[cfg(test)]
-pub(crate) mod test_rng {
-    use glam::{Quat, Vec3};
-
-    /// SplitMix64: tiny, seedable, good enough for test inputs.
-    pub struct Rng(u64);
-
-    impl Rng {
-        pub fn new(seed: u64) -> Rng {
-            Rng(seed)
-        }
-
-        pub fn next_u64(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        }
-
-        /// Uniform in [0, 1).
-        pub fn unit(&mut self) -> f32 {
-            (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
-        }
-
-        /// Uniform in [lo, hi).
-        pub fn range(&mut self, lo: f32, hi: f32) -> f32 {
-            lo + (hi - lo) * self.unit()
-        }
-
-        /// Standard normal (Box-Muller).
-        pub fn normal(&mut self) -> f32 {
-            let u1 = self.unit().max(1e-7);
-            let u2 = self.unit();
-            (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
-        }
-
-        pub fn vec3(&mut self, scale: f32) -> Vec3 {
-            Vec3::new(self.range(-scale, scale), self.range(-scale, scale), self.range(-scale, scale))
-        }
-
-        /// Uniformly distributed rotation (normalised 4D Gaussian).
-        pub fn rotation(&mut self) -> Quat {
-            loop {
-                let q = Quat::from_xyzw(self.normal(), self.normal(), self.normal(), self.normal());
-                if q.length() > 1e-3 {
-                    return q.normalize();
-                }
-            }
-        }
-
-        /// Rotation about a random axis by an angle up to `max_rad`.
-        pub fn small_rotation(&mut self, max_rad: f32) -> Quat {
-            let axis = loop {
-                let v = self.vec3(1.0);
-                if v.length() > 1e-2 && v.length() <= 1.0 {
-                    break v.normalize();
-                }
-            };
-            Quat::from_axis_angle(axis, self.range(0.0, max_rad))
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
-    use super::test_rng::Rng;
+    use crate::motion::test_support::Rng;
     use super::*;
 
     fn same_rotation(a: Quat, b: Quat, tol: f32) -> bool {
