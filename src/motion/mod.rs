@@ -3,6 +3,7 @@
 
 pub mod features;
 pub mod fk;
+pub mod keyactions;
 pub mod kinematics;
 pub mod rotation;
 pub mod skeleton;
