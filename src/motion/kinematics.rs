@@ -83,7 +83,9 @@ pub fn angular_velocity(from: Mat3, to: Mat3, dt: f32) -> Vec3 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::motion::features::FRAME_DIM;
     use crate::motion::skeleton::NUM_ROT_JOINTS;
+    use crate::motion::test_support::{smooth_random_motion, Rng};
 
     fn spinning_frames(n: usize, fps: f32, omega: f32, vel: Vec3) -> Vec<Frame> {
         (0..n)
@@ -123,6 +125,86 @@ mod tests {
             assert_eq!(a.joint_pos, b.joint_pos);
             assert!(a.obj_rot.abs_diff_eq(b.obj_rot, 1e-5));
             assert!(a.joint_rot[21].abs_diff_eq(b.joint_rot[21], 1e-5));
+        }
+    }
+
+    #[test]
+    fn angular_velocity_is_in_world_axes() {
+        // R(t) = exp(ω t) · R0 with a tilted R0: the world-frame angular velocity is ω itself,
+        // while the body-frame one (R0ᵀ ω) would differ.
+        let mut rng = Rng::new(41);
+        for _ in 0..20 {
+            let r0 = Mat3::from_quat(rng.rotation());
+            let omega = rng.vec3(3.0);
+            let fps = 30.0;
+            let frames: Vec<Frame> = (0..5)
+                .map(|t| {
+                    let r = Mat3::from_quat(Quat::from_scaled_axis(omega * (t as f32 / fps))) * r0;
+                    Frame { obj_pos: Vec3::ZERO, obj_rot: r, joint_pos: [Vec3::ZERO; NUM_JOINTS], joint_rot: [r; NUM_ROT_JOINTS], contact: [0.0; 4] }
+                })
+                .collect();
+            let states = frames_to_states(&frames, fps);
+            for s in &states {
+                assert!((s.object.ang_vel - omega).length() < 2e-3 * omega.length().max(1.0), "{:?} vs {omega:?}", s.object.ang_vel);
+                assert!((s.bodies[12].ang_vel - omega).length() < 2e-3 * omega.length().max(1.0));
+            }
+        }
+    }
+
+    #[test]
+    fn velocities_use_central_differences_inside_and_one_sided_at_the_ends() {
+        // p(t) = a t² (t in frames): central differences are exact inside, (v = 2 a t per frame);
+        // the first frame's forward difference is a and the last's backward difference a (2n − 3).
+        let a = Vec3::new(0.01, -0.02, 0.005);
+        let fps = 30.0;
+        let n = 6;
+        let frames: Vec<Frame> = (0..n)
+            .map(|t| {
+                let p = a * (t * t) as f32;
+                Frame { obj_pos: p, obj_rot: Mat3::IDENTITY, joint_pos: [p; NUM_JOINTS], joint_rot: [Mat3::IDENTITY; NUM_ROT_JOINTS], contact: [0.0; 4] }
+            })
+            .collect();
+        let states = frames_to_states(&frames, fps);
+        for (t, s) in states.iter().enumerate() {
+            let per_frame = match t {
+                0 => a,
+                t if t == n - 1 => a * (2 * n - 3) as f32,
+                t => a * (2 * t) as f32,
+            };
+            assert!((s.object.lin_vel - per_frame * fps).length() < 1e-4, "frame {t}");
+            assert!((s.bodies[3].lin_vel - per_frame * fps).length() < 1e-4, "frame {t}");
+            assert_eq!(s.object.ang_vel, Vec3::ZERO);
+        }
+    }
+
+    #[test]
+    fn a_single_frame_has_zero_velocity_and_palms_ride_their_wrists() {
+        let mut rng = Rng::new(42);
+        let (_, v) = smooth_random_motion(&mut rng, 1);
+        let frame = Frame::from_vector(&v).expect("one frame");
+        let states = frames_to_states(std::slice::from_ref(&frame), 30.0);
+        assert_eq!(states.len(), 1);
+        let s = &states[0];
+        assert!(s.bodies.iter().all(|b| b.lin_vel == Vec3::ZERO && b.ang_vel.length() < 1e-6));
+        for (palm, wrist) in [(22, 20), (23, 21)] {
+            assert_eq!(s.bodies[palm].rot, s.bodies[wrist].rot);
+            assert_eq!(s.bodies[palm].pos, frame.joint_pos[palm]);
+        }
+        assert!(frames_to_states(&[], 30.0).is_empty());
+    }
+
+    #[test]
+    fn round_trip_on_smooth_random_motion() {
+        let mut rng = Rng::new(43);
+        let (_, v) = smooth_random_motion(&mut rng, 30);
+        let frames: Vec<Frame> = v.chunks_exact(FRAME_DIM).map(|f| Frame::from_vector(f).expect("frame")).collect();
+        let back = states_to_frames(&frames_to_states(&frames, 30.0));
+        for (a, b) in frames.iter().zip(&back) {
+            assert_eq!(a.joint_pos, b.joint_pos);
+            assert_eq!(a.contact, b.contact);
+            for j in 0..NUM_ROT_JOINTS {
+                assert!(a.joint_rot[j].abs_diff_eq(b.joint_rot[j], 1e-5), "joint {j}");
+            }
         }
     }
 }
