@@ -249,6 +249,95 @@ pub fn reconstruction_error(original: &[f32], reconstructed: &[f32], weights: &[
     Ok(e)
 }
 
+/// Key-action statistics of a motion cut into consecutive, non-overlapping windows.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct KeyActionSummary {
+    /// Windows evaluated (a trailing part shorter than the window is left out).
+    pub windows: usize,
+    /// Frames in those windows.
+    pub frames: usize,
+    /// Key frames over all windows.
+    pub keys: usize,
+    pub min_keys_per_window: usize,
+    pub max_keys_per_window: usize,
+    /// Largest joint position error of the interpolated motion (m).
+    pub max_joint_error_m: f32,
+    /// Mean joint position error of the interpolated motion over frames and joints (m).
+    pub mean_joint_error_m: f32,
+    /// Largest weighted joint error (m), below the threshold unless the key budget ran out.
+    pub max_weighted_error_m: f32,
+    /// Largest object centroid error of the interpolated motion (m).
+    pub max_object_error_m: f32,
+    /// Fraction of contact labels the interpolated motion gets right.
+    pub contact_agreement: f32,
+}
+
+impl KeyActionSummary {
+    /// Extracts key actions from every whole `window_len`-frame window of `frames` (windows start
+    /// at frames 0, window_len, 2·window_len, ...), interpolates them back and measures the error.
+    /// `None` when the motion is shorter than one window.
+    pub fn of_motion(frames: &[f32], window_len: usize, opts: &ExtractOptions) -> Result<Option<KeyActionSummary>> {
+        frame_count(frames)?;
+        ensure!(window_len >= 2, "a key-action window needs at least 2 frames, got {window_len}");
+        let parts = frames
+            .chunks_exact(window_len * FRAME_DIM)
+            .enumerate()
+            .map(|(w, window)| Self::of_window(window, opts).with_context(|| format!("window {w} (frames {}..{})", w * window_len, (w + 1) * window_len)))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self::combine(&parts))
+    }
+
+    fn of_window(window: &[f32], opts: &ExtractOptions) -> Result<KeyActionSummary> {
+        let keys = extract(window, opts)?;
+        let e = reconstruction_error(window, &interpolate(&keys, &key_frames(window, &keys)?)?, &opts.joint_weights)?;
+        Ok(KeyActionSummary {
+            windows: 1,
+            frames: window.len() / FRAME_DIM,
+            keys: keys.len(),
+            min_keys_per_window: keys.len(),
+            max_keys_per_window: keys.len(),
+            max_joint_error_m: e.max_joint_m,
+            mean_joint_error_m: e.mean_joint_m,
+            max_weighted_error_m: e.max_weighted_m,
+            max_object_error_m: e.max_object_m,
+            contact_agreement: e.contact_agreement,
+        })
+    }
+
+    /// Pools summaries (maxima of maxima, frame-weighted means); `None` for an empty list.
+    pub fn combine(parts: &[KeyActionSummary]) -> Option<KeyActionSummary> {
+        let min_keys_per_window = parts.iter().map(|p| p.min_keys_per_window).min()?;
+        let max_keys_per_window = parts.iter().map(|p| p.max_keys_per_window).max()?;
+        let frames: usize = parts.iter().map(|p| p.frames).sum();
+        let weighted_mean = |f: fn(&KeyActionSummary) -> f32| {
+            (parts.iter().map(|p| f(p) as f64 * p.frames as f64).sum::<f64>() / frames as f64) as f32
+        };
+        let max = |f: fn(&KeyActionSummary) -> f32| parts.iter().map(f).fold(0.0, f32::max);
+        Some(KeyActionSummary {
+            windows: parts.iter().map(|p| p.windows).sum(),
+            frames,
+            keys: parts.iter().map(|p| p.keys).sum(),
+            min_keys_per_window,
+            max_keys_per_window,
+            max_joint_error_m: max(|p| p.max_joint_error_m),
+            mean_joint_error_m: weighted_mean(|p| p.mean_joint_error_m),
+            max_weighted_error_m: max(|p| p.max_weighted_error_m),
+            max_object_error_m: max(|p| p.max_object_error_m),
+            contact_agreement: weighted_mean(|p| p.contact_agreement),
+        })
+    }
+
+    /// Mean number of key frames per window.
+    pub fn keys_per_window(&self) -> f32 {
+        self.keys as f32 / self.windows as f32
+    }
+
+    /// Dense frames per key frame.
+    pub fn compression_ratio(&self) -> f32 {
+        self.frames as f32 / self.keys as f32
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -411,5 +500,27 @@ mod tests {
         assert!((e.max_object_m - 0.2).abs() < 1e-6);
         assert!((e.contact_agreement - 0.75).abs() < 1e-6);
         assert!(reconstruction_error(&a, &[0.0; 2 * FRAME_DIM], &default_joint_weights()).is_err());
+    }
+
+    #[test]
+    fn summary_pools_windows() {
+        let mut rng = Rng::new(37);
+        let constant = constant_velocity_motion(&mut rng, 250);
+        let opts = ExtractOptions { threshold_m: 1e-3, ..ExtractOptions::default() };
+        let s = KeyActionSummary::of_motion(&constant, 120, &opts).expect("valid").expect("two windows");
+        assert_eq!((s.windows, s.frames, s.keys), (2, 240, 4), "the 10-frame tail is left out");
+        assert_eq!((s.keys_per_window(), s.compression_ratio()), (2.0, 60.0));
+        assert!(s.max_joint_error_m < 1e-3 && s.contact_agreement == 1.0);
+        assert!(KeyActionSummary::of_motion(&constant[..100 * FRAME_DIM], 120, &opts).expect("valid").is_none());
+        let (_, smooth) = smooth_random_motion(&mut rng, 60);
+        let a = KeyActionSummary::of_motion(&smooth, 60, &opts).expect("valid").expect("one window");
+        let both = KeyActionSummary::combine(&[a.clone(), s.clone()]).expect("non-empty");
+        assert_eq!((both.windows, both.frames, both.keys), (3, 300, a.keys + 4));
+        assert_eq!((both.min_keys_per_window, both.max_keys_per_window), (2, a.keys));
+        assert_eq!(both.max_joint_error_m, a.max_joint_error_m.max(s.max_joint_error_m));
+        let mean = (a.mean_joint_error_m * 60.0 + s.mean_joint_error_m * 240.0) / 300.0;
+        assert!((both.mean_joint_error_m - mean).abs() < 1e-7);
+        assert!(KeyActionSummary::combine(&[]).is_none());
+        assert!(KeyActionSummary::of_motion(&constant, 1, &opts).is_err());
     }
 }
