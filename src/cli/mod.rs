@@ -16,6 +16,8 @@ struct Cli {
 enum Command {
     /// Print the skeleton (joint names, parents, rest offsets) of a body shape.
     Skeleton(motion::SkeletonArgs),
+    /// Extract key actions from a dataset's windows and report key counts and reconstruction error.
+    Keyactions(motion::KeyActionsArgs),
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.
@@ -23,6 +25,7 @@ pub fn run() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Skeleton(a) => motion::skeleton(a),
+        Command::Keyactions(a) => motion::keyactions(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
