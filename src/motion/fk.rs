@@ -1,6 +1,8 @@
 //! Forward kinematics: local joint rotations + root translation -> global joint positions and
 //! rotations. The palms (22, 23) have no rotation of their own; they move rigidly with the wrists.
 
+use super::features::Frame;
+use super::rotation::quat_from_mat3;
 use super::skeleton::{Skeleton, NUM_JOINTS, NUM_ROT_JOINTS, PARENTS};
 use glam::{Quat, Vec3};
 
@@ -9,6 +11,14 @@ use glam::{Quat, Vec3};
 pub struct GlobalPose {
     pub positions: [Vec3; NUM_JOINTS],
     pub rotations: [Quat; NUM_ROT_JOINTS],
+}
+
+impl GlobalPose {
+    /// The body of a decoded frame (joint positions and global rotations), e.g. to get the local
+    /// rotations of a reference frame with [`inverse`].
+    pub fn from_frame(frame: &Frame) -> GlobalPose {
+        GlobalPose { positions: frame.joint_pos, rotations: frame.joint_rot.map(quat_from_mat3) }
+    }
 }
 
 /// Global rotation that drives joint `j`'s own frame (the palms use their wrist's).
@@ -119,6 +129,27 @@ mod tests {
             let parent = PARENTS[j].expect("non-root");
             let expected = pose.positions[parent] + rotations[rotation_joint(parent)] * skel.offsets[j];
             assert!((pose.positions[j] - expected).length() < 1e-5, "joint {j}");
+        }
+    }
+
+    #[test]
+    fn local_rotations_come_back_from_a_frame_vector() {
+        let mut rng = Rng::new(14);
+        let skel = random_skeleton(&mut rng);
+        let local: [Quat; NUM_ROT_JOINTS] = std::array::from_fn(|_| rng.rotation());
+        let pose = forward(&skel, Vec3::new(1.0, 2.0, 0.9), &local);
+        let frame = Frame {
+            obj_pos: Vec3::ZERO,
+            obj_rot: glam::Mat3::IDENTITY,
+            joint_pos: pose.positions,
+            joint_rot: pose.rotations.map(glam::Mat3::from_quat),
+            contact: [0.0; 4],
+        };
+        let decoded = Frame::from_vector(&frame.to_vector()).expect("220 floats");
+        let (root, back) = inverse(&GlobalPose::from_frame(&decoded));
+        assert_eq!(root, pose.positions[0]);
+        for j in 0..NUM_ROT_JOINTS {
+            assert!(back[j].dot(local[j]).abs() > 1.0 - 1e-5, "joint {j}");
         }
     }
 
