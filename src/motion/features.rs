@@ -82,7 +82,7 @@ impl Frame {
 
 /// Number of whole frames in `frames`; an error unless it is a positive multiple of 220 floats.
 pub fn frame_count(frames: &[f32]) -> Result<usize> {
-    ensure!(!frames.is_empty() && frames.len() % FRAME_DIM == 0,
+    ensure!(!frames.is_empty() && frames.len().is_multiple_of(FRAME_DIM),
         "expected a positive multiple of {FRAME_DIM} floats (one frame vector each), got {}", frames.len());
     Ok(frames.len() / FRAME_DIM)
 }
