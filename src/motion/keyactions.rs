@@ -46,7 +46,7 @@ impl Default for ExtractOptions {
     }
 }
 
-/// Frames `a` (exclusive) to `b` (exclusive) between two neighbouring keys, with the worst frame.
+/// The frames strictly between two neighbouring keys `a` and `b`, with their worst frame.
 #[derive(Clone, Copy, Debug)]
 struct Segment {
     a: usize,
