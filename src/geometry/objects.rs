@@ -486,10 +486,13 @@ mod tests {
     fn grip_sites_lie_on_the_surface_and_hands_are_on_the_right_side() {
         for o in all_objects() {
             assert!(!o.grasp.grips.is_empty(), "{}", o.name);
+            let surface = crate::geometry::query::MeshQuery::new(&o.mesh);
             for g in &o.grasp.grips {
                 for site in [g.left, g.right].into_iter().flatten() {
-                    let (lo, hi) = o.mesh.aabb();
-                    assert!(site.point.cmpge(lo - 1e-4).all() && site.point.cmple(hi + 1e-4).all(), "{} site inside bounds", o.name);
+                    let d = surface.distance(site.point);
+                    assert!(d < 1e-4, "{} site {} is {d} m off the surface", o.name, site.point);
+                    // Just outside along the normal is outside the object.
+                    assert!(surface.signed_distance(site.point + site.normal * 0.005) > 0.0, "{} normal points out", o.name);
                     let h = site.point.z + o.rest_height();
                     let (z0, z1) = o.grasp.height_range_m;
                     assert!(h >= z0 - 1e-4 && h <= z1 + 1e-4, "{} site height {h} outside {z0}..{z1}", o.name);
