@@ -1,1 +1,5 @@
 //! Output formats: MCAP (Foxglove scenes), PNG rendering, configuration.
+
+pub mod foxglove;
+pub mod mcap;
+pub mod view;
