@@ -1,5 +1,7 @@
 //! Output formats: MCAP (Foxglove scenes), PNG rendering, configuration.
 
+pub mod font;
 pub mod foxglove;
 pub mod mcap;
+pub mod render;
 pub mod view;
