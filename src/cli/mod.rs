@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 mod motion;
+mod task;
 
 #[derive(Parser)]
 #[command(name = "hoi-gpu", version, about = "Physically realistic human-object interaction generation (SimGenHOI)")]
@@ -18,6 +19,9 @@ enum Command {
     Skeleton(motion::SkeletonArgs),
     /// Extract key actions from a dataset's windows and report key counts and reconstruction error.
     Keyactions(motion::KeyActionsArgs),
+    /// Tracking task: reward/observation/termination config and the observation layout.
+    #[command(subcommand)]
+    Task(task::TaskCommand),
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.
@@ -26,6 +30,7 @@ pub fn run() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Skeleton(a) => motion::skeleton(a),
         Command::Keyactions(a) => motion::keyactions(a),
+        Command::Task(c) => task::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
