@@ -10,10 +10,10 @@
 //! no budget, and the most useful keys first when there is one.
 
 use super::features::{frame_count, Frame, CONTACT, FRAME_DIM, JOINT_POS, JOINT_ROT6D, OBJ_POS, OBJ_ROT};
-use super::rotation::{mat3_from_rows, mat3_to_rows, quat_from_6d, quat_to_6d, slerp, slerp_mat3};
+use super::rotation::{mat3_to_rows, quat_from_6d, quat_to_6d, slerp};
 use super::skeleton::{is_critical, NUM_JOINTS, NUM_ROT_JOINTS};
 use anyhow::{ensure, Context, Result};
-use glam::{Quat, Vec3};
+use glam::{Mat3, Quat, Vec3};
 
 /// Weight of a critical joint (wrists, palms, ankles, toes): the threshold applies to them in metres.
 pub const CRITICAL_JOINT_WEIGHT: f32 = 1.0;
@@ -149,21 +149,23 @@ pub fn key_frames(frames: &[f32], indices: &[usize]) -> Result<Vec<f32>> {
     Ok(out)
 }
 
-/// A key frame with its rotations decoded once.
+/// A key frame with its rotations decoded once. Every rotation, the object's 3x3 included, is
+/// read from its first two rows through Gram-Schmidt, so keys from a network that are not quite
+/// orthonormal still interpolate through proper rotations.
 struct DecodedKey<'a> {
     vector: &'a [f32],
+    obj_rot: Quat,
     joint_rot: [Quat; NUM_ROT_JOINTS],
 }
 
 impl<'a> DecodedKey<'a> {
     fn new(vector: &'a [f32]) -> DecodedKey<'a> {
-        let joint_rot = std::array::from_fn(|j| {
-            let o = JOINT_ROT6D.start + 6 * j;
-            let mut d = [0.0; 6];
-            d.copy_from_slice(&vector[o..o + 6]);
-            quat_from_6d(&d)
-        });
-        DecodedKey { vector, joint_rot }
+        let two_rows = |o: usize| -> Quat { quat_from_6d(&std::array::from_fn(|i| vector[o + i])) };
+        DecodedKey {
+            vector,
+            obj_rot: two_rows(OBJ_ROT.start),
+            joint_rot: std::array::from_fn(|j| two_rows(JOINT_ROT6D.start + 6 * j)),
+        }
     }
 }
 
@@ -200,8 +202,7 @@ fn blend(a: &DecodedKey, b: &DecodedKey, s: f32) -> [f32; FRAME_DIM] {
         let p = lerp(Vec3::from_slice(&va[o..o + 3]), Vec3::from_slice(&vb[o..o + 3]), s);
         out[o..o + 3].copy_from_slice(&p.to_array());
     }
-    let rows = |v: &[f32]| -> [f32; 9] { std::array::from_fn(|i| v[OBJ_ROT.start + i]) };
-    out[OBJ_ROT].copy_from_slice(&mat3_to_rows(slerp_mat3(mat3_from_rows(&rows(va)), mat3_from_rows(&rows(vb)), s)));
+    out[OBJ_ROT].copy_from_slice(&mat3_to_rows(Mat3::from_quat(slerp(a.obj_rot, b.obj_rot, s))));
     for j in 0..NUM_ROT_JOINTS {
         let o = JOINT_ROT6D.start + 6 * j;
         out[o..o + 6].copy_from_slice(&quat_to_6d(slerp(a.joint_rot[j], b.joint_rot[j], s)));
@@ -343,7 +344,6 @@ mod tests {
     use super::*;
     use crate::motion::rotation::{geodesic_angle, quat_from_mat3};
     use crate::motion::test_support::{smooth_random_motion, Rng};
-    use glam::Mat3;
 
     /// Every position moves at its own constant velocity; rotations and contacts are constant.
     fn constant_velocity_motion(rng: &mut Rng, n: usize) -> Vec<f32> {
@@ -482,6 +482,27 @@ mod tests {
             assert!(geodesic_angle(quat_from_mat3(f.joint_rot[21]), Quat::from_rotation_x(1.2 * s)) < 1e-4);
             let expected_contact = if t <= 2 { 0.0 } else { 1.0 };
             assert_eq!(f.contact, [expected_contact; 4], "frame {t}");
+        }
+    }
+
+    #[test]
+    fn slightly_scaled_key_rotations_interpolate_through_proper_rotations() {
+        let mut rng = Rng::new(38);
+        let (_, frames) = smooth_random_motion(&mut rng, 9);
+        let mut keys = key_frames(&frames, &[0, 8]).expect("keys in range");
+        for key in keys.chunks_exact_mut(FRAME_DIM) {
+            // Every rotation 5 % too long, as a network might predict it.
+            for i in OBJ_ROT.chain(JOINT_ROT6D) {
+                key[i] *= 1.05;
+            }
+        }
+        let dense = interpolate(&[0, 8], &keys).expect("valid keys");
+        for t in 1..8 {
+            let f = frame_at(&dense, t);
+            let obj = crate::motion::rotation::mat3_from_rows(&std::array::from_fn(|i| f[OBJ_ROT.start + i]));
+            assert!((obj * obj.transpose()).abs_diff_eq(Mat3::IDENTITY, 1e-5) && (obj.determinant() - 1.0).abs() < 1e-5);
+            let r0 = Vec3::from_slice(&f[JOINT_ROT6D.start..JOINT_ROT6D.start + 3]);
+            assert!((r0.length() - 1.0).abs() < 1e-5, "6D rows are unit length");
         }
     }
 
