@@ -144,7 +144,7 @@ impl CanonicalFrame {
     pub fn to_canonical(&self, frames: &mut [f32]) -> Result<()> {
         frame_count(frames)?;
         for f in frames.chunks_exact_mut(FRAME_DIM) {
-            self.map_frame(f, self.yaw_rad, |p| self.point_to_canonical(p));
+            map_frame(f, self.yaw_rad, |p| self.point_to_canonical(p));
         }
         Ok(())
     }
@@ -153,30 +153,30 @@ impl CanonicalFrame {
     pub fn to_world(&self, frames: &mut [f32]) -> Result<()> {
         frame_count(frames)?;
         for f in frames.chunks_exact_mut(FRAME_DIM) {
-            self.map_frame(f, -self.yaw_rad, |p| self.point_to_world(p));
+            map_frame(f, -self.yaw_rad, |p| self.point_to_world(p));
         }
         Ok(())
     }
+}
 
-    /// Applies `point` to every position and the z rotation by `yaw_rad` to every rotation. The
-    /// 6D rotations are mapped linearly (the first two rows of Rz·M depend only on the first two
-    /// rows of M), so even a non-orthonormal 6D vector from a network maps exactly and invertibly.
-    fn map_frame(&self, f: &mut [f32], yaw_rad: f32, point: impl Fn(Vec3) -> Vec3) {
-        let (s, c) = yaw_rad.sin_cos();
-        for o in std::iter::once(OBJ_POS.start).chain(JOINT_POS.step_by(3)) {
-            let p = point(Vec3::new(f[o], f[o + 1], f[o + 2]));
-            f[o..o + 3].copy_from_slice(&p.to_array());
-        }
-        let mut rows = [0.0; 9];
-        rows.copy_from_slice(&f[OBJ_ROT]);
-        f[OBJ_ROT].copy_from_slice(&mat3_to_rows(Mat3::from_rotation_z(yaw_rad) * mat3_from_rows(&rows)));
-        for o in JOINT_ROT6D.step_by(6) {
-            let r0 = [f[o], f[o + 1], f[o + 2]];
-            let r1 = [f[o + 3], f[o + 4], f[o + 5]];
-            for k in 0..3 {
-                f[o + k] = c * r0[k] - s * r1[k];
-                f[o + 3 + k] = s * r0[k] + c * r1[k];
-            }
+/// Applies `point` to every position and the z rotation by `yaw_rad` to every rotation. The
+/// 6D rotations are mapped linearly (the first two rows of Rz·M depend only on the first two
+/// rows of M), so even a non-orthonormal 6D vector from a network maps exactly and invertibly.
+fn map_frame(f: &mut [f32], yaw_rad: f32, point: impl Fn(Vec3) -> Vec3) {
+    let (s, c) = yaw_rad.sin_cos();
+    for o in std::iter::once(OBJ_POS.start).chain(JOINT_POS.step_by(3)) {
+        let p = point(Vec3::new(f[o], f[o + 1], f[o + 2]));
+        f[o..o + 3].copy_from_slice(&p.to_array());
+    }
+    let mut rows = [0.0; 9];
+    rows.copy_from_slice(&f[OBJ_ROT]);
+    f[OBJ_ROT].copy_from_slice(&mat3_to_rows(Mat3::from_rotation_z(yaw_rad) * mat3_from_rows(&rows)));
+    for o in JOINT_ROT6D.step_by(6) {
+        let r0 = [f[o], f[o + 1], f[o + 2]];
+        let r1 = [f[o + 3], f[o + 4], f[o + 5]];
+        for k in 0..3 {
+            f[o + k] = c * r0[k] - s * r1[k];
+            f[o + 3 + k] = s * r0[k] + c * r1[k];
         }
     }
 }
