@@ -344,6 +344,18 @@ mod tests {
     }
 
     #[test]
+    fn arbitrary_network_style_frames_round_trip_exactly() {
+        // Not rotations at all: every float random. The map is linear, so it still inverts.
+        let mut rng = Rng::new(26);
+        let world: Vec<f32> = (0..3 * FRAME_DIM).map(|_| rng.range(-2.0, 2.0)).collect();
+        let mut frames = world.clone();
+        let c = canonicalize(&mut frames).expect("hips apart in xy");
+        c.to_world(&mut frames).expect("valid window");
+        assert!(max_abs_diff(&frames, &world) < 1e-5);
+        assert_eq!(&frames[CONTACT], &world[CONTACT]);
+    }
+
+    #[test]
     fn canonical_window_keeps_the_rigid_geometry() {
         let mut rng = Rng::new(22);
         let (_, world) = smooth_random_motion(&mut rng, 10);
