@@ -1,1 +1,3 @@
 //! Evaluation: every metric of METRICS.md and the report tables.
+
+pub mod metrics;
