@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod eval;
 mod motion;
 
 #[derive(Parser)]
@@ -16,6 +17,8 @@ struct Cli {
 enum Command {
     /// Print the skeleton (joint names, parents, rest offsets) of a body shape.
     Skeleton(motion::SkeletonArgs),
+    /// Evaluate motions: generation metrics (`eval motion`) or tracking metrics (`eval track`).
+    Eval(eval::EvalArgs),
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.
@@ -23,6 +26,7 @@ pub fn run() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Skeleton(a) => motion::skeleton(a),
+        Command::Eval(a) => eval::eval(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
