@@ -220,16 +220,22 @@ pub fn evaluate_tracking(sim: &Dataset, reference: &Dataset, split: SplitName) -
     }
     let objects = load_objects(reference, split, &matching.pairs, &mut warnings)?;
     let (ss, rs) = (sim.split(split), reference.split(split));
+    for &(i, j) in &matching.pairs {
+        let (sl, rl) = (ss.sequences[i].len, rs.sequences[j].len);
+        if sl > rl {
+            warnings.push(format!("{}: simulation has {sl} frames, longer than its reference ({rl}); evaluating the first {rl}", rs.sequences[j].name));
+        }
+    }
     let sequences = matching.pairs.par_iter()
         .map(|&(i, j)| {
             let meta = &rs.sequences[j];
             let s = decode_frames(ss.sequence_frames(i))?;
             let r = decode_frames(rs.sequence_frames(j))?;
-            let n = s.len().min(r.len());
-            let metrics = tracking_metrics(&s[..n], &hand_contacts_from_labels(&s[..n]), &r).with_context(|| format!("sequence {}", meta.name))?;
+            let s = &s[..s.len().min(r.len())];
+            let metrics = tracking_metrics(s, &hand_contacts_from_labels(s), &r).with_context(|| format!("sequence {}", meta.name))?;
             let object = &objects[&meta.object];
             let skel = meta.skeleton();
-            Ok((TrackedSequence { name: meta.name.clone(), metrics, physical: physical_metrics(&s, object, &skel) }, physical_metrics(&r, object, &skel)))
+            Ok((TrackedSequence { name: meta.name.clone(), metrics, physical: physical_metrics(s, object, &skel) }, physical_metrics(&r, object, &skel)))
         })
         .collect::<Result<Vec<_>>>()?;
     let metrics: Vec<TrackingMetrics> = sequences.iter().map(|(t, _)| t.metrics.clone()).collect();
