@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 mod eval;
 mod motion;
+mod task;
 
 #[derive(Parser)]
 #[command(name = "hoi-gpu", version, about = "Physically realistic human-object interaction generation (SimGenHOI)")]
@@ -19,6 +20,11 @@ enum Command {
     Skeleton(motion::SkeletonArgs),
     /// Evaluate motions: generation metrics (`eval motion`) or tracking metrics (`eval track`).
     Eval(eval::EvalArgs),
+    /// Extract key actions from a dataset's windows and report key counts and reconstruction error.
+    Keyactions(motion::KeyActionsArgs),
+    /// Tracking task: reward/observation/termination config and the observation layout.
+    #[command(subcommand)]
+    Task(task::TaskCommand),
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.
@@ -27,6 +33,8 @@ pub fn run() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Skeleton(a) => motion::skeleton(a),
         Command::Eval(a) => eval::eval(a),
+        Command::Keyactions(a) => motion::keyactions(a),
+        Command::Task(c) => task::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

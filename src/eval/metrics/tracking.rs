@@ -5,7 +5,8 @@ use super::generation::{mean, MM_PER_M};
 use crate::motion::features::Frame;
 use crate::motion::skeleton::{NUM_JOINTS, NUM_ROT_JOINTS};
 use anyhow::{ensure, Result};
-use glam::{Mat3, Vec3};
+use crate::motion::rotation::geodesic_angle_mat3 as geodesic_angle;
+use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
 /// Succ_tgt: the object must end within this distance of its reference final position (m).
@@ -146,26 +147,4 @@ fn contact_success(sim_hand_contact: &[[bool; 2]], reference: &[Frame]) -> bool 
 /// p[2] − 2 p[1] + p[0]
 fn second_difference(p: &[Vec3]) -> Vec3 {
     p[2] - 2.0 * p[1] + p[0]
-}
-
-/// Angle (rad) of the rotation between `a` and `b`: atan2 of the sine and cosine parts of a·bᵀ,
-/// accurate near 0 and π where acos of the trace is not.
-pub fn geodesic_angle(a: Mat3, b: Mat3) -> f32 {
-    let r = (a * b.transpose()).as_dmat3();
-    let cos = 0.5 * (r.x_axis.x + r.y_axis.y + r.z_axis.z - 1.0);
-    let axis = glam::DVec3::new(r.y_axis.z - r.z_axis.y, r.z_axis.x - r.x_axis.z, r.x_axis.y - r.y_axis.x);
-    (0.5 * axis.length()).atan2(cos) as f32
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn geodesic_angle_is_the_rotation_angle() {
-        for angle in [0.0, 1e-4, 0.3, 2.0, 3.1] {
-            let a = Mat3::from_axis_angle(Vec3::new(1.0, 2.0, -0.5).normalize(), angle) * Mat3::from_rotation_y(0.7);
-            assert!((geodesic_angle(a, Mat3::from_rotation_y(0.7)) - angle).abs() < 2e-5, "{angle}");
-        }
-    }
 }
