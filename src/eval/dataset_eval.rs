@@ -16,6 +16,7 @@ use std::collections::HashMap;
 
 /// How many frames of each sequence to evaluate.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Window {
     /// The first `n` frames (the test protocol uses 120).
     First(usize),

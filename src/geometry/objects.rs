@@ -101,7 +101,9 @@ pub struct GraspHint {
     pub grips: Vec<Grip>,
 }
 
-/// One catalogue object.
+/// One catalogue object. Its origin is the vertex centroid (the frame vector's object position),
+/// which is not its centre of mass: give the parts a uniform [`CatalogueObject::density_kg_m3`] and
+/// let the physics engine derive mass properties from them.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CatalogueObject {
     pub name: &'static str,
