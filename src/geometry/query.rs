@@ -144,7 +144,7 @@ impl MeshQuery {
 
     /// Winding number of the surface around `p` along one ray: exits through outward-facing
     /// triangles count +1, entries −1. For a closed, outward-oriented mesh it is the number of
-    /// parts containing `p` (0 outside).
+    /// parts containing `p` (0 outside). `dir` must have no zero component (the slab test divides by it).
     pub fn ray_winding(&self, p: Vec3, dir: Vec3) -> i32 {
         let inv = dir.recip();
         let mut winding = 0;
