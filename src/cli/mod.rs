@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod eval;
 mod motion;
 mod task;
 
@@ -17,6 +18,10 @@ struct Cli {
 enum Command {
     /// Print the skeleton (joint names, parents, rest offsets) of a body shape.
     Skeleton(motion::SkeletonArgs),
+    /// Evaluate motions: generation metrics (`eval motion`) or tracking metrics (`eval track`).
+    Eval(eval::EvalArgs),
+    /// Extract key actions from a dataset's windows and report key counts and reconstruction error.
+    Keyactions(motion::KeyActionsArgs),
     /// Tracking task: reward/observation/termination config and the observation layout.
     #[command(subcommand)]
     Task(task::TaskCommand),
@@ -27,6 +32,8 @@ pub fn run() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Skeleton(a) => motion::skeleton(a),
+        Command::Eval(a) => eval::eval(a),
+        Command::Keyactions(a) => motion::keyactions(a),
         Command::Task(c) => task::run(c),
     };
     match result {
