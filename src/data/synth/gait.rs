@@ -1,0 +1,182 @@
+//! Footstep plan and foot trajectories. While the base walks, feet step alternately at the
+//! subject's cadence; a stance foot is planted (ankle position and foot rotation constant, so the
+//! toe is fixed too), a swing foot lifts first, then travels with a smooth profile and lands flat.
+//! Each walking window ends with two closing steps that bring the feet under the stopped body.
+
+use super::path::{dir, wrap_angle, BasePose};
+use glam::{Vec2, Vec3};
+
+/// Gait timing and foot geometry of one subject (frames at 30 fps, metres).
+#[derive(Clone, Copy, Debug)]
+pub struct GaitParams {
+    /// Frames from one foot's lift to the other foot's lift.
+    pub step_frames: f32,
+    /// Frames a foot is in the air per step (less than `step_frames`: double support in between).
+    pub swing_frames: f32,
+    /// Lateral distance of each ankle from the base line (m).
+    pub half_width_m: f32,
+    /// How far the ankles stand behind the base point, along the heading (m).
+    pub ankle_back_m: f32,
+    /// Ankle joint height above the floor when the foot is flat (m).
+    pub ankle_height_m: f32,
+    /// Peak lift of a full step (m).
+    pub clearance_m: f32,
+}
+
+/// Steps happen from `start`; the base moves until `moving_end`, then two closing steps follow.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepWindow {
+    pub start: usize,
+    pub moving_end: usize,
+}
+
+/// Per-frame ankle position, foot heading and stance flag of one foot.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FootTrack {
+    pub ankle: Vec<Vec3>,
+    pub yaw: Vec<f32>,
+    pub planted: Vec<bool>,
+}
+
+/// Placements closer than this to the current one are skipped (m, rad).
+const SKIP_DISTANCE_M: f32 = 0.015;
+const SKIP_ANGLE_RAD: f32 = 0.05;
+/// Fraction of the swing spent lifting before the foot starts to travel (and, mirrored, landing).
+const LIFT_FRACTION: f32 = 0.12;
+
+impl GaitParams {
+    /// Frames a walking window occupies when the base moves for `moving_frames` frames: the moving
+    /// steps, two closing steps, and the last landing.
+    pub fn window_frames(&self, moving_frames: usize) -> usize {
+        let moving_steps = (moving_frames as f32 / self.step_frames).ceil();
+        ((moving_steps + 1.0) * self.step_frames + self.swing_frames).ceil() as usize + 1
+    }
+
+    /// Where foot `side` (0 left, 1 right) stands for a base pose.
+    fn placement(&self, base: BasePose, side: usize) -> (Vec2, f32) {
+        let forward = dir(base.yaw);
+        let left = Vec2::new(-forward.y, forward.x);
+        let lateral = if side == 0 { self.half_width_m } else { -self.half_width_m };
+        (base.xy - forward * self.ankle_back_m + left * lateral, base.yaw)
+    }
+}
+
+/// One planned swing of a foot.
+#[derive(Clone, Copy, Debug)]
+struct Swing {
+    side: usize,
+    lift: usize,
+    land: usize,
+    to: (Vec2, f32),
+}
+
+/// Plans both feet over the whole sequence. Outside the windows the feet stay where they are.
+pub fn plan_feet(base: &[BasePose], windows: &[StepWindow], p: &GaitParams) -> [FootTrack; 2] {
+    let n = base.len();
+    let lead = p.step_frames - 0.5 * p.swing_frames;
+    let mut swings = Vec::new();
+    let mut parity = 0;
+    for w in windows {
+        let moving_steps = ((w.moving_end - w.start) as f32 / p.step_frames).ceil() as usize;
+        for k in 0..moving_steps + 2 {
+            let lift = (w.start as f32 + k as f32 * p.step_frames).round() as usize;
+            let land = (lift as f32 + p.swing_frames).round() as usize;
+            let aim = if k < moving_steps { ((land as f32 + lead).round() as usize).min(w.moving_end) } else { w.moving_end };
+            let side = (parity + k) % 2;
+            swings.push(Swing { side, lift: lift.min(n - 1), land: land.min(n - 1), to: p.placement(base[aim.min(n - 1)], side) });
+        }
+        parity = (parity + moving_steps) % 2;
+    }
+    [0, 1].map(|side| foot_track(base[0], side, swings.iter().filter(|s| s.side == side), p, n))
+}
+
+fn foot_track<'a>(first: BasePose, side: usize, swings: impl Iterator<Item = &'a Swing>, p: &GaitParams, n: usize) -> FootTrack {
+    let mut at = p.placement(first, side);
+    let mut track = FootTrack::default();
+    let push = |track: &mut FootTrack, xy: Vec2, yaw: f32, lift: f32, planted: bool| {
+        track.ankle.push(Vec3::new(xy.x, xy.y, p.ankle_height_m + lift));
+        track.yaw.push(yaw);
+        track.planted.push(planted);
+    };
+    for s in swings {
+        let far = s.to.0.distance(at.0) > SKIP_DISTANCE_M || wrap_angle(s.to.1 - at.1).abs() > SKIP_ANGLE_RAD;
+        if !far || s.land <= s.lift {
+            continue;
+        }
+        while track.ankle.len() <= s.lift {
+            push(&mut track, at.0, at.1, 0.0, true);
+        }
+        let step_len = s.to.0.distance(at.0);
+        let clearance = p.clearance_m.min(0.03 + 0.15 * step_len);
+        let span = (s.land - s.lift) as f32;
+        for t in s.lift + 1..s.land {
+            let phase = (t - s.lift) as f32 / span;
+            let (progress, height) = swing_shape(phase);
+            let yaw = at.1 + wrap_angle(s.to.1 - at.1) * progress;
+            push(&mut track, at.0.lerp(s.to.0, progress), yaw, clearance * height, false);
+        }
+        at = s.to;
+    }
+    while track.ankle.len() < n {
+        push(&mut track, at.0, at.1, 0.0, true);
+    }
+    track.ankle.truncate(n);
+    track.yaw.truncate(n);
+    track.planted.truncate(n);
+    track
+}
+
+/// Horizontal progress (0 -> 1, smoothstep between lift-off and touch-down) and normalised height
+/// (a C1 bump, 1 at mid-swing) of a swing at `phase` in [0, 1].
+pub fn swing_shape(phase: f32) -> (f32, f32) {
+    let travel = ((phase - LIFT_FRACTION) / (1.0 - 2.0 * LIFT_FRACTION)).clamp(0.0, 1.0);
+    let progress = travel * travel * (3.0 - 2.0 * travel);
+    let bump = 16.0 * phase * phase * (1.0 - phase) * (1.0 - phase);
+    (progress, bump)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::synth::path::walk;
+
+    fn params() -> GaitParams {
+        GaitParams { step_frames: 16.0, swing_frames: 12.0, half_width_m: 0.1, ankle_back_m: 0.05, ankle_height_m: 0.1, clearance_m: 0.08 }
+    }
+
+    #[test]
+    fn stance_feet_stay_fixed_and_feet_end_under_the_body() {
+        let p = params();
+        let mut base = walk(&[Vec2::ZERO, Vec2::new(2.0, 0.0), Vec2::new(3.0, 1.0)], 0.8, false);
+        let moving = base.len();
+        let total = p.window_frames(moving);
+        let last = *base.last().expect("poses");
+        base.resize(total + 10, last);
+        let feet = plan_feet(&base, &[StepWindow { start: 0, moving_end: moving - 1 }], &p);
+        for f in &feet {
+            assert_eq!(f.ankle.len(), base.len());
+            for t in 1..f.ankle.len() {
+                if f.planted[t] && f.planted[t - 1] {
+                    assert_eq!(f.ankle[t], f.ankle[t - 1], "stance foot moved at {t}");
+                    assert_eq!(f.yaw[t], f.yaw[t - 1]);
+                }
+                assert!(f.ankle[t].z >= p.ankle_height_m);
+            }
+            assert!(f.planted.iter().filter(|x| !**x).count() > 20, "the foot stepped");
+            assert!(f.planted[total..].iter().all(|x| *x), "feet settle inside the window");
+        }
+        let mid = (feet[0].ankle[total] + feet[1].ankle[total]) * 0.5;
+        assert!((mid.truncate() - (last.xy - dir(last.yaw) * 0.05)).length() < 1e-4, "{mid:?}");
+        // Never both feet in the air.
+        assert!((0..base.len()).all(|t| feet[0].planted[t] || feet[1].planted[t]));
+    }
+
+    #[test]
+    fn swing_lifts_before_travelling() {
+        assert_eq!(swing_shape(0.0), (0.0, 0.0));
+        assert_eq!(swing_shape(1.0), (1.0, 0.0));
+        let (p, h) = swing_shape(LIFT_FRACTION);
+        assert!(p == 0.0 && h > 0.15);
+        assert!((swing_shape(0.5).1 - 1.0).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,12 @@
+//! Procedural human-object interaction sequences in the layout of FullBodyManipulation (DATA.md,
+//! "Synthetic interactions"): a subject walks to an object, grasps it, lifts/carries, pushes,
+//! pulls or rotates it along a waypoint path, puts it down and steps back. Every frame is built
+//! through forward kinematics, so bone lengths are exact; stance feet are planted; palms lie on
+//! the object's surface while in contact.
+
+pub mod gait;
+pub mod ik;
+pub mod object;
+pub mod path;
+pub mod rng;
+pub mod subjects;
