@@ -6,13 +6,27 @@
 use super::path::{dir, wrap_angle, BasePose};
 use glam::{Vec2, Vec3};
 
-/// Gait timing and foot geometry of one subject (frames at 30 fps, metres).
-#[derive(Clone, Copy, Debug)]
-pub struct GaitParams {
+/// Step timing of one walking window (frames at 30 fps).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Cadence {
     /// Frames from one foot's lift to the other foot's lift.
     pub step_frames: f32,
     /// Frames a foot is in the air per step (less than `step_frames`: double support in between).
     pub swing_frames: f32,
+}
+
+impl Cadence {
+    /// Frames a walking window occupies when the base moves for `moving_frames` frames: the moving
+    /// steps, two closing steps, and the last landing.
+    pub fn window_frames(&self, moving_frames: usize) -> usize {
+        let moving_steps = (moving_frames as f32 / self.step_frames).ceil();
+        ((moving_steps + 1.0) * self.step_frames + self.swing_frames).ceil() as usize + 1
+    }
+}
+
+/// Foot geometry of one subject (metres).
+#[derive(Clone, Copy, Debug)]
+pub struct GaitParams {
     /// Lateral distance of each ankle from the base line (m).
     pub half_width_m: f32,
     /// How far the ankles stand behind the base point, along the heading (m).
@@ -28,6 +42,7 @@ pub struct GaitParams {
 pub struct StepWindow {
     pub start: usize,
     pub moving_end: usize,
+    pub cadence: Cadence,
 }
 
 /// Per-frame ankle position, foot heading and stance flag of one foot.
@@ -45,13 +60,6 @@ const SKIP_ANGLE_RAD: f32 = 0.05;
 const LIFT_FRACTION: f32 = 0.12;
 
 impl GaitParams {
-    /// Frames a walking window occupies when the base moves for `moving_frames` frames: the moving
-    /// steps, two closing steps, and the last landing.
-    pub fn window_frames(&self, moving_frames: usize) -> usize {
-        let moving_steps = (moving_frames as f32 / self.step_frames).ceil();
-        ((moving_steps + 1.0) * self.step_frames + self.swing_frames).ceil() as usize + 1
-    }
-
     /// Where foot `side` (0 left, 1 right) stands for a base pose.
     fn placement(&self, base: BasePose, side: usize) -> (Vec2, f32) {
         let forward = dir(base.yaw);
@@ -73,14 +81,15 @@ struct Swing {
 /// Plans both feet over the whole sequence. Outside the windows the feet stay where they are.
 pub fn plan_feet(base: &[BasePose], windows: &[StepWindow], p: &GaitParams) -> [FootTrack; 2] {
     let n = base.len();
-    let lead = p.step_frames - 0.5 * p.swing_frames;
     let mut swings = Vec::new();
     let mut parity = 0;
     for w in windows {
-        let moving_steps = ((w.moving_end - w.start) as f32 / p.step_frames).ceil() as usize;
+        let c = w.cadence;
+        let lead = c.step_frames - 0.5 * c.swing_frames;
+        let moving_steps = ((w.moving_end - w.start) as f32 / c.step_frames).ceil() as usize;
         for k in 0..moving_steps + 2 {
-            let lift = (w.start as f32 + k as f32 * p.step_frames).round() as usize;
-            let land = (lift as f32 + p.swing_frames).round() as usize;
+            let lift = (w.start as f32 + k as f32 * c.step_frames).round() as usize;
+            let land = (lift as f32 + c.swing_frames).round() as usize;
             let aim = if k < moving_steps { ((land as f32 + lead).round() as usize).min(w.moving_end) } else { w.moving_end };
             let side = (parity + k) % 2;
             swings.push(Swing { side, lift: lift.min(n - 1), land: land.min(n - 1), to: p.placement(base[aim.min(n - 1)], side) });
@@ -141,7 +150,7 @@ mod tests {
     use crate::data::synth::path::walk;
 
     fn params() -> GaitParams {
-        GaitParams { step_frames: 16.0, swing_frames: 12.0, half_width_m: 0.1, ankle_back_m: 0.05, ankle_height_m: 0.1, clearance_m: 0.08 }
+        GaitParams { half_width_m: 0.1, ankle_back_m: 0.05, ankle_height_m: 0.1, clearance_m: 0.08 }
     }
 
     #[test]
@@ -149,10 +158,11 @@ mod tests {
         let p = params();
         let mut base = walk(&[Vec2::ZERO, Vec2::new(2.0, 0.0), Vec2::new(3.0, 1.0)], 0.8, false);
         let moving = base.len();
-        let total = p.window_frames(moving);
+        let cadence = Cadence { step_frames: 16.0, swing_frames: 12.0 };
+        let total = cadence.window_frames(moving);
         let last = *base.last().expect("poses");
         base.resize(total + 10, last);
-        let feet = plan_feet(&base, &[StepWindow { start: 0, moving_end: moving - 1 }], &p);
+        let feet = plan_feet(&base, &[StepWindow { start: 0, moving_end: moving - 1, cadence }], &p);
         for f in &feet {
             assert_eq!(f.ankle.len(), base.len());
             for t in 1..f.ankle.len() {

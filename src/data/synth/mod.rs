@@ -4,9 +4,13 @@
 //! through forward kinematics, so bone lengths are exact; stance feet are planted; palms lie on
 //! the object's surface while in contact.
 
+pub mod body;
 pub mod gait;
+pub mod grasp;
 pub mod ik;
 pub mod object;
 pub mod path;
+pub mod plan;
+pub mod prompts;
 pub mod rng;
 pub mod subjects;
