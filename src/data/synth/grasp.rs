@@ -143,7 +143,7 @@ mod tests {
     #[test]
     fn box_grasps_lie_on_the_faces() {
         let (v, t) = box_mesh(Vec3::new(0.2, 0.25, 0.2));
-        let obj = ObjectModel::new("box", &v, &t).expect("box");
+        let obj = ObjectModel::new("box", &v, &t, Quat::IDENTITY).expect("box");
         let sides = find_grasp(&obj, GraspStyle::Sides, 0.36).expect("sides");
         let [Some(l), Some(r)] = sides.hands else { panic!("two hands") };
         assert!((l.palm.y - 0.25 - PALM_CLEARANCE_M).abs() < 1e-5 && (r.palm.y + 0.25 + PALM_CLEARANCE_M).abs() < 1e-5);
@@ -152,7 +152,7 @@ mod tests {
         assert!(front.hands.iter().flatten().all(|h| (h.palm.x + 0.2 + PALM_CLEARANCE_M).abs() < 1e-5));
         let top = find_grasp(&obj, GraspStyle::Top, 0.36).expect("top");
         assert!(top.hands[0].is_none() && (top.hands[1].expect("right").palm.z - 0.2 - PALM_CLEARANCE_M).abs() < 1e-5);
-        let thin = ObjectModel::new("plate", &box_mesh(Vec3::new(0.2, 0.25, 0.01)).0, &t).expect("plate");
+        let thin = ObjectModel::new("plate", &box_mesh(Vec3::new(0.2, 0.25, 0.01)).0, &t, Quat::IDENTITY).expect("plate");
         assert!(find_grasp(&thin, GraspStyle::Pole, 0.36).is_err(), "too low for a pole grasp");
     }
 }

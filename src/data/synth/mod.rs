@@ -12,5 +12,7 @@ pub mod object;
 pub mod path;
 pub mod plan;
 pub mod prompts;
+pub mod quality;
 pub mod rng;
+pub mod sequence;
 pub mod subjects;

@@ -3,7 +3,7 @@
 //! find grasp points, nearest-surface distances for the quality check) through parry.
 
 use anyhow::{ensure, Result};
-use glam::{Mat3, Vec3};
+use glam::{Mat3, Quat, Vec3};
 use rapier3d::parry::query::{PointQuery, Ray, RayCast};
 use rapier3d::parry::shape::TriMesh as ParryMesh;
 
@@ -11,10 +11,14 @@ use rapier3d::parry::shape::TriMesh as ParryMesh;
 /// it, even after f32 rounding of the posed vertices.
 pub const FLOOR_GAP_M: f32 = 1e-4;
 
-/// An object's rest-pose geometry plus query structures.
+/// An object's geometry in the generator's frame (the rest pose turned about z by `align`, so the
+/// chosen grip is approached from -x), plus query structures.
 pub struct ObjectModel {
     pub name: String,
-    /// Rest-pose vertices, centred at their centroid (m).
+    /// Rotation from the mesh's rest frame into the generator's frame; the frame vector stores
+    /// `world_from_generator * align` (world from the rest pose).
+    pub align: Quat,
+    /// Vertices in the generator's frame, centred at their centroid (m).
     pub vertices: Vec<Vec3>,
     pub triangles: Vec<[u32; 3]>,
     /// Axis-aligned bounds of the rest pose (m).
@@ -31,16 +35,17 @@ pub struct SurfaceHit {
 }
 
 impl ObjectModel {
-    /// Builds the model from a mesh; the vertices are re-centred at their centroid.
-    pub fn new(name: &str, vertices: &[Vec3], triangles: &[[u32; 3]]) -> Result<ObjectModel> {
+    /// Builds the model from a rest-pose mesh turned by `align`; vertices are re-centred at their
+    /// centroid.
+    pub fn new(name: &str, vertices: &[Vec3], triangles: &[[u32; 3]], align: Quat) -> Result<ObjectModel> {
         ensure!(!vertices.is_empty() && !triangles.is_empty(), "object `{name}` has an empty mesh");
         let centroid = vertices.iter().copied().sum::<Vec3>() / vertices.len() as f32;
-        let vertices: Vec<Vec3> = vertices.iter().map(|v| *v - centroid).collect();
+        let vertices: Vec<Vec3> = vertices.iter().map(|v| align * (*v - centroid)).collect();
         let min = vertices.iter().copied().fold(Vec3::splat(f32::MAX), Vec3::min);
         let max = vertices.iter().copied().fold(Vec3::splat(f32::MIN), Vec3::max);
         let shape = ParryMesh::new(vertices.clone(), triangles.to_vec())
             .map_err(|e| anyhow::anyhow!("object `{name}` mesh is not usable for surface queries: {e:?}"))?;
-        Ok(ObjectModel { name: name.to_string(), vertices, triangles: triangles.to_vec(), min, max, shape })
+        Ok(ObjectModel { name: name.to_string(), align, vertices, triangles: triangles.to_vec(), min, max, shape })
     }
 
     /// Centroid height above the floor when the object stands upright on it (m).
@@ -93,7 +98,7 @@ pub(crate) mod tests {
     fn box_queries_match_the_geometry() {
         let (v, t) = box_mesh(Vec3::new(0.2, 0.15, 0.1));
         let shifted: Vec<Vec3> = v.iter().map(|p| *p + Vec3::new(1.0, 2.0, 3.0)).collect();
-        let m = ObjectModel::new("box", &shifted, &t).expect("box");
+        let m = ObjectModel::new("box", &shifted, &t, Quat::IDENTITY).expect("box");
         assert!(m.min.abs_diff_eq(Vec3::new(-0.2, -0.15, -0.1), 1e-6));
         assert!((m.rest_height() - 0.1 - FLOOR_GAP_M).abs() < 1e-6);
         let hit = m.cast(Vec3::new(0.05, 1.0, 0.02), -Vec3::Y).expect("hits the +y face");

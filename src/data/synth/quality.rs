@@ -1,0 +1,106 @@
+//! Per-sequence quality numbers of generated (or any) interaction data, measured on the stored
+//! frames: palms on the object's surface while in contact, the object's lowest point against the
+//! floor, joint speeds and jumps, stance-foot slide, and bone lengths against the skeleton.
+
+use super::object::ObjectModel;
+use crate::motion::features::{Frame, FRAME_DIM};
+use crate::motion::skeleton::{Skeleton, ANKLES, NUM_JOINTS, PALMS, PARENTS, TOES};
+use anyhow::Result;
+use serde::Serialize;
+
+/// A palm counts as on the surface within this distance (m), DATA.md.
+pub const PALM_SURFACE_TOLERANCE_M: f32 = 0.02;
+
+/// Quality numbers of one sequence (metres, m/s).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct SequenceQuality {
+    /// Frames with at least one hand contact label set.
+    pub contact_frames: usize,
+    /// Of those, frames where every contacting palm is within [`PALM_SURFACE_TOLERANCE_M`].
+    pub palm_on_surface_frames: usize,
+    /// Largest palm-to-surface distance over contact frames.
+    pub max_palm_distance_m: f32,
+    /// Lowest z of the posed object mesh over all frames.
+    pub min_object_height_m: f32,
+    /// Largest joint speed (finite difference at 30 fps).
+    pub max_joint_speed_mps: f32,
+    /// Largest frame-to-frame displacement of any joint.
+    pub max_joint_jump_m: f32,
+    /// Largest frame-to-frame move of an ankle or toe while its foot is labelled in contact.
+    pub max_stance_slide_m: f32,
+    /// Largest deviation of a bone's length from the skeleton's.
+    pub max_bone_error_m: f32,
+}
+
+/// Measures one sequence of 220-float frames (`frames.len()` a multiple of 220) whose object has
+/// the rest-pose geometry `object` (align identity: the frame vector's rotation is world from rest).
+pub fn measure(frames: &[f32], fps: f32, object: &ObjectModel, skel: &Skeleton) -> Result<SequenceQuality> {
+    let decoded: Vec<Frame> = frames.chunks_exact(FRAME_DIM).map(Frame::from_vector).collect::<Result<_>>()?;
+    let mut q = SequenceQuality { min_object_height_m: f32::MAX, ..Default::default() };
+    for (t, f) in decoded.iter().enumerate() {
+        q.min_object_height_m = q.min_object_height_m.min(object.lowest_z(f.obj_rot, f.obj_pos));
+        palm_check(f, object, &mut q);
+        for j in 1..NUM_JOINTS {
+            let parent = PARENTS[j].unwrap_or(0);
+            let len = f.joint_pos[j].distance(f.joint_pos[parent]);
+            q.max_bone_error_m = q.max_bone_error_m.max((len - skel.bone_length(j)).abs());
+        }
+        if t == 0 {
+            continue;
+        }
+        let prev = &decoded[t - 1];
+        for j in 0..NUM_JOINTS {
+            let jump = f.joint_pos[j].distance(prev.joint_pos[j]);
+            q.max_joint_jump_m = q.max_joint_jump_m.max(jump);
+        }
+        for (side, (ankle, toe)) in ANKLES.iter().zip(TOES).enumerate() {
+            if f.contact[2 + side] > 0.5 && prev.contact[2 + side] > 0.5 {
+                let slide = f.joint_pos[*ankle].distance(prev.joint_pos[*ankle]).max(f.joint_pos[toe].distance(prev.joint_pos[toe]));
+                q.max_stance_slide_m = q.max_stance_slide_m.max(slide);
+            }
+        }
+    }
+    q.max_joint_speed_mps = q.max_joint_jump_m * fps;
+    Ok(q)
+}
+
+fn palm_check(f: &Frame, object: &ObjectModel, q: &mut SequenceQuality) {
+    let mut any = false;
+    let mut all_ok = true;
+    for (hand, palm) in PALMS.iter().enumerate() {
+        if f.contact[hand] > 0.5 {
+            any = true;
+            let local = f.obj_rot.transpose() * (f.joint_pos[*palm] - f.obj_pos);
+            let d = object.surface_distance(local);
+            q.max_palm_distance_m = q.max_palm_distance_m.max(d);
+            all_ok &= d <= PALM_SURFACE_TOLERANCE_M;
+        }
+    }
+    if any {
+        q.contact_frames += 1;
+        q.palm_on_surface_frames += usize::from(all_ok);
+    }
+}
+
+/// Quality over many sequences: sums of counts, extremes of the rest.
+pub fn combine(all: &[SequenceQuality]) -> SequenceQuality {
+    let mut total = SequenceQuality { min_object_height_m: f32::MAX, ..Default::default() };
+    for q in all {
+        total.contact_frames += q.contact_frames;
+        total.palm_on_surface_frames += q.palm_on_surface_frames;
+        total.max_palm_distance_m = total.max_palm_distance_m.max(q.max_palm_distance_m);
+        total.min_object_height_m = total.min_object_height_m.min(q.min_object_height_m);
+        total.max_joint_speed_mps = total.max_joint_speed_mps.max(q.max_joint_speed_mps);
+        total.max_joint_jump_m = total.max_joint_jump_m.max(q.max_joint_jump_m);
+        total.max_stance_slide_m = total.max_stance_slide_m.max(q.max_stance_slide_m);
+        total.max_bone_error_m = total.max_bone_error_m.max(q.max_bone_error_m);
+    }
+    total
+}
+
+impl SequenceQuality {
+    /// Fraction of contact frames with the palms on the surface (1 when there is no contact).
+    pub fn palm_fraction(&self) -> f32 {
+        if self.contact_frames == 0 { 1.0 } else { self.palm_on_surface_frames as f32 / self.contact_frames as f32 }
+    }
+}
