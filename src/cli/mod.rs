@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 mod motion;
+mod task;
 
 #[derive(Parser)]
 #[command(name = "hoi-gpu", version, about = "Physically realistic human-object interaction generation (SimGenHOI)")]
@@ -16,6 +17,11 @@ struct Cli {
 enum Command {
     /// Print the skeleton (joint names, parents, rest offsets) of a body shape.
     Skeleton(motion::SkeletonArgs),
+    /// Extract key actions from a dataset's windows and report key counts and reconstruction error.
+    Keyactions(motion::KeyActionsArgs),
+    /// Tracking task: reward/observation/termination config and the observation layout.
+    #[command(subcommand)]
+    Task(task::TaskCommand),
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.
@@ -23,6 +29,8 @@ pub fn run() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Skeleton(a) => motion::skeleton(a),
+        Command::Keyactions(a) => motion::keyactions(a),
+        Command::Task(c) => task::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
