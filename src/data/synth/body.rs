@@ -10,9 +10,9 @@ use crate::motion::skeleton::{joint as J, Skeleton, NUM_ROT_JOINTS, PARENTS};
 use glam::{Quat, Vec3};
 
 /// Forward pitch of the whole torso at full bend (rad).
-const BEND_PITCH_RAD: f32 = 1.05;
+const BEND_PITCH_RAD: f32 = 1.35;
 /// Pelvis drop at full bend as a fraction of the standing pelvis height (a deep squat).
-const CROUCH_FRACTION: f32 = 0.40;
+const CROUCH_FRACTION: f32 = 0.52;
 /// Pelvis moves back at full bend (fraction of body height / 1.70 m), for balance.
 const BACK_SHIFT_M: f32 = 0.14;
 /// Share of the torso pitch taken by pelvis, spine1, spine2, spine3 (cumulative), neck and head.
@@ -145,7 +145,7 @@ pub fn pose(skel: &Skeleton, inp: &PoseInputs) -> GlobalPose {
     }
     for (side, (collar, shoulder, elbow, wrist)) in [(J::LEFT_COLLAR, J::LEFT_SHOULDER, J::LEFT_ELBOW, J::LEFT_WRIST), (J::RIGHT_COLLAR, J::RIGHT_SHOULDER, J::RIGHT_ELBOW, J::RIGHT_WRIST)].into_iter().enumerate() {
         let limb = Limb { upper: skel.offsets[elbow], lower: skel.offsets[wrist] };
-        let hanging = hanging_wrist(skel, &limb, pos[shoulder], rot[J::SPINE3], side, inp.arm_swing_rad);
+        let hanging = hanging_wrist(skel, &limb, pos[shoulder], heading, side, inp.arm_swing_rad);
         let goal = inp.wrists[side].map_or(hanging, |(g, w)| if w >= 1.0 { g } else { hanging.blend(g, w) });
         let outward = if side == 0 { 0.5 } else { -0.5 };
         let s = limb.solve(pos[shoulder], rot[collar], goal.pos, heading * Vec3::new(-0.3, outward, -1.0));
@@ -169,16 +169,17 @@ pub fn shoulders(skel: &Skeleton, t: &Trunk) -> [Vec3; 2] {
         .map(|(c, s)| spine3 + t.rots.0[3] * (skel.offsets[c] + skel.offsets[s]))
 }
 
-/// Wrist of a relaxed arm: hanging slightly forward and out from the shoulder, elbow a little bent,
-/// swung about the trunk's lateral axis; the palm faces the thigh.
-fn hanging_wrist(skel: &Skeleton, limb: &Limb, shoulder: Vec3, spine3: Quat, side: usize, swing_left_rad: f32) -> WristGoal {
+/// Wrist of a relaxed arm: hanging (along gravity, whatever the trunk's bend) slightly forward and
+/// out from the shoulder, elbow a little bent, swung about the lateral axis of the heading `frame`;
+/// the palm faces the thigh.
+fn hanging_wrist(skel: &Skeleton, limb: &Limb, shoulder: Vec3, frame: Quat, side: usize, swing_left_rad: f32) -> WristGoal {
     let s = scale(skel);
     let sign = if side == 0 { 1.0 } else { -1.0 };
     let swing = Quat::from_rotation_y(-sign * swing_left_rad);
     let length = 0.9 * (limb.upper.length() + limb.lower.length());
     let offset = Vec3::new(0.08 * s, sign * 0.06 * s, -(length * length - 0.01 * s * s).max(0.0).sqrt());
-    let rot = (spine3 * swing * Quat::from_rotation_x(-sign * (std::f32::consts::FRAC_PI_2 - HANG_ABDUCTION_RAD))).normalize();
-    WristGoal { pos: shoulder + spine3 * swing * offset, rot }
+    let rot = (frame * swing * Quat::from_rotation_x(-sign * (std::f32::consts::FRAC_PI_2 - HANG_ABDUCTION_RAD))).normalize();
+    WristGoal { pos: shoulder + frame * swing * offset, rot }
 }
 
 /// Heading (rotation about z) of a rotation whose x axis points roughly forward.

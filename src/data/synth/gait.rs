@@ -57,7 +57,7 @@ pub struct FootTrack {
 const SKIP_DISTANCE_M: f32 = 0.015;
 const SKIP_ANGLE_RAD: f32 = 0.05;
 /// Fraction of the swing spent lifting before the foot starts to travel (and, mirrored, landing).
-const LIFT_FRACTION: f32 = 0.12;
+const LIFT_FRACTION: f32 = 0.08;
 
 impl GaitParams {
     /// Where foot `side` (0 left, 1 right) stands for a base pose.
@@ -186,7 +186,7 @@ mod tests {
         assert_eq!(swing_shape(0.0), (0.0, 0.0));
         assert_eq!(swing_shape(1.0), (1.0, 0.0));
         let (p, h) = swing_shape(LIFT_FRACTION);
-        assert!(p == 0.0 && h > 0.15);
+        assert!(p == 0.0 && h > 0.05, "{p} {h}");
         assert!((swing_shape(0.5).1 - 1.0).abs() < 1e-6);
     }
 }

@@ -1,9 +1,12 @@
-//! Where the palms go on an object, in the object's rest frame: the subject approaches from -x and
-//! faces +x, so +y is the subject's left. Points are found by ray casts against the mesh, so they
-//! lie exactly on the surface whatever the object's shape; the wrist is turned so the palm (the
-//! lower face of the hand block, DATA.md) faces into the surface.
+//! Where the palms go on an object. The catalogue's grasp hints (geometry::objects) give the grips:
+//! an approach side and palm sites with surface normals. The generator turns the object about z so
+//! the chosen grip is approached from -x (the subject faces +x, +y is its left), may slide squeeze
+//! sites up within the hint's height range (verified by a ray cast that the face is still there),
+//! and turns each wrist so the palm (the lower face of the hand block, DATA.md) faces the surface.
 
 use super::object::ObjectModel;
+use super::path::heading;
+use crate::geometry::objects::{CatalogueObject, Grip, HandSite};
 use crate::motion::skeleton::joint as J;
 use anyhow::{bail, Result};
 use glam::{Mat3, Quat, Vec3};
@@ -14,17 +17,15 @@ pub const PALM_CLEARANCE_M: f32 = 0.003;
 /// How the hands hold an object.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum GraspStyle {
-    /// Both palms on the left and right side faces (lift, rotate).
+    /// Both palms squeezing opposite sides (lift, rotate).
     Sides,
-    /// Both palms on the near face (push, pull).
+    /// Both palms on the face towards the subject (push, pull).
     Front,
-    /// Right palm on the top (a suitcase handle).
-    Top,
-    /// Right palm on the near side of a tall object at about hip height (lamp, mop, ...).
-    Pole,
+    /// One hand on a handle or pole.
+    OneHand,
 }
 
-/// One hand's contact: palm joint position and wrist rotation, both in the object's rest frame.
+/// One hand's contact: palm joint position and wrist rotation, both in the generator's frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HandGrasp {
     pub palm: Vec3,
@@ -38,7 +39,7 @@ pub struct Grasp {
 }
 
 impl Grasp {
-    /// Mean palm position of the holding hands (object frame).
+    /// Mean palm position of the holding hands (generator frame).
     pub fn mean_palm(&self) -> Vec3 {
         let palms: Vec<Vec3> = self.hands.iter().flatten().map(|h| h.palm).collect();
         palms.iter().copied().sum::<Vec3>() / palms.len().max(1) as f32
@@ -59,75 +60,75 @@ pub fn wrist_rotation(side: usize, normal: Vec3, fingers: Vec3) -> Quat {
     Quat::from_mat3(&Mat3::from_cols(y.cross(z), y, z)).normalize()
 }
 
-/// Finds the grasp of `style` on `obj` resting upright on the floor, searching heights from the top
-/// down; `shoulder_width_m` spaces the palms on a front face.
-pub fn find_grasp(obj: &ObjectModel, style: GraspStyle, shoulder_width_m: f32) -> Result<Grasp> {
-    let floor = -obj.rest_height();
-    let heights = |top: f32, bottom: f32| {
-        let n = ((top - bottom) / 0.02).floor().max(0.0) as usize;
-        (0..=n).map(move |k| top - 0.02 * k as f32)
-    };
-    let hand = |side: usize, hit: super::object::SurfaceHit, fingers: Vec3| HandGrasp {
-        palm: hit.point + hit.normal * PALM_CLEARANCE_M,
-        wrist_rot: wrist_rotation(side, hit.normal, fingers),
-    };
-    let far = 2.0 + obj.size().length();
-    match style {
-        GraspStyle::Sides => {
-            for z in heights(obj.max.z - 0.04, floor + 0.15 + 0.3 * obj.size().z.min(0.5)) {
-                for x in [0.25 * obj.min.x, 0.0, 0.5 * obj.min.x, 0.25 * obj.max.x] {
-                    let l = obj.cast(Vec3::new(x, far, z), -Vec3::Y);
-                    let r = obj.cast(Vec3::new(x, -far, z), Vec3::Y);
-                    if let (Some(l), Some(r)) = (l, r) {
-                        let span = l.point.y - r.point.y;
-                        if l.normal.y > 0.8 && r.normal.y < -0.8 && (0.12..=0.8).contains(&span) {
-                            return Ok(Grasp { hands: [Some(hand(0, l, Vec3::X)), Some(hand(1, r, Vec3::X))] });
-                        }
-                    }
-                }
-            }
-        }
-        GraspStyle::Front => {
-            let y = (0.5 * shoulder_width_m).min(0.4 * obj.size().y);
-            for z in heights(obj.max.z - 0.01, floor + 0.4) {
-                let l = obj.cast(Vec3::new(-far, y, z), Vec3::X);
-                let r = obj.cast(Vec3::new(-far, -y, z), Vec3::X);
-                if let (Some(l), Some(r)) = (l, r) {
-                    if l.normal.x < -0.8 && r.normal.x < -0.8 && (l.point.x - r.point.x).abs() < 0.05 {
-                        return Ok(Grasp { hands: [Some(hand(0, l, Vec3::Z)), Some(hand(1, r, Vec3::Z))] });
-                    }
-                }
-            }
-        }
-        GraspStyle::Top => {
-            for (x, y) in [(0.0, 0.0), (0.03, 0.0), (-0.03, 0.0), (0.0, 0.03), (0.0, -0.03)] {
-                if let Some(h) = obj.cast(Vec3::new(x, y, far), -Vec3::Z) {
-                    if h.normal.z > 0.8 {
-                        return Ok(Grasp { hands: [None, Some(hand(1, h, Vec3::X))] });
-                    }
-                }
-            }
-        }
-        GraspStyle::Pole => {
-            let top = (floor + 1.0).min(obj.max.z - 0.05);
-            for z in heights(top, floor + 0.45) {
-                for y in [0.0, 0.01, -0.01, 0.02, -0.02] {
-                    if let Some(h) = obj.cast(Vec3::new(-far, y, z), Vec3::X) {
-                        if h.normal.z.abs() < 0.5 {
-                            return Ok(Grasp { hands: [None, Some(hand(1, h, Vec3::Y))] });
-                        }
-                    }
-                }
-            }
-        }
+/// Whether a grip fits a style.
+fn fits(grip: &Grip, style: GraspStyle) -> bool {
+    match (style, grip.left, grip.right) {
+        (GraspStyle::Sides, Some(l), Some(r)) => l.normal.dot(r.normal) < -0.5,
+        (GraspStyle::Front, Some(l), Some(r)) => l.normal.dot(r.normal) > 0.9,
+        (GraspStyle::OneHand, None, Some(_)) => true,
+        _ => false,
     }
-    bail!("found no {style:?} grasp on object `{}` (size {:.2} x {:.2} x {:.2} m)", obj.name, obj.size().x, obj.size().y, obj.size().z)
+}
+
+/// The first catalogue grip of `style` (the catalogue lists the -x approach first), falling back
+/// from `Sides` to `Front` for objects without squeeze grips.
+pub fn choose_grip(obj: &CatalogueObject, style: GraspStyle) -> Result<(Grip, GraspStyle)> {
+    let find = |s: GraspStyle| obj.grasp.grips.iter().find(|g| fits(g, s)).map(|g| (*g, s));
+    let fallback = if style == GraspStyle::Sides { find(GraspStyle::Front) } else { None };
+    match find(style).or(fallback) {
+        Some(found) => Ok(found),
+        None => bail!("object `{}` has no {style:?} grip in the catalogue's grasp hints", obj.name),
+    }
+}
+
+/// Rotation about z that takes the grip's approach direction to -x.
+pub fn alignment(grip: &Grip) -> Quat {
+    Quat::from_rotation_z(std::f32::consts::PI - heading(grip.approach.truncate()))
+}
+
+/// The grasp in the generator's frame of `model` (built with [`alignment`] of `grip`).
+/// `height_range_m` (above the floor) bounds how far squeeze sites may slide up.
+pub fn grasp_from_grip(model: &ObjectModel, grip: &Grip, style: GraspStyle, height_range_m: (f32, f32)) -> Result<Grasp> {
+    let turn = |s: HandSite| HandSite { point: model.align * s.point, normal: (model.align * s.normal).normalize() };
+    let sites = [grip.left.map(turn), grip.right.map(turn)];
+    let lift = if style == GraspStyle::Sides { squeeze_lift(model, &sites, height_range_m.1 - model.rest_height()) } else { 0.0 };
+    let hands = std::array::from_fn(|side| {
+        sites[side].map(|s| {
+            let fingers = match style {
+                GraspStyle::Sides => Vec3::X,
+                GraspStyle::Front => Vec3::Z,
+                GraspStyle::OneHand if s.normal.z.abs() > 0.7 => Vec3::X,
+                GraspStyle::OneHand => Vec3::Y,
+            };
+            HandGrasp { palm: s.point + Vec3::Z * lift + s.normal * PALM_CLEARANCE_M, wrist_rot: wrist_rotation(side, s.normal, fingers) }
+        })
+    });
+    let grasp = Grasp { hands };
+    for h in grasp.hands.iter().flatten() {
+        let d = model.surface_distance(h.palm);
+        anyhow::ensure!(d < 0.01, "grip site of `{}` is {d:.3} m from its surface; the grasp hints do not match the mesh", model.name);
+    }
+    Ok(grasp)
+}
+
+/// How far (m) both squeeze sites can move up, at most to `top_z` (generator frame), with a ray
+/// cast along -normal still hitting the same face within 5 mm.
+fn squeeze_lift(model: &ObjectModel, sites: &[Option<HandSite>; 2], top_z: f32) -> f32 {
+    let z0 = sites.iter().flatten().map(|s| s.point.z).fold(f32::MIN, f32::max);
+    let still_on_face = |dz: f32| {
+        sites.iter().flatten().all(|s| {
+            let p = s.point + Vec3::Z * dz;
+            model.cast(p + s.normal * 0.5, -s.normal).is_some_and(|h| h.point.distance(p) < 0.005)
+        })
+    };
+    let steps = ((top_z - 0.03 - z0) / 0.01).floor().max(0.0) as usize;
+    (0..=steps).rev().map(|k| 0.01 * k as f32).find(|dz| still_on_face(*dz)).unwrap_or(0.0)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::data::synth::object::tests::box_mesh;
+    use crate::geometry::objects::{object, OBJECT_NAMES};
 
     #[test]
     fn wrist_rotation_turns_the_palm_into_the_surface() {
@@ -141,18 +142,29 @@ mod tests {
     }
 
     #[test]
-    fn box_grasps_lie_on_the_faces() {
-        let (v, t) = box_mesh(Vec3::new(0.2, 0.25, 0.2));
-        let obj = ObjectModel::new("box", &v, &t, Quat::IDENTITY).expect("box");
-        let sides = find_grasp(&obj, GraspStyle::Sides, 0.36).expect("sides");
-        let [Some(l), Some(r)] = sides.hands else { panic!("two hands") };
-        assert!((l.palm.y - 0.25 - PALM_CLEARANCE_M).abs() < 1e-5 && (r.palm.y + 0.25 + PALM_CLEARANCE_M).abs() < 1e-5);
-        assert!((l.palm.z - 0.16).abs() < 1e-5, "top of the side face");
-        let front = find_grasp(&obj, GraspStyle::Front, 0.36).expect("front");
-        assert!(front.hands.iter().flatten().all(|h| (h.palm.x + 0.2 + PALM_CLEARANCE_M).abs() < 1e-5));
-        let top = find_grasp(&obj, GraspStyle::Top, 0.36).expect("top");
-        assert!(top.hands[0].is_none() && (top.hands[1].expect("right").palm.z - 0.2 - PALM_CLEARANCE_M).abs() < 1e-5);
-        let thin = ObjectModel::new("plate", &box_mesh(Vec3::new(0.2, 0.25, 0.01)).0, &t, Quat::IDENTITY).expect("plate");
-        assert!(find_grasp(&thin, GraspStyle::Pole, 0.36).is_err(), "too low for a pole grasp");
+    fn catalogue_grips_become_grasps_on_the_surface() {
+        for name in OBJECT_NAMES {
+            let obj = object(name).expect("catalogue");
+            for style in [GraspStyle::Sides, GraspStyle::Front, GraspStyle::OneHand] {
+                let Ok((grip, style)) = choose_grip(&obj, style) else { continue };
+                let model = ObjectModel::new(name, &obj.mesh.vertices, &obj.mesh.triangles, alignment(&grip)).expect("model");
+                assert!((model.align * grip.approach).abs_diff_eq(Vec3::NEG_X, 1e-5));
+                let g = grasp_from_grip(&model, &grip, style, obj.grasp.height_range_m).expect("grasp");
+                for h in g.hands.iter().flatten() {
+                    assert!(model.surface_distance(h.palm) <= PALM_CLEARANCE_M + 1e-4, "{name} {style:?}");
+                }
+                if style == GraspStyle::Sides {
+                    let [Some(l), Some(r)] = g.hands else { panic!("two hands") };
+                    assert!(l.palm.y > r.palm.y, "{name}: left palm on the subject's left");
+                }
+            }
+        }
+        let small = object("smallbox").expect("catalogue");
+        let (grip, _) = choose_grip(&small, GraspStyle::Sides).expect("squeeze");
+        let model = ObjectModel::new("smallbox", &small.mesh.vertices, &small.mesh.triangles, alignment(&grip)).expect("model");
+        let g = grasp_from_grip(&model, &grip, GraspStyle::Sides, small.grasp.height_range_m).expect("grasp");
+        let palm_above_floor = g.mean_palm().z + model.rest_height();
+        assert!(palm_above_floor > 0.5 * 0.25 + 0.03, "squeeze slid up the side: {palm_above_floor}");
+        assert!(choose_grip(&small, GraspStyle::OneHand).is_err());
     }
 }

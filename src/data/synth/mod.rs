@@ -6,8 +6,10 @@
 
 pub mod body;
 pub mod gait;
+pub mod generate;
 pub mod grasp;
 pub mod ik;
+pub mod library;
 pub mod object;
 pub mod path;
 pub mod plan;
@@ -16,3 +18,7 @@ pub mod quality;
 pub mod rng;
 pub mod sequence;
 pub mod subjects;
+
+pub use generate::{generate_sequence, generate_splits, write_dataset, GENERATOR};
+pub use library::ObjectLibrary;
+pub use plan::DEFAULT_SEQUENCES;

@@ -116,16 +116,40 @@ pub fn speed_profile(length_m: f32, speed_mps: f32, ramp_s: f32) -> Vec<f32> {
     s.iter().map(|d| d / total * length_m).collect()
 }
 
-/// Base poses walking along `waypoints` (already smoothed or not) at `speed_mps`; the heading is
-/// the path tangent, turned by pi when `backward`. The first frame is at the first waypoint.
+/// Half width (frames) of the two box filters that smooth the heading along a walk: a sharp corner
+/// of angle a turns the body at no more than about a * 30 / (2 * 15 + 1) rad/s.
+const HEADING_SMOOTH_RADIUS: usize = 15;
+
+/// Base poses walking along `waypoints` at `speed_mps`; the heading follows the path tangent
+/// (turned by pi when `backward`), smoothed so corners do not snap the body round. Paths that start
+/// and end with straight stretches keep their end headings exactly. The first frame is at the
+/// first waypoint.
 pub fn walk(waypoints: &[Vec2], speed_mps: f32, backward: bool) -> Vec<BasePose> {
     let arc = ArcLength::new(smooth_polyline(waypoints, 4));
     let flip = if backward { std::f32::consts::PI } else { 0.0 };
-    speed_profile(arc.length(), speed_mps, 0.6)
+    let samples: Vec<(Vec2, f32)> = speed_profile(arc.length(), speed_mps, 0.6)
         .into_iter()
         .map(|s| {
             let (xy, tangent) = arc.at(s);
-            BasePose { xy, yaw: wrap_angle(heading(tangent) + flip) }
+            (xy, heading(tangent) + flip)
+        })
+        .collect();
+    let mut unwrapped = Vec::with_capacity(samples.len());
+    for (k, (_, yaw)) in samples.iter().enumerate() {
+        let y = if k == 0 { *yaw } else { unwrapped[k - 1] + wrap_angle(yaw - unwrapped[k - 1]) };
+        unwrapped.push(y);
+    }
+    let smooth = box_filter(&box_filter(&unwrapped, HEADING_SMOOTH_RADIUS), HEADING_SMOOTH_RADIUS);
+    samples.iter().zip(smooth).map(|((xy, _), yaw)| BasePose { xy: *xy, yaw: wrap_angle(yaw) }).collect()
+}
+
+/// Moving average over `2 r + 1` samples; the window shrinks symmetrically at the ends, so the end
+/// values are kept.
+fn box_filter(x: &[f32], r: usize) -> Vec<f32> {
+    (0..x.len())
+        .map(|t| {
+            let h = r.min(t).min(x.len() - 1 - t);
+            x[t - h..=t + h].iter().sum::<f32>() / (2 * h + 1) as f32
         })
         .collect()
 }
@@ -174,6 +198,11 @@ mod tests {
     fn walking_headings_follow_the_path() {
         let poses = walk(&[Vec2::ZERO, Vec2::new(2.0, 0.0)], 1.0, false);
         assert!(poses.iter().all(|p| p.yaw.abs() < 1e-5));
+        let corner = walk(&[Vec2::ZERO, Vec2::new(1.0, 0.0), Vec2::new(1.0, 1.5)], 0.8, false);
+        let rate = corner.windows(2).map(|w| wrap_angle(w[1].yaw - w[0].yaw).abs() * FPS).fold(0.0, f32::max);
+        assert!(rate < 2.0, "turn rate {rate} rad/s");
+        let end = corner.last().expect("poses").yaw;
+        assert!((end - std::f32::consts::FRAC_PI_2).abs() < 1e-4, "end heading kept: {end}");
         let back = walk(&[Vec2::ZERO, Vec2::new(2.0, 0.0)], 1.0, true);
         assert!((back[3].yaw.abs() - std::f32::consts::PI).abs() < 1e-5);
         let arc = arc_around(Vec2::ZERO, BasePose { xy: Vec2::new(-1.0, 0.0), yaw: 0.0 }, 1.0, 0.5);

@@ -39,13 +39,12 @@ impl Kind {
         matches!(self, Kind::LiftCarry | Kind::OneHandCarry)
     }
 
-    /// How the hands hold `object` for this kind.
-    pub fn grasp_style(self, object: &str) -> GraspStyle {
+    /// How the hands hold the object for this kind.
+    pub fn grasp_style(self) -> GraspStyle {
         match self {
             Kind::LiftCarry | Kind::Rotate => GraspStyle::Sides,
             Kind::Push | Kind::Pull => GraspStyle::Front,
-            Kind::OneHandCarry if object == "suitcase" => GraspStyle::Top,
-            Kind::OneHandCarry => GraspStyle::Pole,
+            Kind::OneHandCarry => GraspStyle::OneHand,
         }
     }
 }

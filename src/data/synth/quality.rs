@@ -26,6 +26,9 @@ pub struct SequenceQuality {
     pub max_joint_speed_mps: f32,
     /// Largest frame-to-frame displacement of any joint.
     pub max_joint_jump_m: f32,
+    /// Joint and frame of that largest displacement.
+    pub fastest_joint: usize,
+    pub fastest_frame: usize,
     /// Largest frame-to-frame move of an ankle or toe while its foot is labelled in contact.
     pub max_stance_slide_m: f32,
     /// Largest deviation of a bone's length from the skeleton's.
@@ -51,7 +54,9 @@ pub fn measure(frames: &[f32], fps: f32, object: &ObjectModel, skel: &Skeleton) 
         let prev = &decoded[t - 1];
         for j in 0..NUM_JOINTS {
             let jump = f.joint_pos[j].distance(prev.joint_pos[j]);
-            q.max_joint_jump_m = q.max_joint_jump_m.max(jump);
+            if jump > q.max_joint_jump_m {
+                (q.max_joint_jump_m, q.fastest_joint, q.fastest_frame) = (jump, j, t);
+            }
         }
         for (side, (ankle, toe)) in ANKLES.iter().zip(TOES).enumerate() {
             if f.contact[2 + side] > 0.5 && prev.contact[2 + side] > 0.5 {
@@ -91,7 +96,9 @@ pub fn combine(all: &[SequenceQuality]) -> SequenceQuality {
         total.max_palm_distance_m = total.max_palm_distance_m.max(q.max_palm_distance_m);
         total.min_object_height_m = total.min_object_height_m.min(q.min_object_height_m);
         total.max_joint_speed_mps = total.max_joint_speed_mps.max(q.max_joint_speed_mps);
-        total.max_joint_jump_m = total.max_joint_jump_m.max(q.max_joint_jump_m);
+        if q.max_joint_jump_m > total.max_joint_jump_m {
+            (total.max_joint_jump_m, total.fastest_joint, total.fastest_frame) = (q.max_joint_jump_m, q.fastest_joint, q.fastest_frame);
+        }
         total.max_stance_slide_m = total.max_stance_slide_m.max(q.max_stance_slide_m);
         total.max_bone_error_m = total.max_bone_error_m.max(q.max_bone_error_m);
     }

@@ -18,9 +18,11 @@ use crate::motion::skeleton::{joint as J, Skeleton};
 use glam::{Mat3, Quat, Vec2, Vec3};
 
 /// Wrist goals must lie within this share of the arm's length from the shoulder.
-const ARM_REACH_SHARE: f32 = 0.95;
+const ARM_REACH_SHARE: f32 = 0.97;
 /// Half width (frames) of the filters that smooth the bend and the pelvis height.
 const SMOOTH_RADIUS: usize = 6;
+/// Frames with both feet down between steps.
+const DOUBLE_SUPPORT_FRAMES: f32 = 2.0;
 /// Longest sequence (frames): 20 s.
 pub const MAX_FRAMES: usize = 600;
 
@@ -134,10 +136,10 @@ impl Draws {
         Draws {
             object_xy: Vec2::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)),
             object_yaw: rng.range(-std::f32::consts::PI, std::f32::consts::PI),
-            approach_m: rng.range(1.2, 3.0),
+            approach_m: rng.range(1.0, 2.5),
             approach_angle: rng.range(-1.0, 1.0),
             approach_bend_m: rng.range(-0.4, 0.4),
-            transport_m: rng.range(1.5, 3.2),
+            transport_m: rng.range(1.2, 2.6),
             transport_angle: rng.sign() * rng.range(0.0, 1.6),
             transport_bend: rng.range(-0.3, 0.3),
             turn_rad: rng.sign() * rng.range(1.0, 1.9),
@@ -170,8 +172,8 @@ fn gait_params(skel: &Skeleton) -> GaitParams {
 /// Step timing for walking at `speed_mps`: slower walking takes shorter, slower steps.
 fn cadence(subject: &Subject, speed_mps: f32) -> Cadence {
     let step = subject.step_length_m * (speed_mps / subject.walk_speed_mps).sqrt();
-    let step_s = (step / speed_mps).clamp(0.5, 0.75);
-    Cadence { step_frames: step_s * FPS, swing_frames: (step_s - 0.1) * FPS }
+    let step_s = (step / speed_mps).clamp(0.55, 0.75);
+    Cadence { step_frames: step_s * FPS, swing_frames: step_s * FPS - DOUBLE_SUPPORT_FRAMES }
 }
 
 /// Generates one sequence of `kind` with `object` (rest frame aligned so the subject approaches
@@ -249,7 +251,7 @@ fn generate_scaled(subject: &Subject, kind: Kind, object: &ObjectModel, grasp: &
             } else {
                 (d.transport_angle, 0.8 * walk_speed, (d.transport_m * scale).max(1.0))
             };
-            let lead = here.xy + dir(here.yaw) * 0.5;
+            let lead = here.xy + dir(here.yaw) * 0.7;
             let goal_dir = dir(here.yaw + angle);
             let goal = lead + goal_dir * length;
             let via = lead.lerp(goal, 0.5) + Vec2::new(-goal_dir.y, goal_dir.x) * d.transport_bend * length;
