@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod data;
 mod motion;
 mod task;
 
@@ -15,6 +16,9 @@ struct Cli {
 /// Top-level commands: one line per area.
 #[derive(Subcommand)]
 enum Command {
+    /// Interaction datasets: generate (synth), summarise (info), measure quality (check).
+    #[command(subcommand)]
+    Data(data::DataCommand),
     /// Print the skeleton (joint names, parents, rest offsets) of a body shape.
     Skeleton(motion::SkeletonArgs),
     /// Extract key actions from a dataset's windows and report key counts and reconstruction error.
@@ -28,6 +32,7 @@ enum Command {
 pub fn run() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Data(c) => data::run(c),
         Command::Skeleton(a) => motion::skeleton(a),
         Command::Keyactions(a) => motion::keyactions(a),
         Command::Task(c) => task::run(c),

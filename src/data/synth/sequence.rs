@@ -136,14 +136,14 @@ impl Draws {
         Draws {
             object_xy: Vec2::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)),
             object_yaw: rng.range(-std::f32::consts::PI, std::f32::consts::PI),
-            approach_m: rng.range(1.0, 2.5),
+            approach_m: rng.range(0.8, 2.0),
             approach_angle: rng.range(-1.0, 1.0),
             approach_bend_m: rng.range(-0.4, 0.4),
-            transport_m: rng.range(1.2, 2.6),
+            transport_m: rng.range(1.0, 2.2),
             transport_angle: rng.sign() * rng.range(0.0, 1.6),
             transport_bend: rng.range(-0.3, 0.3),
             turn_rad: rng.sign() * rng.range(1.0, 1.9),
-            step_back_m: rng.range(0.4, 0.7),
+            step_back_m: rng.range(0.3, 0.6),
         }
     }
 }

@@ -1,0 +1,232 @@
+//! `hoi-gpu data`: generate a synthetic interaction dataset, summarise a dataset folder, and
+//! measure its quality.
+
+use anyhow::{bail, ensure, Context, Result};
+use hoi_gpu::data::dataset::{Dataset, SequenceMeta, Split};
+use hoi_gpu::data::synth::generate::MAX_SEQUENCES;
+use hoi_gpu::data::synth::object::ObjectModel;
+use hoi_gpu::data::synth::quality::{self, SequenceQuality};
+use hoi_gpu::data::synth::{write_dataset, DEFAULT_SEQUENCES};
+use hoi_gpu::geometry::mesh::load_obj;
+use glam::Quat;
+use rayon::prelude::*;
+use serde_json::json;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(clap::Subcommand)]
+pub enum DataCommand {
+    /// Generate the procedural interaction dataset (subjects 1-15 train, 16-17 test).
+    Synth(SynthArgs),
+    /// Counts per split, object, subject and kind; frames and hours.
+    Info(InfoArgs),
+    /// Quality report: palms on the surface, object above the floor, joint speeds, foot sliding.
+    Check(CheckArgs),
+}
+
+#[derive(clap::Args)]
+pub struct SynthArgs {
+    /// Output dataset folder (created; must be empty or an existing dataset with --force).
+    #[arg(long)]
+    out: PathBuf,
+    /// Number of sequences (default: every (object, kind) pair for every subject).
+    #[arg(long, default_value_t = DEFAULT_SEQUENCES)]
+    sequences: usize,
+    /// Seed; the same seed gives byte-identical files.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Overwrite an existing dataset folder.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(clap::Args)]
+pub struct InfoArgs {
+    /// Dataset folder.
+    dir: PathBuf,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Which split(s) to check.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SplitChoice {
+    Train,
+    Test,
+    All,
+}
+
+#[derive(clap::Args)]
+pub struct CheckArgs {
+    /// Dataset folder.
+    dir: PathBuf,
+    #[arg(long, value_enum, default_value_t = SplitChoice::Test)]
+    split: SplitChoice,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(command: DataCommand) -> Result<()> {
+    match command {
+        DataCommand::Synth(a) => synth(a),
+        DataCommand::Info(a) => info(a),
+        DataCommand::Check(a) => check(a),
+    }
+}
+
+fn synth(a: SynthArgs) -> Result<()> {
+    ensure!(a.sequences >= 1, "--sequences must be at least 1 (the default dataset has {DEFAULT_SEQUENCES})");
+    ensure!(a.sequences <= MAX_SEQUENCES, "--sequences {} is more than the limit of {MAX_SEQUENCES}", a.sequences);
+    check_output_folder(&a.out, a.force)?;
+    let bar = indicatif::ProgressBar::new(a.sequences as u64);
+    bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} sequences, {elapsed} elapsed, eta {eta}")
+        .context("progress bar template")?);
+    let started = Instant::now();
+    let ds = write_dataset(&a.out, a.seed, a.sequences, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    let frames = ds.train.total_frames() + ds.test.total_frames();
+    println!("wrote {} ({} train + {} test sequences, {frames} frames, {:.2} h, {:.1} MB) in {:.1} s",
+        a.out.display(), ds.train.len(), ds.test.len(), hours(frames), folder_bytes(&a.out)? as f64 / 1e6, started.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// The output must be absent, an empty folder, or (with `force`) an existing dataset folder.
+fn check_output_folder(out: &Path, force: bool) -> Result<()> {
+    if !out.exists() {
+        return Ok(());
+    }
+    ensure!(out.is_dir(), "--out {} exists and is not a folder", out.display());
+    let empty = std::fs::read_dir(out).with_context(|| format!("cannot read {}", out.display()))?.next().is_none();
+    if empty {
+        return Ok(());
+    }
+    if !out.join("dataset.json").is_file() {
+        bail!("--out {} is a non-empty folder that is not a dataset; choose a new or empty folder", out.display());
+    }
+    ensure!(force, "--out {} already holds a dataset; pass --force to overwrite it", out.display());
+    Ok(())
+}
+
+fn folder_bytes(dir: &Path) -> Result<u64> {
+    let mut total = 0;
+    for entry in std::fs::read_dir(dir)? {
+        let entry = entry?;
+        let meta = entry.metadata()?;
+        total += if meta.is_dir() { folder_bytes(&entry.path())? } else { meta.len() };
+    }
+    Ok(total)
+}
+
+fn hours(frames: usize) -> f64 {
+    frames as f64 / 30.0 / 3600.0
+}
+
+/// Sequence counts by a key, plus frames per split.
+fn split_summary(split: &Split) -> serde_json::Value {
+    let count = |key: &dyn Fn(&SequenceMeta) -> String| {
+        let mut m = BTreeMap::new();
+        for s in &split.sequences {
+            *m.entry(key(s)).or_insert(0usize) += 1;
+        }
+        m
+    };
+    let frames = split.total_frames();
+    json!({
+        "sequences": split.len(),
+        "frames": frames,
+        "hours": hours(frames),
+        "objects": count(&|s| s.object.clone()),
+        "subjects": count(&|s| format!("sub{}", s.subject)),
+        "kinds": count(&|s| s.kind.clone().unwrap_or_else(|| "unknown".into())),
+    })
+}
+
+fn info(a: InfoArgs) -> Result<()> {
+    let ds = Dataset::open(&a.dir)?;
+    let summary = json!({
+        "dir": a.dir.display().to_string(),
+        "generator": ds.info.generator,
+        "seed": ds.info.seed,
+        "split_rule": ds.info.split_rule,
+        "train": split_summary(&ds.train),
+        "test": split_summary(&ds.test),
+    });
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+        return Ok(());
+    }
+    println!("{} ({}, seed {:?}; {})", a.dir.display(), ds.info.generator, ds.info.seed, ds.info.split_rule);
+    for name in ["train", "test"] {
+        let s = &summary[name];
+        println!("{name}: {} sequences, {} frames, {:.2} h", s["sequences"], s["frames"], s["hours"].as_f64().unwrap_or(0.0));
+        for key in ["objects", "subjects", "kinds"] {
+            let parts: Vec<String> = s[key].as_object().map(|m| m.iter().map(|(k, v)| format!("{k} {v}")).collect()).unwrap_or_default();
+            println!("  {key}: {}", parts.join(", "));
+        }
+    }
+    Ok(())
+}
+
+fn check(a: CheckArgs) -> Result<()> {
+    let ds = Dataset::open(&a.dir)?;
+    let splits: Vec<&Split> = match a.split {
+        SplitChoice::Train => vec![&ds.train],
+        SplitChoice::Test => vec![&ds.test],
+        SplitChoice::All => vec![&ds.train, &ds.test],
+    };
+    let sequences: Vec<(&Split, usize)> = splits.iter().flat_map(|s| (0..s.len()).map(move |i| (*s, i))).collect();
+    ensure!(!sequences.is_empty(), "the {:?} split of {} has no sequences", a.split, a.dir.display());
+    let mut models = BTreeMap::new();
+    for (split, i) in &sequences {
+        let object = &split.sequences[*i].object;
+        if !models.contains_key(object) {
+            let mesh = load_obj(&ds.object_path(object))?;
+            models.insert(object.clone(), ObjectModel::new(object, &mesh.vertices, &mesh.triangles, Quat::IDENTITY)?);
+        }
+    }
+    let per_sequence: Vec<SequenceQuality> = sequences
+        .par_iter()
+        .map(|(split, i)| {
+            let m = &split.sequences[*i];
+            quality::measure(split.sequence_frames(*i), m.fps, &models[&m.object], &m.skeleton())
+                .with_context(|| format!("measuring sequence {}", m.name))
+        })
+        .collect::<Result<_>>()?;
+    let total = quality::combine(&per_sequence);
+    let metas = sequences.iter().map(|(s, i)| &s.sequences[*i]);
+    let objects: BTreeSet<&str> = metas.clone().map(|m| m.object.as_str()).collect();
+    let kinds: BTreeSet<&str> = metas.filter_map(|m| m.kind.as_deref()).collect();
+    let report = json!({
+        "split": format!("{:?}", a.split).to_lowercase(),
+        "sequences": sequences.len(),
+        "palm_within_2cm_fraction": total.palm_fraction(),
+        "contact_frames": total.contact_frames,
+        "max_palm_distance_m": total.max_palm_distance_m,
+        "min_object_height_m": total.min_object_height_m,
+        "max_joint_speed_mps": total.max_joint_speed_mps,
+        "max_joint_jump_m": total.max_joint_jump_m,
+        "max_stance_slide_m": total.max_stance_slide_m,
+        "max_bone_error_m": total.max_bone_error_m,
+        "objects": objects,
+        "kinds": kinds,
+    });
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!("quality of {} ({} split, {} sequences)", a.dir.display(), report["split"].as_str().unwrap_or(""), sequences.len());
+    println!("| measure | value |\n|---|---|");
+    println!("| palms within 2 cm of the surface (fraction of {} contact frames) | {:.4} |", total.contact_frames, total.palm_fraction());
+    println!("| max palm-surface distance in contact (mm) | {:.1} |", total.max_palm_distance_m * 1000.0);
+    println!("| min object height above the floor (mm) | {:.2} |", total.min_object_height_m * 1000.0);
+    println!("| max joint speed (m/s) | {:.2} |", total.max_joint_speed_mps);
+    println!("| max frame-to-frame joint jump (m) | {:.3} |", total.max_joint_jump_m);
+    println!("| max stance-foot slide per frame (mm) | {:.4} |", total.max_stance_slide_m * 1000.0);
+    println!("| max bone length error (mm) | {:.4} |", total.max_bone_error_m * 1000.0);
+    println!("objects ({}): {}", objects.len(), objects.iter().copied().collect::<Vec<_>>().join(", "));
+    println!("kinds ({}): {}", kinds.len(), kinds.iter().copied().collect::<Vec<_>>().join(", "));
+    Ok(())
+}
