@@ -4,6 +4,26 @@
 use hoi_gpu::data::synth::plan::{plan, COMBOS};
 use hoi_gpu::data::synth::quality::{combine, measure};
 use hoi_gpu::data::synth::{generate_sequence, ObjectLibrary};
+use hoi_gpu::motion::features::{Frame, FRAME_DIM};
+use hoi_gpu::motion::fk::forward;
+use hoi_gpu::motion::skeleton::{NUM_ROT_JOINTS, PARENTS};
+use glam::Quat;
+
+/// Positions rebuilt by forward kinematics from the stored global rotations match the stored ones.
+fn assert_consistent_with_fk(frames: &[f32], skel: &hoi_gpu::motion::skeleton::Skeleton) {
+    for v in frames.chunks_exact(FRAME_DIM).step_by(17) {
+        let f = Frame::from_vector(v).expect("frame");
+        let global: Vec<Quat> = f.joint_rot.iter().map(|m| Quat::from_mat3(m).normalize()).collect();
+        let local: [Quat; NUM_ROT_JOINTS] = std::array::from_fn(|j| match PARENTS[j] {
+            None => global[0],
+            Some(p) => global[p].inverse() * global[j],
+        });
+        let pose = forward(skel, f.joint_pos[0], &local);
+        for (a, b) in pose.positions.iter().zip(&f.joint_pos) {
+            assert!(a.distance(*b) < 1e-4, "FK {a:?} vs stored {b:?}");
+        }
+    }
+}
 
 #[test]
 fn one_sequence_of_every_pair_meets_the_quality_bar() {
@@ -17,6 +37,7 @@ fn one_sequence_of_every_pair_meets_the_quality_bar() {
             p.object, p.kind.name(), s.meta.len, q.palm_fraction(), q.palm_on_surface_frames, q.contact_frames, q.max_palm_distance_m,
             q.min_object_height_m, q.max_joint_speed_mps, q.fastest_joint, q.fastest_frame, q.max_stance_slide_m, q.max_bone_error_m, s.meta.text);
         assert!((120..=600).contains(&s.meta.len), "4-20 s: {}", s.meta.len);
+        assert_consistent_with_fk(&s.frames, &s.meta.skeleton());
         all.push(q);
     }
     let q = combine(&all);

@@ -126,21 +126,21 @@ fn hours(frames: usize) -> f64 {
 
 /// Sequence counts by a key, plus frames per split.
 fn split_summary(split: &Split) -> serde_json::Value {
-    let count = |key: &dyn Fn(&SequenceMeta) -> String| {
+    fn count<K: Ord>(split: &Split, key: impl Fn(&SequenceMeta) -> K) -> BTreeMap<K, usize> {
         let mut m = BTreeMap::new();
         for s in &split.sequences {
-            *m.entry(key(s)).or_insert(0usize) += 1;
+            *m.entry(key(s)).or_insert(0) += 1;
         }
         m
-    };
+    }
     let frames = split.total_frames();
     json!({
         "sequences": split.len(),
         "frames": frames,
         "hours": hours(frames),
-        "objects": count(&|s| s.object.clone()),
-        "subjects": count(&|s| format!("sub{}", s.subject)),
-        "kinds": count(&|s| s.kind.clone().unwrap_or_else(|| "unknown".into())),
+        "objects": count(split, |s| s.object.clone()),
+        "subjects": count(split, |s| s.subject),
+        "kinds": count(split, |s| s.kind.clone().unwrap_or_else(|| "unknown".into())),
     })
 }
 
@@ -158,12 +158,16 @@ fn info(a: InfoArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&summary)?);
         return Ok(());
     }
-    println!("{} ({}, seed {:?}; {})", a.dir.display(), ds.info.generator, ds.info.seed, ds.info.split_rule);
+    let seed = ds.info.seed.map_or("none".to_string(), |s| s.to_string());
+    println!("{} ({}, seed {seed}; {})", a.dir.display(), ds.info.generator, ds.info.split_rule);
     for name in ["train", "test"] {
         let s = &summary[name];
         println!("{name}: {} sequences, {} frames, {:.2} h", s["sequences"], s["frames"], s["hours"].as_f64().unwrap_or(0.0));
         for key in ["objects", "subjects", "kinds"] {
-            let parts: Vec<String> = s[key].as_object().map(|m| m.iter().map(|(k, v)| format!("{k} {v}")).collect()).unwrap_or_default();
+            let prefix = if key == "subjects" { "sub" } else { "" };
+            let mut parts: Vec<(String, String)> = s[key].as_object().map(|m| m.iter().map(|(k, v)| (k.clone(), v.to_string())).collect()).unwrap_or_default();
+            parts.sort_by_key(|(k, _)| (k.parse::<u32>().unwrap_or(0), k.clone()));
+            let parts: Vec<String> = parts.iter().map(|(k, v)| format!("{prefix}{k} {v}")).collect();
             println!("  {key}: {}", parts.join(", "));
         }
     }
