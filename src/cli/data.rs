@@ -7,7 +7,10 @@ use hoi_gpu::data::synth::generate::MAX_SEQUENCES;
 use hoi_gpu::data::synth::object::ObjectModel;
 use hoi_gpu::data::synth::quality::{self, SequenceQuality};
 use hoi_gpu::data::synth::{write_dataset, DEFAULT_SEQUENCES};
+use hoi_gpu::eval::metrics::generation::{physical_metrics, PhysicalMetrics};
+use hoi_gpu::eval::metrics::hands::EvalObject;
 use hoi_gpu::geometry::mesh::load_obj;
+use hoi_gpu::motion::features::{Frame, FRAME_DIM};
 use glam::Quat;
 use rayon::prelude::*;
 use serde_json::json;
@@ -21,7 +24,8 @@ pub enum DataCommand {
     Synth(SynthArgs),
     /// Counts per split, object, subject and kind; frames and hours.
     Info(InfoArgs),
-    /// Quality report: palms on the surface, object above the floor, joint speeds, foot sliding.
+    /// Quality report (METRICS.md FS, H_feet, P_hand, C_% averaged over whole sequences; palms on
+    /// the surface, object above the floor, joint speeds, stance-foot slide).
     Check(CheckArgs),
 }
 
@@ -188,24 +192,34 @@ fn check(a: CheckArgs) -> Result<()> {
         let object = &split.sequences[*i].object;
         if !models.contains_key(object) {
             let mesh = load_obj(&ds.object_path(object))?;
-            models.insert(object.clone(), ObjectModel::new(object, &mesh.vertices, &mesh.triangles, Quat::IDENTITY)?);
+            let model = ObjectModel::new(object, &mesh.vertices, &mesh.triangles, Quat::IDENTITY)?;
+            models.insert(object.clone(), (model, EvalObject::new(&mesh)));
         }
     }
-    let per_sequence: Vec<SequenceQuality> = sequences
+    let per_sequence: Vec<(SequenceQuality, PhysicalMetrics)> = sequences
         .par_iter()
         .map(|(split, i)| {
             let m = &split.sequences[*i];
-            quality::measure(split.sequence_frames(*i), m.fps, &models[&m.object], &m.skeleton())
-                .with_context(|| format!("measuring sequence {}", m.name))
+            let (model, eval_object) = &models[&m.object];
+            let raw = split.sequence_frames(*i);
+            let q = quality::measure(raw, m.fps, model, &m.skeleton()).with_context(|| format!("measuring sequence {}", m.name))?;
+            let frames: Vec<Frame> = raw.chunks_exact(FRAME_DIM).map(Frame::from_vector).collect::<Result<_>>()?;
+            Ok((q, physical_metrics(&frames, eval_object, &m.skeleton())))
         })
         .collect::<Result<_>>()?;
-    let total = quality::combine(&per_sequence);
+    let total = quality::combine(&per_sequence.iter().map(|p| p.0.clone()).collect::<Vec<_>>());
+    let mean = |f: &dyn Fn(&PhysicalMetrics) -> f32| per_sequence.iter().map(|p| f(&p.1)).sum::<f32>() / per_sequence.len() as f32;
+    let (fs_mm, h_feet_mm, p_hand_mm, c_percent) = (mean(&|p| p.fs_mm), mean(&|p| p.h_feet_mm), mean(&|p| p.p_hand_mm), mean(&|p| p.c_percent));
     let metas = sequences.iter().map(|(s, i)| &s.sequences[*i]);
     let objects: BTreeSet<&str> = metas.clone().map(|m| m.object.as_str()).collect();
     let kinds: BTreeSet<&str> = metas.filter_map(|m| m.kind.as_deref()).collect();
     let report = json!({
         "split": format!("{:?}", a.split).to_lowercase(),
         "sequences": sequences.len(),
+        "fs_mm": fs_mm,
+        "h_feet_mm": h_feet_mm,
+        "p_hand_mm": p_hand_mm,
+        "c_percent": c_percent,
         "palm_within_2cm_fraction": total.palm_fraction(),
         "contact_frames": total.contact_frames,
         "max_palm_distance_m": total.max_palm_distance_m,
@@ -223,6 +237,10 @@ fn check(a: CheckArgs) -> Result<()> {
     }
     println!("quality of {} ({} split, {} sequences)", a.dir.display(), report["split"].as_str().unwrap_or(""), sequences.len());
     println!("| measure | value |\n|---|---|");
+    println!("| FS, ground truth (mm/frame, height-weighted; OMOMO mocap ~3) | {fs_mm:.3} |");
+    println!("| H_feet, floor height from the toes (mm) | {h_feet_mm:.2} |");
+    println!("| P_hand, hand penetration (mm) | {p_hand_mm:.3} |");
+    println!("| C_%, frames with a palm within 5 cm of the object | {c_percent:.3} |");
     println!("| palms within 2 cm of the surface (fraction of {} contact frames) | {:.4} |", total.contact_frames, total.palm_fraction());
     println!("| max palm-surface distance in contact (mm) | {:.1} |", total.max_palm_distance_m * 1000.0);
     println!("| min object height above the floor (mm) | {:.2} |", total.min_object_height_m * 1000.0);
