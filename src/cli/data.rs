@@ -11,6 +11,7 @@ use hoi_gpu::eval::metrics::generation::{physical_metrics, PhysicalMetrics};
 use hoi_gpu::eval::metrics::hands::EvalObject;
 use hoi_gpu::geometry::mesh::load_obj;
 use hoi_gpu::motion::features::{Frame, FRAME_DIM};
+use hoi_gpu::motion::skeleton::JOINT_NAMES;
 use glam::Quat;
 use rayon::prelude::*;
 use serde_json::json;
@@ -226,6 +227,7 @@ fn check(a: CheckArgs) -> Result<()> {
         "min_object_height_m": total.min_object_height_m,
         "max_joint_speed_mps": total.max_joint_speed_mps,
         "max_joint_jump_m": total.max_joint_jump_m,
+        "fastest_joint": JOINT_NAMES[total.fastest_joint],
         "max_stance_slide_m": total.max_stance_slide_m,
         "max_bone_error_m": total.max_bone_error_m,
         "objects": objects,
@@ -244,7 +246,7 @@ fn check(a: CheckArgs) -> Result<()> {
     println!("| palms within 2 cm of the surface (fraction of {} contact frames) | {:.4} |", total.contact_frames, total.palm_fraction());
     println!("| max palm-surface distance in contact (mm) | {:.1} |", total.max_palm_distance_m * 1000.0);
     println!("| min object height above the floor (mm) | {:.2} |", total.min_object_height_m * 1000.0);
-    println!("| max joint speed (m/s) | {:.2} |", total.max_joint_speed_mps);
+    println!("| max joint speed (m/s) | {:.2} ({}) |", total.max_joint_speed_mps, JOINT_NAMES[total.fastest_joint]);
     println!("| max frame-to-frame joint jump (m) | {:.3} |", total.max_joint_jump_m);
     println!("| max stance-foot slide per frame (mm) | {:.4} |", total.max_stance_slide_m * 1000.0);
     println!("| max bone length error (mm) | {:.4} |", total.max_bone_error_m * 1000.0);

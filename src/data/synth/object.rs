@@ -53,11 +53,6 @@ impl ObjectModel {
         -self.min.z + FLOOR_GAP_M
     }
 
-    /// Size along each rest axis (m).
-    pub fn size(&self) -> Vec3 {
-        self.max - self.min
-    }
-
     /// First surface point hit by a ray (rest frame); `None` when it misses.
     pub fn cast(&self, origin: Vec3, direction: Vec3) -> Option<SurfaceHit> {
         let dir = direction.normalize();

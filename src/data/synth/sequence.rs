@@ -151,8 +151,6 @@ impl Draws {
 /// A generated sequence before it is stored.
 pub struct Generated {
     pub frames: Vec<Frame>,
-    /// Floor waypoints of the object's transport (world, m), start to goal.
-    pub waypoints: Vec<Vec2>,
     /// Transport direction relative to the grasp heading (rad), or the turn angle for `Rotate`.
     pub direction_rad: f32,
 }
@@ -231,19 +229,19 @@ fn generate_scaled(subject: &Subject, kind: Kind, object: &ObjectModel, grasp: &
 
     // 4. Transport.
     let here = tl.last_base();
-    let (waypoints, direction_rad) = match kind {
+    let direction_rad = match kind {
         Kind::Rotate => {
             let centre = rel0.in_base(here).pos.truncate();
             let poses = path::arc_around(centre, here, d.turn_rad, 0.3 * s);
             tl.walk(&poses, cadence(subject, 0.3), carried);
-            (vec![centre], d.turn_rad)
+            d.turn_rad
         }
         Kind::Pull => {
             let length = (d.transport_m * 0.5 * scale).max(0.6);
             let goal = here.xy - dir(here.yaw) * length;
             let speed = 0.45 * walk_speed;
             tl.walk(&path::walk(&[here.xy, goal], speed, true), cadence(subject, speed), carried);
-            (vec![rel0.in_base(here).pos.truncate(), rel0.in_base(tl.last_base()).pos.truncate()], std::f32::consts::PI)
+            std::f32::consts::PI
         }
         Kind::LiftCarry | Kind::OneHandCarry | Kind::Push => {
             let (angle, speed, length) = if kind == Kind::Push {
@@ -256,8 +254,7 @@ fn generate_scaled(subject: &Subject, kind: Kind, object: &ObjectModel, grasp: &
             let goal = lead + goal_dir * length;
             let via = lead.lerp(goal, 0.5) + Vec2::new(-goal_dir.y, goal_dir.x) * d.transport_bend * length;
             tl.walk(&path::walk(&[here.xy, lead, via, goal], speed, false), cadence(subject, speed), carried);
-            let end = tl.last_base();
-            (vec![rel1.in_base(here).pos.truncate(), rel1.in_base(end).pos.truncate()], wrap_angle(heading(goal - here.xy) - here.yaw))
+            wrap_angle(heading(goal - here.xy) - here.yaw)
         }
     };
 
@@ -271,7 +268,7 @@ fn generate_scaled(subject: &Subject, kind: Kind, object: &ObjectModel, grasp: &
     tl.transition(frames(0.4), free(Posture::default()), free(Posture::default()));
 
     let frames = pose_timeline(&skel, &tl, object, grasp, rest_pose);
-    Generated { frames, waypoints, direction_rad }
+    Generated { frames, direction_rad }
 }
 
 /// Seconds to frames.
