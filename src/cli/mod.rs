@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod data;
 mod eval;
 mod motion;
 mod task;
@@ -16,6 +17,9 @@ struct Cli {
 /// Top-level commands: one line per area.
 #[derive(Subcommand)]
 enum Command {
+    /// Interaction datasets: generate (synth), summarise (info), measure quality (check).
+    #[command(subcommand)]
+    Data(data::DataCommand),
     /// Print the skeleton (joint names, parents, rest offsets) of a body shape.
     Skeleton(motion::SkeletonArgs),
     /// Evaluate motions: generation metrics (`eval motion`) or tracking metrics (`eval track`).
@@ -31,6 +35,7 @@ enum Command {
 pub fn run() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Data(c) => data::run(c),
         Command::Skeleton(a) => motion::skeleton(a),
         Command::Eval(a) => eval::eval(a),
         Command::Keyactions(a) => motion::keyactions(a),
