@@ -3,6 +3,9 @@
 
 pub mod features;
 pub mod fk;
+pub mod keyactions;
 pub mod kinematics;
 pub mod rotation;
 pub mod skeleton;
+#[cfg(test)]
+mod test_support;
