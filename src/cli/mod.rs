@@ -2,8 +2,11 @@
 
 use clap::{Parser, Subcommand};
 
+mod data;
 mod motion;
+mod omomo;
 mod task;
+mod viz;
 
 #[derive(Parser)]
 #[command(name = "hoi-gpu", version, about = "Physically realistic human-object interaction generation (SimGenHOI)")]
@@ -22,6 +25,12 @@ enum Command {
     /// Tracking task: reward/observation/termination config and the observation layout.
     #[command(subcommand)]
     Task(task::TaskCommand),
+    /// Dataset commands (import OMOMO).
+    #[command(subcommand)]
+    Data(data::DataCommand),
+    /// Look at a sequence: MCAP for Foxglove, PNG filmstrip.
+    #[command(subcommand)]
+    Viz(viz::VizCommand),
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.
@@ -31,6 +40,8 @@ pub fn run() -> std::process::ExitCode {
         Command::Skeleton(a) => motion::skeleton(a),
         Command::Keyactions(a) => motion::keyactions(a),
         Command::Task(c) => task::run(c),
+        Command::Data(c) => data::run(c),
+        Command::Viz(c) => viz::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

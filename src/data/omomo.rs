@@ -103,11 +103,14 @@ pub fn split_of_subject(subject: u32) -> Result<SplitName> {
 type Npz = npyz::npz::NpzArchive<BufReader<File>>;
 
 /// An array of floats (float32 or float64) and its shape, checked against `want` (None = any size).
+fn open_array<'a>(npz: &'a mut Npz, key: &str) -> Result<npyz::NpyFile<npyz::zip::read::ZipFile<'a>>> {
+    npz.by_name(key)
+        .with_context(|| format!("array `{key}` cannot be read (corrupt .npz?)"))?
+        .with_context(|| format!("array `{key}` is missing (expected {}; convert OMOMO pickles with tools/omomo_to_npz.py)", REQUIRED_KEYS.join(", ")))
+}
+
 fn read_floats(npz: &mut Npz, key: &str, want: &[Option<u64>]) -> Result<Vec<f32>> {
-    let read = |npz: &mut Npz| -> Result<npyz::NpyFile<_>> {
-        npz.by_name(key)?.with_context(|| format!("array `{key}` is missing (expected {}; convert OMOMO pickles with tools/omomo_to_npz.py)", REQUIRED_KEYS.join(", ")))
-    };
-    let npy = read(npz)?;
+    let npy = open_array(npz, key)?;
     let shape = npy.shape().to_vec();
     let fits = shape.len() == want.len() && shape.iter().zip(want).all(|(s, w)| w.is_none_or(|w| w == *s));
     let show = |w: &[Option<u64>]| w.iter().map(|d| d.map_or("T".to_string(), |d| d.to_string())).collect::<Vec<_>>().join(", ");
@@ -115,7 +118,7 @@ fn read_floats(npz: &mut Npz, key: &str, want: &[Option<u64>]) -> Result<Vec<f32
     ensure!(shape.len() < 2 || npy.order() == npyz::Order::C, "array `{key}` is stored in Fortran order; save it C-contiguous");
     let values: Vec<f32> = match npy.into_vec::<f64>() {
         Ok(v) => v.into_iter().map(|x| x as f32).collect(),
-        Err(_) => read(npz)?.into_vec::<f32>().with_context(|| format!("array `{key}` is not float32 or float64"))?,
+        Err(_) => open_array(npz, key)?.into_vec::<f32>().with_context(|| format!("array `{key}` is not float32 or float64"))?,
     };
     if let Some(i) = values.iter().position(|v| !v.is_finite()) {
         bail!("array `{key}` has a NaN or infinite value at flat index {i}");

@@ -2,7 +2,9 @@
 //! the sequence (decoded frames, object mesh, text), its waypoints, the bones to draw, which
 //! joints light up for which contact label, and the colour palette.
 
-use crate::motion::features::Frame;
+use crate::data::dataset::{Dataset, SequenceMeta};
+use crate::geometry::mesh::{load_obj, TriMesh};
+use crate::motion::features::{Frame, FRAME_DIM};
 use crate::motion::skeleton::{joint, JOINT_NAMES, NUM_JOINTS, PARENTS};
 use glam::{Quat, Vec3};
 
@@ -75,6 +77,38 @@ impl SequenceView<'_> {
     /// Object orientation of a frame as a unit quaternion.
     pub fn object_rotation(&self, t: usize) -> Quat {
         Quat::from_mat3(&self.frames[t].obj_rot).normalize()
+    }
+}
+
+/// A sequence read from a dataset folder, owning what a [`SequenceView`] borrows.
+#[derive(Clone, Debug)]
+pub struct LoadedSequence {
+    pub meta: SequenceMeta,
+    pub frames: Vec<Frame>,
+    pub mesh: TriMesh,
+}
+
+impl LoadedSequence {
+    /// Finds `name` in either split of `ds`, decodes its frames and loads its object mesh.
+    pub fn load(ds: &Dataset, name: &str) -> anyhow::Result<LoadedSequence> {
+        let (split, i) = ds.find(name)?;
+        let split = ds.split(split);
+        let meta = split.sequences[i].clone();
+        let frames = split.sequence_frames(i).chunks_exact(FRAME_DIM).map(Frame::from_vector).collect::<anyhow::Result<_>>()?;
+        let mesh = load_obj(&ds.object_path(&meta.object))?;
+        Ok(LoadedSequence { meta, frames, mesh })
+    }
+
+    pub fn view(&self) -> SequenceView<'_> {
+        SequenceView {
+            name: &self.meta.name,
+            text: &self.meta.text,
+            object: &self.meta.object,
+            fps: self.meta.fps,
+            frames: &self.frames,
+            mesh: MeshRef { vertices: &self.mesh.vertices, triangles: &self.mesh.triangles },
+            waypoints: waypoints(&self.frames),
+        }
     }
 }
 
