@@ -226,3 +226,20 @@ fn sequence_reader_accepts_both_float_widths() {
     close(s.trans2joint, TRANS2JOINT, "trans2joint");
     assert!((s.object_scale().expect("constant scale") - SCALE).abs() < 1e-6);
 }
+
+#[test]
+fn import_omomo_command_writes_a_dataset() {
+    let input = tempfile::tempdir().expect("tempdir");
+    let out = tempfile::tempdir().expect("tempdir");
+    write_fixture(input.path(), "sub5_smallbox_002", "", 63);
+    std::fs::create_dir_all(input.path().join("captured_objects")).expect("mkdir");
+    write_mesh(&input.path().join("captured_objects"), "smallbox");
+    let ds = out.path().join("omomo");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_hoi-gpu"))
+        .args(["data", "import-omomo", "--input", input.path().to_str().expect("utf-8"), "--out", ds.to_str().expect("utf-8")])
+        .output()
+        .expect("run hoi-gpu");
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(String::from_utf8_lossy(&run.stdout).contains("1 train + 0 test sequences, 6 frames"));
+    assert_eq!(Dataset::open(&ds).expect("dataset").train.sequences[0].name, "sub5_smallbox_002");
+}
