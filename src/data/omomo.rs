@@ -197,8 +197,8 @@ impl OmomoSequence {
         let c = Quat::from_mat3(&smpl_to_body());
         let mut local = [Quat::IDENTITY; NUM_ROT_JOINTS];
         local[0] = Quat::from_scaled_axis(self.root_orient[t]) * c.inverse();
-        for j in 1..NUM_ROT_JOINTS {
-            local[j] = c * Quat::from_scaled_axis(self.pose_body[t][j - 1]) * c.inverse();
+        for (l, aa) in local[1..].iter_mut().zip(&self.pose_body[t]) {
+            *l = c * Quat::from_scaled_axis(*aa) * c.inverse();
         }
         local
     }

@@ -394,10 +394,9 @@ impl Canvas {
             }
             Depth::Test => coverage * XRAY,
         };
-        let src = to_u8(rgba);
-        for k in 0..3 {
-            let dst = self.image.rgb[3 * i + k] as f32;
-            self.image.rgb[3 * i + k] = (dst + (src[k] as f32 - dst) * alpha).round() as u8;
+        for (dst, src) in self.image.rgb[3 * i..3 * i + 3].iter_mut().zip(to_u8(rgba)) {
+            let d = *dst as f32;
+            *dst = (d + (src as f32 - d) * alpha).round() as u8;
         }
     }
 
