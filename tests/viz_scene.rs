@@ -192,7 +192,7 @@ fn filmstrip_pixels_are_where_the_projection_says() {
     let seq = view(&frames, &mesh);
     let strip = filmstrip(&seq, FilmstripOptions { frames: 6, panel_px: 200 }).expect("render");
     let img = &strip.image;
-    assert_eq!((img.width, img.height), (6 * 210 + 10, 40 + 2 * 200 + 20));
+    assert_eq!((img.width, img.height), (6 * 210 + 10, 60 + 2 * 200 + 20));
     assert_eq!(img.rgb.len(), (img.width * img.height * 3) as usize);
     assert_eq!(img.pixel(0, img.height - 1), Some(to_u8(palette::BACKGROUND)));
     assert_eq!(strip.panels.len(), 12);

@@ -135,7 +135,7 @@ impl Default for FilmstripOptions {
 }
 
 const GAP_PX: u32 = 10;
-const HEADER_PX: u32 = 40;
+const HEADER_PX: u32 = 60;
 const TEXT_SCALE: u32 = 2;
 const BONE_RADIUS_PX: f32 = 2.6;
 const JOINT_RADIUS_PX: f32 = 2.8;
@@ -192,7 +192,30 @@ fn draw_header(canvas: &mut Canvas, seq: &SequenceView) {
     if line.chars().count() > max_chars {
         line = line.chars().take(max_chars.saturating_sub(3)).collect::<String>() + "...";
     }
-    canvas.text(Vec2::new(GAP_PX as f32, 12.0), &line, palette::TEXT);
+    canvas.text(Vec2::new(GAP_PX as f32, 10.0), &line, palette::TEXT);
+    draw_legend(canvas, Vec2::new(GAP_PX as f32, 34.0));
+}
+
+/// One row explaining the colours: a dot, then its meaning.
+fn draw_legend(canvas: &mut Canvas, at: Vec2) {
+    let items = [
+        (palette::BONE_LEFT, "left side"),
+        (palette::BONE_RIGHT, "right side"),
+        (palette::HAND_CONTACT, "hand contact"),
+        (palette::FOOT_CONTACT, "foot contact"),
+        (palette::OBJECT, "object"),
+        (palette::WAYPOINT, "waypoint x,y"),
+        (palette::GOAL, "goal x,y,z"),
+    ];
+    let full = [0, 0, canvas.image.width as i32, canvas.image.height as i32];
+    let advance = ((font::GLYPH_W + 1) * TEXT_SCALE) as f32;
+    let mut x = at.x;
+    for (rgba, label) in items {
+        let dot = Vec3::new(x + 6.0, at.y + 7.0, 0.0);
+        canvas.segment(full, dot, dot, 5.5, rgba, Depth::Overlay);
+        canvas.text(Vec2::new(x + 16.0, at.y), label, palette::TEXT);
+        x += 16.0 + advance * (label.len() as f32 + 2.0);
+    }
 }
 
 /// Side views share one scale and vertical range; each is centred on its frame's content in x.
