@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 mod data;
+mod eval;
 mod motion;
 mod omomo;
 mod task;
@@ -20,6 +21,8 @@ struct Cli {
 enum Command {
     /// Print the skeleton (joint names, parents, rest offsets) of a body shape.
     Skeleton(motion::SkeletonArgs),
+    /// Evaluate motions: generation metrics (`eval motion`) or tracking metrics (`eval track`).
+    Eval(eval::EvalArgs),
     /// Extract key actions from a dataset's windows and report key counts and reconstruction error.
     Keyactions(motion::KeyActionsArgs),
     /// Tracking task: reward/observation/termination config and the observation layout.
@@ -38,6 +41,7 @@ pub fn run() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Skeleton(a) => motion::skeleton(a),
+        Command::Eval(a) => eval::eval(a),
         Command::Keyactions(a) => motion::keyactions(a),
         Command::Task(c) => task::run(c),
         Command::Data(c) => data::run(c),
