@@ -102,19 +102,25 @@ pub fn split_of_subject(subject: u32) -> Result<SplitName> {
 
 type Npz = npyz::npz::NpzArchive<BufReader<File>>;
 
-/// An array of floats (float32 or float64) and its shape, checked against `want` (None = any size).
+/// Opens array `key`, with errors that say what is missing.
 fn open_array<'a>(npz: &'a mut Npz, key: &str) -> Result<npyz::NpyFile<npyz::zip::read::ZipFile<'a>>> {
     npz.by_name(key)
         .with_context(|| format!("array `{key}` cannot be read (corrupt .npz?)"))?
         .with_context(|| format!("array `{key}` is missing (expected {}; convert OMOMO pickles with tools/omomo_to_npz.py)", REQUIRED_KEYS.join(", ")))
 }
 
+/// An array of floats (float32 or float64) whose shape is `want` (None = any size).
 fn read_floats(npz: &mut Npz, key: &str, want: &[Option<u64>]) -> Result<Vec<f32>> {
+    read_floats_of_shapes(npz, key, &[want])
+}
+
+/// An array of floats whose shape is one of `wants`.
+fn read_floats_of_shapes(npz: &mut Npz, key: &str, wants: &[&[Option<u64>]]) -> Result<Vec<f32>> {
     let npy = open_array(npz, key)?;
     let shape = npy.shape().to_vec();
-    let fits = shape.len() == want.len() && shape.iter().zip(want).all(|(s, w)| w.is_none_or(|w| w == *s));
-    let show = |w: &[Option<u64>]| w.iter().map(|d| d.map_or("T".to_string(), |d| d.to_string())).collect::<Vec<_>>().join(", ");
-    ensure!(fits, "array `{key}` has shape {shape:?}, expected [{}]", show(want));
+    let fits = |want: &[Option<u64>]| shape.len() == want.len() && shape.iter().zip(want).all(|(s, w)| w.is_none_or(|w| w == *s));
+    let show = |w: &[Option<u64>]| format!("[{}]", w.iter().map(|d| d.map_or("T".to_string(), |d| d.to_string())).collect::<Vec<_>>().join(", "));
+    ensure!(wants.iter().any(|w| fits(w)), "array `{key}` has shape {shape:?}, expected {}", wants.iter().map(|w| show(w)).collect::<Vec<_>>().join(" or "));
     ensure!(shape.len() < 2 || npy.order() == npyz::Order::C, "array `{key}` is stored in Fortran order; save it C-contiguous");
     let values: Vec<f32> = match npy.into_vec::<f64>() {
         Ok(v) => v.into_iter().map(|x| x as f32).collect(),
@@ -153,10 +159,7 @@ impl OmomoSequence {
             .collect();
         let offsets = vec3s(&read_floats(&mut npz, "rest_offsets", &[Some(24), Some(3)])?);
         let trans2joint = Vec3::from_slice(&read_floats(&mut npz, "trans2joint", &[Some(3)])?);
-        let obj_trans = match read_floats(&mut npz, "obj_trans", &[t, Some(3)]) {
-            Ok(v) => v,
-            Err(_) => read_floats(&mut npz, "obj_trans", &[t, Some(3), Some(1)])?,
-        };
+        let obj_trans = read_floats_of_shapes(&mut npz, "obj_trans", &[&[t, Some(3)], &[t, Some(3), Some(1)]])?;
         let obj_rot = read_floats(&mut npz, "obj_rot", &[t, Some(3), Some(3)])?
             .chunks_exact(9)
             .map(|r| mat3_from_rows(&std::array::from_fn(|i| r[i])))

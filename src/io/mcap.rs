@@ -96,7 +96,8 @@ impl Scene {
         self
     }
 
-    /// Spheres at `centres` with diameters `diameters_m[i]` and colours `colors[i]`.
+    /// Spheres at `centres` with diameters `diameters_m[i]` and colours `colors[i]` (the three
+    /// lists pair up; entries past the shortest are ignored).
     pub fn spheres(&mut self, id: &str, centres: &[Vec3], diameters_m: &[f32], colors: &[Rgba]) -> &mut Self {
         let mut e = SceneEntity::new(id, WORLD_FRAME);
         e.spheres = centres
