@@ -5,7 +5,9 @@ use clap::{Parser, Subcommand};
 mod data;
 mod eval;
 mod motion;
+mod omomo;
 mod task;
+mod viz;
 
 #[derive(Parser)]
 #[command(name = "hoi-gpu", version, about = "Physically realistic human-object interaction generation (SimGenHOI)")]
@@ -17,7 +19,8 @@ struct Cli {
 /// Top-level commands: one line per area.
 #[derive(Subcommand)]
 enum Command {
-    /// Interaction datasets: generate (synth), summarise (info), measure quality (check).
+    /// Interaction datasets: generate (synth), summarise (info), measure quality (check),
+    /// import OMOMO (import-omomo).
     #[command(subcommand)]
     Data(data::DataCommand),
     /// Print the skeleton (joint names, parents, rest offsets) of a body shape.
@@ -29,6 +32,9 @@ enum Command {
     /// Tracking task: reward/observation/termination config and the observation layout.
     #[command(subcommand)]
     Task(task::TaskCommand),
+    /// Look at a sequence: MCAP for Foxglove, PNG filmstrip.
+    #[command(subcommand)]
+    Viz(viz::VizCommand),
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.
@@ -40,6 +46,7 @@ pub fn run() -> std::process::ExitCode {
         Command::Eval(a) => eval::eval(a),
         Command::Keyactions(a) => motion::keyactions(a),
         Command::Task(c) => task::run(c),
+        Command::Viz(c) => viz::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
