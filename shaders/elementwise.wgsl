@@ -1,0 +1,139 @@
+// Element-wise kernels: unary activations and their backwards (op code in the parameters, so all
+// unary ops share one pipeline), and broadcasting binary ops over up to 8 dimensions.
+// Invocation index = gid.x + gid.y * num_workgroups.x * 256 (dispatches split in 2D when large).
+
+const UNARY_RELU: u32 = 0u;
+const UNARY_GELU: u32 = 1u;
+const UNARY_SILU: u32 = 2u;
+const UNARY_ABS: u32 = 3u;
+const UNARY_SQUARE: u32 = 4u;
+const UNARY_AFFINE: u32 = 5u; // alpha * x + beta
+const UNARY_TANH: u32 = 6u;
+
+const BINARY_ADD: u32 = 0u;
+const BINARY_SUB: u32 = 1u;
+const BINARY_MUL: u32 = 2u;
+const BINARY_COPY_A: u32 = 3u; // broadcast a to the output shape
+
+// sqrt(2 / pi) and the cubic coefficient of the tanh form of GELU.
+const GELU_C: f32 = 0.7978845608028654;
+const GELU_A: f32 = 0.044715;
+// tanh saturates to +-1 in f32 well before this; clamping keeps exp() finite everywhere.
+const TANH_CLAMP: f32 = 15.0;
+
+struct Params {
+    n: u32,
+    op: u32,
+    alpha: f32,
+    beta: f32,
+    rank: u32,   // binary ops: number of output dimensions (<= 8)
+    same: u32,   // binary ops: 1 when a, b and the output all have the same shape
+    _pad0: u32,
+    _pad1: u32,
+    shape: array<vec4<u32>, 2>,     // output shape
+    a_strides: array<vec4<u32>, 2>, // element strides of a per output dimension (0 = broadcast)
+    b_strides: array<vec4<u32>, 2>,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> in0: array<f32>;
+@group(0) @binding(2) var<storage, read> in1: array<f32>;
+@group(0) @binding(8) var<storage, read_write> out0: array<f32>;
+
+fn linear_index(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
+    return gid.x + gid.y * groups.x * 256u;
+}
+
+fn safe_tanh(u: f32) -> f32 {
+    return tanh(clamp(u, -TANH_CLAMP, TANH_CLAMP));
+}
+
+fn sigmoid(x: f32) -> f32 {
+    return 1.0 / (1.0 + exp(-clamp(x, -80.0, 80.0)));
+}
+
+fn unary_forward(op: u32, x: f32) -> f32 {
+    switch op {
+        case UNARY_RELU: { return max(x, 0.0); }
+        case UNARY_GELU: { return 0.5 * x * (1.0 + safe_tanh(GELU_C * (x + GELU_A * x * x * x))); }
+        case UNARY_SILU: { return x * sigmoid(x); }
+        case UNARY_ABS: { return abs(x); }
+        case UNARY_SQUARE: { return x * x; }
+        case UNARY_AFFINE: { return p.alpha * x + p.beta; }
+        case UNARY_TANH: { return safe_tanh(x); }
+        default: { return x; }
+    }
+}
+
+// d op(x) / dx.
+fn unary_derivative(op: u32, x: f32) -> f32 {
+    switch op {
+        case UNARY_RELU: { return select(0.0, 1.0, x > 0.0); }
+        case UNARY_GELU: {
+            let t = safe_tanh(GELU_C * (x + GELU_A * x * x * x));
+            return 0.5 * (1.0 + t) + 0.5 * x * (1.0 - t * t) * GELU_C * (1.0 + 3.0 * GELU_A * x * x);
+        }
+        case UNARY_SILU: {
+            let s = sigmoid(x);
+            return s * (1.0 + x * (1.0 - s));
+        }
+        case UNARY_ABS: { return sign(x); }
+        case UNARY_SQUARE: { return 2.0 * x; }
+        case UNARY_AFFINE: { return p.alpha; }
+        case UNARY_TANH: {
+            let t = safe_tanh(x);
+            return 1.0 - t * t;
+        }
+        default: { return 1.0; }
+    }
+}
+
+// out0 = op(in0).
+@compute @workgroup_size(256)
+fn unary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let i = linear_index(gid, groups);
+    if i < p.n {
+        out0[i] = unary_forward(p.op, in0[i]);
+    }
+}
+
+// out0 = dx = dy * op'(x), with x = in0 and dy = in1.
+@compute @workgroup_size(256)
+fn unary_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let i = linear_index(gid, groups);
+    if i < p.n {
+        out0[i] = in1[i] * unary_derivative(p.op, in0[i]);
+    }
+}
+
+// out0 = in0 (op) in1 with numpy broadcasting, expressed by per-dimension strides.
+@compute @workgroup_size(256)
+fn binary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let i = linear_index(gid, groups);
+    if i >= p.n {
+        return;
+    }
+    var ia = i;
+    var ib = i;
+    if p.same == 0u {
+        ia = 0u;
+        ib = 0u;
+        var rest = i;
+        for (var d = i32(p.rank) - 1; d >= 0; d--) {
+            let q = u32(d) / 4u;
+            let r = u32(d) % 4u;
+            let extent = p.shape[q][r];
+            let coord = rest % extent;
+            rest = rest / extent;
+            ia += coord * p.a_strides[q][r];
+            ib += coord * p.b_strides[q][r];
+        }
+    }
+    let va = in0[ia];
+    switch p.op {
+        case BINARY_ADD: { out0[i] = va + in1[ib]; }
+        case BINARY_SUB: { out0[i] = va - in1[ib]; }
+        case BINARY_MUL: { out0[i] = va * in1[ib]; }
+        default: { out0[i] = va; }
+    }
+}

@@ -1,0 +1,240 @@
+//! The `Gpu` context: adapter choice, device and queue, and the shared state (pipeline cache,
+//! buffer pool, pending command encoder) that every tensor and op goes through.
+
+use super::pool::BufferPool;
+use super::recorder::Recorder;
+use super::shaders::PipelineCache;
+use anyhow::{bail, Context};
+use std::sync::{Arc, Mutex, MutexGuard};
+
+/// Environment variable holding a case-insensitive substring of the adapter name to use.
+pub const ADAPTER_ENV: &str = "HOI_GPU_ADAPTER";
+
+/// Which family of kernels suits the adapter: CPU rasterisers (lavapipe) want big per-invocation
+/// register blocks and no workgroup memory; real GPUs want workgroup-memory tiling.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum KernelFlavor {
+    /// Register-blocked kernels for CPU adapters.
+    Cpu,
+    /// Workgroup-tiled kernels for hardware GPUs.
+    Gpu,
+}
+
+/// What `hoi-gpu info` prints: the adapter and the limits and features the engine relies on.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct AdapterSummary {
+    pub name: String,
+    pub device_type: String,
+    pub backend: String,
+    pub driver: String,
+    pub driver_info: String,
+    pub kernel_flavor: String,
+    pub max_storage_buffer_binding_size: u64,
+    pub max_buffer_size: u64,
+    pub max_storage_buffers_per_shader_stage: u32,
+    pub max_compute_workgroups_per_dimension: u32,
+    pub max_compute_invocations_per_workgroup: u32,
+    pub max_compute_workgroup_storage_size: u32,
+    pub min_uniform_buffer_offset_alignment: u32,
+    pub features: Vec<String>,
+}
+
+/// Handle to the GPU context; cheap to clone (all clones share one device).
+#[derive(Clone)]
+pub struct Gpu {
+    pub(crate) inner: Arc<GpuInner>,
+}
+
+pub(crate) struct GpuInner {
+    pub(crate) device: wgpu::Device,
+    pub(crate) queue: wgpu::Queue,
+    pub(crate) info: wgpu::AdapterInfo,
+    pub(crate) limits: wgpu::Limits,
+    pub(crate) flavor: KernelFlavor,
+    pub(crate) pipelines: PipelineCache,
+    pub(crate) pool: Arc<Mutex<BufferPool>>,
+    pub(crate) recorder: Mutex<Recorder>,
+}
+
+impl Gpu {
+    /// Opens the adapter named by `HOI_GPU_ADAPTER`, else the best hardware adapter, else the
+    /// CPU fallback (lavapipe).
+    pub fn new() -> anyhow::Result<Gpu> {
+        let wanted = std::env::var(ADAPTER_ENV).ok().filter(|s| !s.trim().is_empty());
+        Gpu::with_adapter(wanted.as_deref())
+    }
+
+    /// Like [`Gpu::new`] but with the adapter-name substring given explicitly (None: automatic).
+    pub fn with_adapter(name_substring: Option<&str>) -> anyhow::Result<Gpu> {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
+        let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+        let adapter = choose_adapter(adapters, name_substring)?;
+        let info = adapter.get_info();
+        let limits = wanted_limits(&adapter.limits());
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("hoi-gpu"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .with_context(|| format!("cannot open a device on adapter {:?}", info.name))?;
+        let flavor = match info.device_type {
+            wgpu::DeviceType::Cpu | wgpu::DeviceType::Other => KernelFlavor::Cpu,
+            _ => KernelFlavor::Gpu,
+        };
+        let recorder = Recorder::new(limits.min_uniform_buffer_offset_alignment as u64);
+        Ok(Gpu {
+            inner: Arc::new(GpuInner {
+                device,
+                queue,
+                info,
+                limits,
+                flavor,
+                pipelines: PipelineCache::default(),
+                pool: Arc::new(Mutex::new(BufferPool::default())),
+                recorder: Mutex::new(recorder),
+            }),
+        })
+    }
+
+    /// The kernel family chosen for this adapter.
+    pub fn flavor(&self) -> KernelFlavor {
+        self.inner.flavor
+    }
+
+    /// wgpu's description of the adapter in use.
+    pub fn adapter_info(&self) -> &wgpu::AdapterInfo {
+        &self.inner.info
+    }
+
+    /// The device limits the engine runs under.
+    pub fn limits(&self) -> &wgpu::Limits {
+        &self.inner.limits
+    }
+
+    /// Adapter, limits and features, for `hoi-gpu info`.
+    pub fn summary(&self) -> AdapterSummary {
+        let i = &self.inner.info;
+        let l = &self.inner.limits;
+        AdapterSummary {
+            name: i.name.clone(),
+            device_type: format!("{:?}", i.device_type),
+            backend: format!("{:?}", i.backend),
+            driver: i.driver.clone(),
+            driver_info: i.driver_info.clone(),
+            kernel_flavor: format!("{:?}", self.inner.flavor),
+            max_storage_buffer_binding_size: l.max_storage_buffer_binding_size as u64,
+            max_buffer_size: l.max_buffer_size,
+            max_storage_buffers_per_shader_stage: l.max_storage_buffers_per_shader_stage,
+            max_compute_workgroups_per_dimension: l.max_compute_workgroups_per_dimension,
+            max_compute_invocations_per_workgroup: l.max_compute_invocations_per_workgroup,
+            max_compute_workgroup_storage_size: l.max_compute_workgroup_storage_size,
+            min_uniform_buffer_offset_alignment: l.min_uniform_buffer_offset_alignment,
+            features: self.inner.device.features().iter_names().map(|(n, _)| n.to_string()).collect(),
+        }
+    }
+
+    /// Submits every op recorded so far (one command buffer); does not wait.
+    pub fn submit(&self) {
+        self.recorder().submit(&self.inner.queue);
+    }
+
+    /// Submits pending work and blocks until the device has finished it.
+    pub fn sync(&self) -> anyhow::Result<()> {
+        self.submit();
+        self.wait()
+    }
+
+    /// Number of buffers currently idle in the pool and their total bytes (for tests and logs).
+    pub fn pool_stats(&self) -> (usize, u64) {
+        self.pool().stats()
+    }
+
+    /// Number of compute pipelines created so far (each costs ~0.15 s on lavapipe).
+    pub fn pipelines_created(&self) -> usize {
+        self.inner.pipelines.len()
+    }
+
+    /// Frees every idle pooled buffer (e.g. between training and sampling phases).
+    pub fn trim_pool(&self) {
+        self.pool().clear();
+    }
+
+    pub(crate) fn wait(&self) -> anyhow::Result<()> {
+        self.inner
+            .device
+            .poll(wgpu::PollType::Wait { submission_index: None, timeout: None })
+            .map(|_| ())
+            .context("waiting for the GPU failed (device lost?)")
+    }
+
+    pub(crate) fn recorder(&self) -> MutexGuard<'_, Recorder> {
+        self.inner.recorder.lock().expect("GPU recorder mutex poisoned by an earlier panic")
+    }
+
+    pub(crate) fn pool(&self) -> MutexGuard<'_, BufferPool> {
+        self.inner.pool.lock().expect("GPU buffer pool mutex poisoned by an earlier panic")
+    }
+}
+
+/// Limits we ask for: everything the adapter offers (big batches need big storage bindings).
+fn wanted_limits(adapter: &wgpu::Limits) -> wgpu::Limits {
+    adapter.clone()
+}
+
+/// Ranking of device types when no name is given: discrete > integrated > virtual > CPU.
+fn type_rank(t: wgpu::DeviceType) -> u8 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 4,
+        wgpu::DeviceType::IntegratedGpu => 3,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 1,
+        wgpu::DeviceType::Other => 0,
+    }
+}
+
+/// Ranking of backends for the same device: Vulkan first (best compute support on Linux).
+fn backend_rank(b: wgpu::Backend) -> u8 {
+    match b {
+        wgpu::Backend::Vulkan | wgpu::Backend::Metal | wgpu::Backend::Dx12 => 2,
+        wgpu::Backend::Gl => 1,
+        _ => 0,
+    }
+}
+
+fn choose_adapter(adapters: Vec<wgpu::Adapter>, name_substring: Option<&str>) -> anyhow::Result<wgpu::Adapter> {
+    let found: Vec<String> = adapters
+        .iter()
+        .map(|a| {
+            let i = a.get_info();
+            format!("{} ({:?}, {:?})", i.name, i.device_type, i.backend)
+        })
+        .collect();
+    let install_hint = "on Debian/Ubuntu install the software Vulkan driver (lavapipe) with \
+                        `apt-get install mesa-vulkan-drivers`, or install your GPU's Vulkan driver";
+    if adapters.is_empty() {
+        bail!("no GPU adapter found (wgpu saw no Vulkan/Metal/DX12/GL device); {install_hint}");
+    }
+    let compute_capable = |a: &wgpu::Adapter| a.get_downlevel_capabilities().flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS);
+    let chosen = match name_substring {
+        Some(want) => {
+            let want_lc = want.to_lowercase();
+            adapters.into_iter().filter(|a| a.get_info().name.to_lowercase().contains(&want_lc)).max_by_key(|a| backend_rank(a.get_info().backend))
+                .with_context(|| format!("{ADAPTER_ENV}={want:?} matches no adapter; found: {}", found.join("; ")))?
+        }
+        None => adapters
+            .into_iter()
+            .filter(compute_capable)
+            .max_by_key(|a| {
+                let i = a.get_info();
+                (type_rank(i.device_type), backend_rank(i.backend))
+            })
+            .with_context(|| format!("no adapter with compute shaders; found: {}; {install_hint}", found.join("; ")))?,
+    };
+    if !compute_capable(&chosen) {
+        bail!("adapter {:?} has no compute shader support; found: {}", chosen.get_info().name, found.join("; "));
+    }
+    Ok(chosen)
+}

@@ -1,0 +1,278 @@
+//! Element-wise ops: activations (ReLU, GELU tanh form, SiLU, tanh), abs, square, affine
+//! `alpha·x + beta`, and broadcasting add/sub/mul (numpy rules, up to 8 dimensions).
+
+use crate::gpu::host::HostTensor;
+use crate::gpu::shaders::{Kernel, ELEMENTWISE};
+use crate::gpu::tensor::{numel, Tensor};
+use anyhow::{bail, ensure};
+
+/// Highest rank the broadcasting kernels handle.
+pub const MAX_RANK: usize = 8;
+
+/// Unary ops; the discriminant is the shader's op code.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Unary {
+    Relu,
+    /// GELU, tanh approximation (as in the DiT reference); the tanh argument is clamped to ±15.
+    Gelu,
+    Silu,
+    Abs,
+    Square,
+    /// `alpha · x + beta`.
+    Affine { alpha: f32, beta: f32 },
+    Tanh,
+}
+
+impl Unary {
+    fn code(self) -> (u32, f32, f32) {
+        match self {
+            Unary::Relu => (0, 0.0, 0.0),
+            Unary::Gelu => (1, 0.0, 0.0),
+            Unary::Silu => (2, 0.0, 0.0),
+            Unary::Abs => (3, 0.0, 0.0),
+            Unary::Square => (4, 0.0, 0.0),
+            Unary::Affine { alpha, beta } => (5, alpha, beta),
+            Unary::Tanh => (6, 0.0, 0.0),
+        }
+    }
+
+    /// CPU reference of the op (f64 internally).
+    pub fn apply(self, x: f32) -> f32 {
+        let xd = x as f64;
+        let y = match self {
+            Unary::Relu => xd.max(0.0),
+            Unary::Gelu => 0.5 * xd * (1.0 + (GELU_C * (xd + GELU_A * xd * xd * xd)).clamp(-TANH_CLAMP, TANH_CLAMP).tanh()),
+            Unary::Silu => xd * sigmoid(xd),
+            Unary::Abs => xd.abs(),
+            Unary::Square => xd * xd,
+            Unary::Affine { alpha, beta } => alpha as f64 * xd + beta as f64,
+            Unary::Tanh => xd.clamp(-TANH_CLAMP, TANH_CLAMP).tanh(),
+        };
+        y as f32
+    }
+
+    /// CPU reference of the derivative d op(x) / dx.
+    pub fn derivative(self, x: f32) -> f32 {
+        let xd = x as f64;
+        let d = match self {
+            Unary::Relu => (xd > 0.0) as u8 as f64,
+            Unary::Gelu => {
+                let t = (GELU_C * (xd + GELU_A * xd * xd * xd)).clamp(-TANH_CLAMP, TANH_CLAMP).tanh();
+                0.5 * (1.0 + t) + 0.5 * xd * (1.0 - t * t) * GELU_C * (1.0 + 3.0 * GELU_A * xd * xd)
+            }
+            Unary::Silu => {
+                let s = sigmoid(xd);
+                s * (1.0 + xd * (1.0 - s))
+            }
+            Unary::Abs => {
+                if xd > 0.0 {
+                    1.0
+                } else if xd < 0.0 {
+                    -1.0
+                } else {
+                    0.0
+                }
+            }
+            Unary::Square => 2.0 * xd,
+            Unary::Affine { alpha, .. } => alpha as f64,
+            Unary::Tanh => {
+                let t = xd.clamp(-TANH_CLAMP, TANH_CLAMP).tanh();
+                1.0 - t * t
+            }
+        };
+        d as f32
+    }
+}
+
+const GELU_C: f64 = 0.7978845608028654;
+const GELU_A: f64 = 0.044715;
+const TANH_CLAMP: f64 = 15.0;
+
+fn sigmoid(x: f64) -> f64 {
+    1.0 / (1.0 + (-x.clamp(-80.0, 80.0)).exp())
+}
+
+/// Broadcasting binary ops; the discriminant is the shader's op code.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Binary {
+    Add = 0,
+    Sub = 1,
+    Mul = 2,
+}
+
+impl Binary {
+    pub fn apply(self, a: f32, b: f32) -> f32 {
+        match self {
+            Binary::Add => a + b,
+            Binary::Sub => a - b,
+            Binary::Mul => a * b,
+        }
+    }
+}
+
+/// Op code of the "broadcast a to the output shape" mode of the binary kernel.
+const COPY_A: u32 = 3;
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    n: u32,
+    op: u32,
+    alpha: f32,
+    beta: f32,
+    rank: u32,
+    same: u32,
+    _pad: [u32; 2],
+    shape: [u32; MAX_RANK],
+    a_strides: [u32; MAX_RANK],
+    b_strides: [u32; MAX_RANK],
+}
+
+const UNARY: Kernel = Kernel::new(&ELEMENTWISE, "unary", 1, 1);
+const UNARY_BACKWARD: Kernel = Kernel::new(&ELEMENTWISE, "unary_backward", 2, 1);
+const BINARY: Kernel = Kernel::new(&ELEMENTWISE, "binary", 2, 1);
+
+fn unary_params(n: usize, op: Unary) -> Params {
+    let (code, alpha, beta) = op.code();
+    Params { n: n as u32, op: code, alpha, beta, ..bytemuck::Zeroable::zeroed() }
+}
+
+/// `op(x)` element-wise on the GPU.
+pub fn unary(x: &Tensor, op: Unary) -> anyhow::Result<Tensor> {
+    let out = Tensor::uninit(x.gpu(), x.shape())?;
+    let gpu = x.gpu();
+    gpu.launch(&UNARY, &unary_params(x.numel(), op), &[x.buffer()], &[out.buffer()], gpu.groups_1d(x.numel(), 256));
+    Ok(out)
+}
+
+/// `dy · op'(x)` element-wise on the GPU (the backward of [`unary`]).
+pub fn unary_backward(x: &Tensor, dy: &Tensor, op: Unary) -> anyhow::Result<Tensor> {
+    ensure!(x.shape() == dy.shape(), "unary backward: x {:?} and dy {:?} differ in shape", x.shape(), dy.shape());
+    let out = Tensor::uninit(x.gpu(), x.shape())?;
+    let gpu = x.gpu();
+    gpu.launch(&UNARY_BACKWARD, &unary_params(x.numel(), op), &[x.buffer(), dy.buffer()], &[out.buffer()], gpu.groups_1d(x.numel(), 256));
+    Ok(out)
+}
+
+/// `alpha · x` on the GPU.
+pub fn scale(x: &Tensor, alpha: f32) -> anyhow::Result<Tensor> {
+    unary(x, Unary::Affine { alpha, beta: 0.0 })
+}
+
+/// Result shape of broadcasting `a` with `b` (numpy rules: align right, 1 stretches).
+pub fn broadcast_shape(a: &[usize], b: &[usize]) -> anyhow::Result<Vec<usize>> {
+    let rank = a.len().max(b.len());
+    let dim = |s: &[usize], i: usize| if i + s.len() >= rank { s[i + s.len() - rank] } else { 1 };
+    (0..rank)
+        .map(|i| match (dim(a, i), dim(b, i)) {
+            (x, y) if x == y => Ok(x),
+            (1, y) => Ok(y),
+            (x, 1) => Ok(x),
+            _ => bail!("shapes {a:?} and {b:?} cannot be broadcast together"),
+        })
+        .collect()
+}
+
+/// Element strides of a tensor of shape `s` read at every position of `out` (0 where broadcast).
+fn broadcast_strides(s: &[usize], out: &[usize]) -> Vec<usize> {
+    let offset = out.len() - s.len();
+    let mut strides = vec![0; out.len()];
+    let mut step = 1;
+    for i in (0..s.len()).rev() {
+        if s[i] != 1 {
+            strides[offset + i] = step;
+        }
+        step *= s[i];
+    }
+    strides
+}
+
+fn binary_params(a: &[usize], b: &[usize], out: &[usize], op: u32) -> anyhow::Result<Params> {
+    ensure!(out.len() <= MAX_RANK, "broadcasting supports at most {MAX_RANK} dimensions, got {out:?}");
+    let mut p = Params { n: numel(out) as u32, op, rank: out.len() as u32, same: (a == out && b == out) as u32, ..bytemuck::Zeroable::zeroed() };
+    for (i, ((&d, sa), sb)) in out.iter().zip(broadcast_strides(a, out)).zip(broadcast_strides(b, out)).enumerate() {
+        p.shape[i] = d as u32;
+        p.a_strides[i] = sa as u32;
+        p.b_strides[i] = sb as u32;
+    }
+    Ok(p)
+}
+
+/// `a (op) b` with broadcasting on the GPU.
+pub fn binary(a: &Tensor, b: &Tensor, op: Binary) -> anyhow::Result<Tensor> {
+    let shape = broadcast_shape(a.shape(), b.shape())?;
+    let params = binary_params(a.shape(), b.shape(), &shape, op as u32)?;
+    let out = Tensor::uninit(a.gpu(), &shape)?;
+    let gpu = a.gpu();
+    gpu.launch(&BINARY, &params, &[a.buffer(), b.buffer()], &[out.buffer()], gpu.groups_1d(numel(&shape), 256));
+    Ok(out)
+}
+
+pub fn add(a: &Tensor, b: &Tensor) -> anyhow::Result<Tensor> {
+    binary(a, b, Binary::Add)
+}
+
+pub fn sub(a: &Tensor, b: &Tensor) -> anyhow::Result<Tensor> {
+    binary(a, b, Binary::Sub)
+}
+
+pub fn mul(a: &Tensor, b: &Tensor) -> anyhow::Result<Tensor> {
+    binary(a, b, Binary::Mul)
+}
+
+/// Repeats `x` along its size-1 (or missing leading) dimensions to `shape` on the GPU.
+pub fn broadcast_to(x: &Tensor, shape: &[usize]) -> anyhow::Result<Tensor> {
+    let full = broadcast_shape(x.shape(), shape)?;
+    ensure!(full == shape, "cannot broadcast {:?} to {shape:?}", x.shape());
+    let params = binary_params(x.shape(), x.shape(), shape, COPY_A)?;
+    let out = Tensor::uninit(x.gpu(), shape)?;
+    let gpu = x.gpu();
+    gpu.launch(&BINARY, &Params { same: 0, ..params }, &[x.buffer(), x.buffer()], &[out.buffer()], gpu.groups_1d(numel(shape), 256));
+    Ok(out)
+}
+
+/// CPU reference of [`unary`].
+pub fn unary_cpu(x: &HostTensor, op: Unary) -> HostTensor {
+    x.map(|v| op.apply(v))
+}
+
+/// CPU reference of [`unary_backward`].
+pub fn unary_backward_cpu(x: &HostTensor, dy: &HostTensor, op: Unary) -> HostTensor {
+    let data = x.data.iter().zip(&dy.data).map(|(&xv, &g)| g * op.derivative(xv)).collect();
+    HostTensor { shape: x.shape.clone(), data }
+}
+
+/// CPU reference of [`binary`].
+pub fn binary_cpu(a: &HostTensor, b: &HostTensor, op: Binary) -> anyhow::Result<HostTensor> {
+    let shape = broadcast_shape(&a.shape, &b.shape)?;
+    let (sa, sb) = (broadcast_strides(&a.shape, &shape), broadcast_strides(&b.shape, &shape));
+    let mut out = HostTensor::zeros(&shape);
+    for (i, o) in out.data.iter_mut().enumerate() {
+        let (ia, ib) = source_indices(i, &shape, &sa, &sb);
+        *o = op.apply(a.data[ia], b.data[ib]);
+    }
+    Ok(out)
+}
+
+/// CPU reference of [`broadcast_to`].
+pub fn broadcast_to_cpu(x: &HostTensor, shape: &[usize]) -> anyhow::Result<HostTensor> {
+    ensure!(broadcast_shape(&x.shape, shape)? == shape, "cannot broadcast {:?} to {shape:?}", x.shape);
+    let s = broadcast_strides(&x.shape, shape);
+    let mut out = HostTensor::zeros(shape);
+    for (i, o) in out.data.iter_mut().enumerate() {
+        *o = x.data[source_indices(i, shape, &s, &s).0];
+    }
+    Ok(out)
+}
+
+/// Flat indices into two broadcast operands for flat output index `i`.
+fn source_indices(mut i: usize, shape: &[usize], sa: &[usize], sb: &[usize]) -> (usize, usize) {
+    let (mut ia, mut ib) = (0, 0);
+    for d in (0..shape.len()).rev() {
+        let c = i % shape[d];
+        i /= shape[d];
+        ia += c * sa[d];
+        ib += c * sb[d];
+    }
+    (ia, ib)
+}

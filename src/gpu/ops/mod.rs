@@ -1,0 +1,5 @@
+//! GPU ops, one file per family: the WGSL wrapper, a plain Rust CPU reference and the pieces the
+//! tape's backward pass needs.
+
+pub mod elementwise;
+pub mod matmul;

@@ -1,0 +1,187 @@
+//! The pending command encoder: every op records a dispatch into one open compute pass; `submit`
+//! closes it and sends one command buffer. Per-op parameters live in a uniform arena with a
+//! distinct slot per op, uploaded with `write_buffer` just before the submit (write_buffer takes
+//! effect before the encoder's commands, so no slot may be rewritten while commands are pending).
+
+use super::device::Gpu;
+use super::shaders::{Kernel, FIRST_OUTPUT_BINDING};
+
+/// Bytes per uniform arena chunk.
+const ARENA_CHUNK_BYTES: u64 = 64 * 1024;
+
+/// Uniform parameter slots for the ops of one submit.
+struct ParamArena {
+    align: u64,
+    chunks: Vec<wgpu::Buffer>,
+    staged: Vec<Vec<u8>>,
+    used_chunks: usize,
+}
+
+impl ParamArena {
+    /// Copies `bytes` into a fresh slot; returns the chunk buffer and the slot's offset.
+    fn push(&mut self, device: &wgpu::Device, bytes: &[u8]) -> (wgpu::Buffer, u64) {
+        let need = bytes.len() as u64;
+        assert!(need <= ARENA_CHUNK_BYTES, "kernel parameter block of {need} bytes exceeds the arena chunk");
+        let fits = |s: &Vec<u8>| (s.len() as u64).next_multiple_of(self.align) + need <= ARENA_CHUNK_BYTES;
+        if self.used_chunks == 0 || !fits(&self.staged[self.used_chunks - 1]) {
+            if self.used_chunks == self.chunks.len() {
+                self.chunks.push(device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("hoi-gpu params"),
+                    size: ARENA_CHUNK_BYTES,
+                    usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                }));
+                self.staged.push(Vec::new());
+            }
+            self.used_chunks += 1;
+        }
+        let i = self.used_chunks - 1;
+        let staged = &mut self.staged[i];
+        let offset = (staged.len() as u64).next_multiple_of(self.align);
+        staged.resize(offset as usize, 0);
+        staged.extend_from_slice(bytes);
+        (self.chunks[i].clone(), offset)
+    }
+
+    /// Uploads the used slots (they land before the next submit's commands) and resets.
+    fn upload(&mut self, queue: &wgpu::Queue) {
+        for i in 0..self.used_chunks {
+            let data = &mut self.staged[i];
+            data.resize(data.len().next_multiple_of(4), 0);
+            queue.write_buffer(&self.chunks[i], 0, data);
+            data.clear();
+        }
+        self.used_chunks = 0;
+    }
+}
+
+/// Encoder, open compute pass and parameter arena of the work not yet submitted.
+pub(crate) struct Recorder {
+    encoder: Option<wgpu::CommandEncoder>,
+    pass: Option<wgpu::ComputePass<'static>>,
+    arena: ParamArena,
+    dispatches_total: u64,
+    submits_total: u64,
+}
+
+impl Recorder {
+    pub(crate) fn new(uniform_align: u64) -> Recorder {
+        Recorder {
+            encoder: None,
+            pass: None,
+            arena: ParamArena { align: uniform_align.max(16), chunks: Vec::new(), staged: Vec::new(), used_chunks: 0 },
+            dispatches_total: 0,
+            submits_total: 0,
+        }
+    }
+
+    fn encoder(&mut self, device: &wgpu::Device) -> &mut wgpu::CommandEncoder {
+        self.pass = None;
+        self.encoder
+            .get_or_insert_with(|| device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("hoi-gpu step") }))
+    }
+
+    fn pass(&mut self, device: &wgpu::Device) -> &mut wgpu::ComputePass<'static> {
+        if self.pass.is_none() {
+            let pass = self
+                .encoder(device)
+                .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("hoi-gpu ops"), timestamp_writes: None })
+                .forget_lifetime();
+            self.pass = Some(pass);
+        }
+        self.pass.as_mut().expect("pass was just opened")
+    }
+
+    /// Records `dst[..bytes] = src[..bytes]` (offsets in bytes, multiples of 4).
+    pub(crate) fn copy(&mut self, device: &wgpu::Device, src: &wgpu::Buffer, src_off: u64, dst: &wgpu::Buffer, dst_off: u64, bytes: u64) {
+        if bytes > 0 {
+            self.encoder(device).copy_buffer_to_buffer(src, src_off, dst, dst_off, bytes);
+        }
+    }
+
+    /// Records zeroing of the first `bytes` (a multiple of 4) of `buffer`.
+    pub(crate) fn clear(&mut self, device: &wgpu::Device, buffer: &wgpu::Buffer, bytes: u64) {
+        if bytes > 0 {
+            self.encoder(device).clear_buffer(buffer, 0, Some(bytes));
+        }
+    }
+
+    /// Closes the pass and submits everything recorded (nothing if nothing was recorded).
+    pub(crate) fn submit(&mut self, queue: &wgpu::Queue) {
+        self.pass = None;
+        if let Some(encoder) = self.encoder.take() {
+            self.arena.upload(queue);
+            queue.submit([encoder.finish()]);
+            self.submits_total += 1;
+        }
+    }
+
+    /// (dispatches recorded, submits made) since the context was created.
+    pub(crate) fn counters(&self) -> (u64, u64) {
+        (self.dispatches_total, self.submits_total)
+    }
+}
+
+impl Gpu {
+    /// Records one dispatch of `kernel` with `params` (a Pod struct matching the shader's uniform,
+    /// padded to 16 bytes) bound at binding 0, `reads` (read-only storage) at bindings 1.. and
+    /// `writes` (read-write storage) at bindings 8...
+    pub(crate) fn launch<P: bytemuck::Pod>(
+        &self,
+        kernel: &Kernel,
+        params: &P,
+        reads: &[&wgpu::Buffer],
+        writes: &[&wgpu::Buffer],
+        workgroups: [u32; 3],
+    ) {
+        debug_assert!(reads.len() < FIRST_OUTPUT_BINDING as usize, "at most 7 inputs per kernel");
+        assert_eq!(reads.len(), kernel.reads as usize, "{}: wrong number of inputs", kernel.entry);
+        assert_eq!(writes.len(), kernel.writes as usize, "{}: wrong number of outputs", kernel.entry);
+        if workgroups.contains(&0) {
+            return;
+        }
+        let max = self.inner.limits.max_compute_workgroups_per_dimension;
+        assert!(workgroups.iter().all(|&g| g <= max), "{}: dispatch {workgroups:?} exceeds {max} per dimension", kernel.entry);
+        let device = &self.inner.device;
+        let (pipeline, layout) = self.inner.pipelines.get(device, kernel);
+        let bytes = bytemuck::bytes_of(params);
+        let mut rec = self.recorder();
+        let (arena, offset) = rec.arena.push(device, bytes);
+        let size = std::num::NonZeroU64::new((bytes.len() as u64).next_multiple_of(16));
+        let mut entries = Vec::with_capacity(1 + reads.len() + writes.len());
+        entries.push(wgpu::BindGroupEntry {
+            binding: 0,
+            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: &arena, offset, size }),
+        });
+        for (i, b) in reads.iter().enumerate() {
+            entries.push(wgpu::BindGroupEntry { binding: 1 + i as u32, resource: b.as_entire_binding() });
+        }
+        for (i, b) in writes.iter().enumerate() {
+            entries.push(wgpu::BindGroupEntry { binding: FIRST_OUTPUT_BINDING + i as u32, resource: b.as_entire_binding() });
+        }
+        let group = device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &layout, entries: &entries });
+        let pass = rec.pass(device);
+        pass.set_pipeline(&pipeline);
+        pass.set_bind_group(0, &group, &[]);
+        pass.dispatch_workgroups(workgroups[0], workgroups[1], workgroups[2]);
+        rec.dispatches_total += 1;
+    }
+
+    /// Workgroup counts for `threads` invocations in groups of `group_size`, split over x and y
+    /// when x alone would exceed the per-dimension limit. Shaders rebuild the linear index as
+    /// `gid.x + gid.y * num_workgroups.x * group_size`.
+    pub(crate) fn groups_1d(&self, threads: usize, group_size: u32) -> [u32; 3] {
+        let groups = (threads as u64).div_ceil(group_size as u64);
+        let max = self.inner.limits.max_compute_workgroups_per_dimension as u64;
+        if groups <= max {
+            [groups as u32, 1, 1]
+        } else {
+            [max as u32, groups.div_ceil(max) as u32, 1]
+        }
+    }
+
+    /// (dispatches recorded, submits made) since the context was created.
+    pub fn counters(&self) -> (u64, u64) {
+        self.recorder().counters()
+    }
+}

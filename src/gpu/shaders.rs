@@ -1,0 +1,148 @@
+//! The WGSL sources (embedded with include_str!), kernel descriptors and the pipeline cache.
+//! Every kernel uses the same binding convention: binding 0 is the file's uniform parameter block,
+//! bindings 1..=7 the read-only storage inputs, bindings 8.. the read-write outputs (so that
+//! entry points of one file never declare one binding with two different access modes); layouts
+//! are keyed by the two counts.
+
+use std::collections::HashMap;
+use std::sync::Mutex;
+
+/// Binding number of a kernel's first read-write output.
+pub(crate) const FIRST_OUTPUT_BINDING: u32 = 8;
+
+/// One WGSL file of `shaders/`.
+pub(crate) struct Shader {
+    pub name: &'static str,
+    pub source: &'static str,
+}
+
+macro_rules! shader {
+    ($id:ident, $file:literal) => {
+        pub(crate) const $id: Shader = Shader { name: $file, source: include_str!(concat!("../../shaders/", $file)) };
+    };
+}
+
+shader!(MATMUL, "matmul.wgsl");
+shader!(ELEMENTWISE, "elementwise.wgsl");
+
+/// Every shader file, for validation.
+#[cfg(test)]
+pub(crate) const ALL: &[&Shader] = &[&MATMUL, &ELEMENTWISE];
+
+/// A compute entry point with its binding counts and pipeline-overridable constants.
+pub(crate) struct Kernel {
+    pub shader: &'static Shader,
+    pub entry: &'static str,
+    pub reads: u32,
+    pub writes: u32,
+    pub constants: &'static [(&'static str, f64)],
+}
+
+impl Kernel {
+    pub(crate) const fn new(shader: &'static Shader, entry: &'static str, reads: u32, writes: u32) -> Kernel {
+        Kernel { shader, entry, reads, writes, constants: &[] }
+    }
+}
+
+/// Pipelines are created on first use (about 0.15 s each on lavapipe) and kept.
+#[derive(Default)]
+pub(crate) struct PipelineCache {
+    modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
+    layouts: Mutex<HashMap<(u32, u32), (wgpu::BindGroupLayout, wgpu::PipelineLayout)>>,
+    pipelines: Mutex<HashMap<String, (wgpu::ComputePipeline, wgpu::BindGroupLayout)>>,
+}
+
+impl PipelineCache {
+    /// The pipeline of `kernel` and its bind group layout, created if needed.
+    pub(crate) fn get(&self, device: &wgpu::Device, kernel: &Kernel) -> (wgpu::ComputePipeline, wgpu::BindGroupLayout) {
+        let key = format!("{}:{}:{:?}", kernel.shader.name, kernel.entry, kernel.constants);
+        let mut pipelines = self.pipelines.lock().expect("pipeline cache mutex poisoned");
+        if let Some(p) = pipelines.get(&key) {
+            return p.clone();
+        }
+        let module = self.module(device, kernel.shader);
+        let (group_layout, layout) = self.layout(device, kernel.reads, kernel.writes);
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(kernel.entry),
+            layout: Some(&layout),
+            module: &module,
+            entry_point: Some(kernel.entry),
+            compilation_options: wgpu::PipelineCompilationOptions { constants: kernel.constants, zero_initialize_workgroup_memory: false },
+            cache: None,
+        });
+        pipelines.insert(key, (pipeline.clone(), group_layout.clone()));
+        (pipeline, group_layout)
+    }
+
+    /// Number of pipelines created so far.
+    pub(crate) fn len(&self) -> usize {
+        self.pipelines.lock().expect("pipeline cache mutex poisoned").len()
+    }
+
+    fn module(&self, device: &wgpu::Device, shader: &'static Shader) -> wgpu::ShaderModule {
+        let mut modules = self.modules.lock().expect("shader module cache mutex poisoned");
+        modules
+            .entry(shader.name)
+            .or_insert_with(|| {
+                device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                    label: Some(shader.name),
+                    source: wgpu::ShaderSource::Wgsl(shader.source.into()),
+                })
+            })
+            .clone()
+    }
+
+    fn layout(&self, device: &wgpu::Device, reads: u32, writes: u32) -> (wgpu::BindGroupLayout, wgpu::PipelineLayout) {
+        let mut layouts = self.layouts.lock().expect("layout cache mutex poisoned");
+        layouts
+            .entry((reads, writes))
+            .or_insert_with(|| {
+                let buffer = |binding: u32, ty: wgpu::BufferBindingType| wgpu::BindGroupLayoutEntry {
+                    binding,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Buffer { ty, has_dynamic_offset: false, min_binding_size: None },
+                    count: None,
+                };
+                let mut entries = vec![buffer(0, wgpu::BufferBindingType::Uniform)];
+                for i in 0..reads {
+                    entries.push(buffer(1 + i, wgpu::BufferBindingType::Storage { read_only: true }));
+                }
+                for i in 0..writes {
+                    entries.push(buffer(FIRST_OUTPUT_BINDING + i, wgpu::BufferBindingType::Storage { read_only: false }));
+                }
+                let group = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: None, entries: &entries });
+                let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                    label: None,
+                    bind_group_layouts: &[Some(&group)],
+                    immediate_size: 0,
+                });
+                (group, layout)
+            })
+            .clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ALL;
+
+    /// Parses and validates every WGSL file with naga (no device), naming file and line on error.
+    #[test]
+    fn every_shader_parses_and_validates() {
+        let mut failures = Vec::new();
+        for shader in ALL {
+            let module = match naga::front::wgsl::parse_str(shader.source) {
+                Ok(m) => m,
+                Err(e) => {
+                    failures.push(format!("{}: {}", shader.name, e.emit_to_string_with_path(shader.source, shader.name)));
+                    continue;
+                }
+            };
+            let mut validator = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::default());
+            if let Err(e) = validator.validate(&module) {
+                failures.push(format!("{}: {}", shader.name, e.emit_to_string_with_path(shader.source, shader.name)));
+            }
+        }
+        assert!(failures.is_empty(), "invalid shaders:\n{}", failures.join("\n"));
+    }
+}
