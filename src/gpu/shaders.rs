@@ -24,10 +24,11 @@ macro_rules! shader {
 
 shader!(MATMUL, "matmul.wgsl");
 shader!(ELEMENTWISE, "elementwise.wgsl");
+shader!(REDUCE, "reduce.wgsl");
 
 /// Every shader file, for validation.
 #[cfg(test)]
-pub(crate) const ALL: &[&Shader] = &[&MATMUL, &ELEMENTWISE];
+pub(crate) const ALL: &[&Shader] = &[&MATMUL, &ELEMENTWISE, &REDUCE];
 
 /// A compute entry point with its binding counts and pipeline-overridable constants.
 pub(crate) struct Kernel {

@@ -42,3 +42,21 @@ pub fn assert_close_tol(what: &str, gpu: &[f32], cpu: &[f32], tol: f32) {
     let err = hoi_gpu::gpu::max_rel_err(gpu, cpu);
     assert!(err <= tol, "{what}: max relative error {err} > {tol}");
 }
+
+/// Central finite differences of a scalar CPU function at `x`, in f64 around f32 inputs.
+pub fn finite_diff(x: &HostTensor, eps: f32, f: impl Fn(&HostTensor) -> f64) -> Vec<f32> {
+    (0..x.numel())
+        .map(|i| {
+            let mut plus = x.clone();
+            plus.data[i] += eps;
+            let mut minus = x.clone();
+            minus.data[i] -= eps;
+            ((f(&plus) - f(&minus)) / (2.0 * eps as f64)) as f32
+        })
+        .collect()
+}
+
+/// Sum of `y · w` in f64 (a scalar probe of a tensor-valued function for finite differences).
+pub fn dot(y: &HostTensor, w: &HostTensor) -> f64 {
+    y.data.iter().zip(&w.data).map(|(a, b)| *a as f64 * *b as f64).sum()
+}
