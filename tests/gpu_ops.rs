@@ -92,3 +92,92 @@ fn broadcasting_binary_ops() {
 fn a_gpu(shape: &[usize]) -> hoi_gpu::gpu::Tensor {
     hoi_gpu::gpu::Tensor::zeros(gpu(), shape).unwrap()
 }
+
+use hoi_gpu::gpu::ops::{attention, norm, reduce, shape};
+
+#[test]
+fn reductions_match_cpu() {
+    let g = gpu();
+    let mut rng = Rng::new(10);
+    let x = rng.host(&[3, 4, 5]);
+    let xg = x.to_gpu(g).unwrap();
+    for axis in 0..3 {
+        for keepdim in [false, true] {
+            let got = reduce::sum(&xg, axis, keepdim).unwrap();
+            let want = reduce::reduce_axis_cpu(&x, axis, keepdim, false).unwrap();
+            assert_eq!(got.shape(), &want.shape[..]);
+            assert_close(&format!("sum {axis}"), &got.to_vec().unwrap(), &want.data);
+            let got = reduce::mean(&xg, axis, keepdim).unwrap().to_vec().unwrap();
+            assert_close(&format!("mean {axis}"), &got, &reduce::reduce_axis_cpu(&x, axis, keepdim, true).unwrap().data);
+        }
+    }
+    for target in [vec![3, 1, 5], vec![4, 1], vec![5], vec![1, 1, 1]] {
+        let got = reduce::sum_to(&xg, &target).unwrap().to_vec().unwrap();
+        assert_close(&format!("sum_to {target:?}"), &got, &reduce::sum_to_cpu(&x, &target).unwrap().data);
+    }
+    // A full reduction bigger than one workgroup pass, exercising both tree passes.
+    let big = rng.host(&[70_001]);
+    let want: f64 = big.data.iter().map(|&v| v as f64).sum();
+    let got = reduce::sum_all(&big.to_gpu(g).unwrap()).unwrap().to_scalar().unwrap();
+    assert!((got as f64 - want).abs() < 1e-4 * want.abs().max(1.0) * 10.0, "sum_all {got} vs {want}");
+    let got = reduce::mean_all(&big.to_gpu(g).unwrap()).unwrap().to_scalar().unwrap();
+    assert!((got as f64 - want / 70_001.0).abs() < 1e-6, "mean_all");
+}
+
+#[test]
+fn softmax_layer_norm_and_modulate_match_cpu() {
+    let g = gpu();
+    let mut rng = Rng::new(11);
+    let x = rng.host(&[2, 3, 37]).map(|v| v * 4.0);
+    let xg = x.to_gpu(g).unwrap();
+    assert_close("softmax", &norm::softmax(&xg).unwrap().to_vec().unwrap(), &norm::softmax_cpu(&x).unwrap().data);
+    let (gamma, beta) = (rng.host(&[37]), rng.host(&[37]));
+    let ln = norm::layer_norm(&xg, None, 1e-6).unwrap();
+    assert_close("layer norm", &ln.y.to_vec().unwrap(), &norm::layer_norm_cpu(&x, None, 1e-6).unwrap().data);
+    let (gg, bg) = (gamma.to_gpu(g).unwrap(), beta.to_gpu(g).unwrap());
+    let ln = norm::layer_norm(&xg, Some((&gg, &bg)), 1e-5).unwrap();
+    assert_close("affine layer norm", &ln.y.to_vec().unwrap(), &norm::layer_norm_cpu(&x, Some((&gamma, &beta)), 1e-5).unwrap().data);
+    let (scale, shift) = (rng.host(&[2, 37]), rng.host(&[2, 37]));
+    let got = norm::modulate(&xg, &scale.to_gpu(g).unwrap(), &shift.to_gpu(g).unwrap()).unwrap().to_vec().unwrap();
+    assert_close("modulate", &got, &norm::modulate_cpu(&x, &scale, &shift).unwrap().data);
+    assert!(norm::modulate(&xg, &gg, &bg).is_err(), "scale must be [B, D]");
+}
+
+#[test]
+fn attention_with_and_without_mask_matches_cpu() {
+    let g = gpu();
+    let mut rng = Rng::new(12);
+    let (b, t, d, heads) = (2, 5, 12, 3);
+    let qkv = rng.host(&[b, t, 3 * d]).map(|v| v * 2.0);
+    let mask = HostTensor::new(&[b, t], vec![1.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0]).unwrap();
+    let qg = qkv.to_gpu(g).unwrap();
+    let got = attention::attention(&qg, heads, None).unwrap().y.to_vec().unwrap();
+    assert_close("attention", &got, &attention::attention_cpu(&qkv, heads, None).unwrap().data);
+    let mg = mask.to_gpu(g).unwrap();
+    let got = attention::attention(&qg, heads, Some(&mg)).unwrap().y.to_vec().unwrap();
+    assert_close("masked attention", &got, &attention::attention_cpu(&qkv, heads, Some(&mask)).unwrap().data);
+    assert!(attention::attention(&qg, 5, None).is_err(), "12 features do not split into 5 heads");
+}
+
+#[test]
+fn slice_concat_and_gather_match_cpu() {
+    let g = gpu();
+    let mut rng = Rng::new(13);
+    let x = rng.host(&[2, 6, 3]);
+    let xg = x.to_gpu(g).unwrap();
+    for axis in 0..3 {
+        let (start, len) = (1, x.shape[axis] - 1);
+        let got = shape::slice(&xg, axis, start, len).unwrap().to_vec().unwrap();
+        assert_close(&format!("slice {axis}"), &got, &shape::slice_cpu(&x, axis, start, len).unwrap().data);
+    }
+    let y = rng.host(&[2, 2, 3]);
+    let got = shape::concat(&[&xg, &y.to_gpu(g).unwrap(), &xg], 1).unwrap();
+    assert_eq!(got.shape(), &[2, 14, 3]);
+    assert_close("concat", &got.to_vec().unwrap(), &shape::concat_cpu(&[&x, &y, &x], 1).unwrap().data);
+    let table = rng.host(&[5, 4]);
+    let idx = [4, 0, 4, 2];
+    let got = shape::gather_rows(&table.to_gpu(g).unwrap(), &idx).unwrap().to_vec().unwrap();
+    assert_close("gather", &got, &shape::gather_rows_cpu(&table, &idx).unwrap().data);
+    assert!(shape::gather_rows(&table.to_gpu(g).unwrap(), &[5]).is_err(), "index out of range is an error");
+    assert!(shape::slice(&xg, 1, 4, 3).is_err(), "slice past the end is an error");
+}

@@ -161,3 +161,61 @@ fn inference_tape_records_nothing_and_constants_get_no_gradient() {
     assert!(grads.get(&c).is_none());
     assert_eq!(grads.get(&p).unwrap().to_vec().unwrap(), vec![1.0, 2.0]);
 }
+
+use hoi_gpu::gpu::ops::{attention, norm, shape};
+
+#[test]
+fn softmax_layer_norm_and_modulate_backward() {
+    let mut rng = Rng::new(14);
+    let x = rng.host(&[2, 3, 6]).map(|v| v * 2.0);
+    check_grads("softmax", &[x.clone()], |t, v| t.softmax(&v[0]).unwrap(), |h| norm::softmax_cpu(&h[0]).unwrap());
+    check_grads("layer norm", &[x.clone()], |t, v| t.layer_norm(&v[0], None, 1e-5).unwrap(), |h| norm::layer_norm_cpu(&h[0], None, 1e-5).unwrap());
+    check_grads(
+        "affine layer norm",
+        &[x.clone(), rng.host(&[6]), rng.host(&[6])],
+        |t, v| t.layer_norm(&v[0], Some((&v[1], &v[2])), 1e-5).unwrap(),
+        |h| norm::layer_norm_cpu(&h[0], Some((&h[1], &h[2])), 1e-5).unwrap(),
+    );
+    check_grads(
+        "modulate",
+        &[x, rng.host(&[2, 6]), rng.host(&[2, 6])],
+        |t, v| t.modulate(&v[0], &v[1], &v[2]).unwrap(),
+        |h| norm::modulate_cpu(&h[0], &h[1], &h[2]).unwrap(),
+    );
+}
+
+#[test]
+fn attention_backward_with_and_without_mask() {
+    let mut rng = Rng::new(15);
+    let qkv = rng.host(&[2, 4, 18]);
+    check_grads("attention", &[qkv.clone()], |t, v| t.attention(&v[0], 2, None).unwrap(), |h| attention::attention_cpu(&h[0], 2, None).unwrap());
+    let mask = HostTensor::new(&[2, 4], vec![1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0]).unwrap();
+    let mg = mask.to_gpu(gpu()).unwrap();
+    check_grads("masked attention", &[qkv], |t, v| t.attention(&v[0], 3, Some(&mg)).unwrap(), |h| {
+        attention::attention_cpu(&h[0], 3, Some(&mask)).unwrap()
+    });
+}
+
+#[test]
+fn slice_split_concat_and_gather_backward() {
+    let mut rng = Rng::new(16);
+    let x = rng.host(&[2, 6, 3]);
+    check_grads("slice", &[x.clone()], |t, v| t.slice(&v[0], 1, 2, 3).unwrap(), |h| shape::slice_cpu(&h[0], 1, 2, 3).unwrap());
+    check_grads(
+        "split then concat reversed",
+        &[x.clone()],
+        |t, v| {
+            let parts = t.split(&v[0], 1, 3).unwrap();
+            t.concat(&[&parts[2], &parts[0]], 1).unwrap()
+        },
+        |h| {
+            let (a, c) = (shape::slice_cpu(&h[0], 1, 4, 2).unwrap(), shape::slice_cpu(&h[0], 1, 0, 2).unwrap());
+            shape::concat_cpu(&[&a, &c], 1).unwrap()
+        },
+    );
+    check_grads("concat", &[x.clone(), rng.host(&[2, 1, 3])], |t, v| t.concat(&[&v[0], &v[1]], 1).unwrap(), |h| {
+        shape::concat_cpu(&[&h[0], &h[1]], 1).unwrap()
+    });
+    let idx = [3, 0, 3, 3, 1];
+    check_grads("gather", &[rng.host(&[5, 2])], |t, v| t.gather_rows(&v[0], &idx).unwrap(), |h| shape::gather_rows_cpu(&h[0], &idx).unwrap());
+}

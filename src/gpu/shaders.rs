@@ -25,10 +25,13 @@ macro_rules! shader {
 shader!(MATMUL, "matmul.wgsl");
 shader!(ELEMENTWISE, "elementwise.wgsl");
 shader!(REDUCE, "reduce.wgsl");
+shader!(NORM, "norm.wgsl");
+shader!(SHAPE, "shape.wgsl");
+shader!(ATTENTION, "attention.wgsl");
 
 /// Every shader file, for validation.
 #[cfg(test)]
-pub(crate) const ALL: &[&Shader] = &[&MATMUL, &ELEMENTWISE, &REDUCE];
+pub(crate) const ALL: &[&Shader] = &[&MATMUL, &ELEMENTWISE, &REDUCE, &NORM, &SHAPE, &ATTENTION];
 
 /// A compute entry point with its binding counts and pipeline-overridable constants.
 pub(crate) struct Kernel {

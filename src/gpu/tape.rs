@@ -7,6 +7,7 @@
 use super::ops::elementwise::{self as ew, Binary, Unary};
 use super::ops::matmul::{self, GradOperand};
 use super::ops::reduce;
+use super::ops::{attention, norm, shape};
 use super::tensor::Tensor;
 use anyhow::{ensure, Context};
 use std::collections::HashMap;
@@ -46,6 +47,17 @@ enum Op {
     /// Gradient is summed back down to `in_shape`.
     Broadcast { in_shape: Vec<usize> },
     Reshape { in_shape: Vec<usize> },
+    Softmax { y: Tensor },
+    /// Operands: x, then gamma and beta when affine.
+    LayerNorm { x: Tensor, stats: Tensor, gamma: Option<Tensor> },
+    /// Operands: x, scale, shift.
+    Modulate { x: Tensor, scale: Tensor },
+    /// Operand: the packed qkv (the mask is a constant).
+    Attention { qkv: Tensor, probs: Tensor, heads: usize },
+    Slice { in_shape: Vec<usize>, axis: usize, start: usize },
+    /// Operands: the parts, of these extents along `axis`.
+    Concat { axis: usize, extents: Vec<usize> },
+    GatherRows { indices: Vec<usize>, table_rows: usize },
 }
 
 struct Node {
@@ -231,6 +243,64 @@ impl Tape {
         Ok(self.record(y, &[x], || Op::Reshape { in_shape: x.shape().to_vec() }))
     }
 
+    /// Softmax along the last axis.
+    pub fn softmax(&mut self, x: &Var) -> anyhow::Result<Var> {
+        let y = norm::softmax(&x.value)?;
+        Ok(self.record(y.clone(), &[x], || Op::Softmax { y }))
+    }
+
+    /// Layer norm along the last axis; `affine` = (gamma, beta).
+    pub fn layer_norm(&mut self, x: &Var, affine: Option<(&Var, &Var)>, eps: f32) -> anyhow::Result<Var> {
+        let out = norm::layer_norm(&x.value, affine.map(|(g, b)| (&g.value, &b.value)), eps)?;
+        let inputs: Vec<&Var> = match affine {
+            Some((g, b)) => vec![x, g, b],
+            None => vec![x],
+        };
+        let gamma = affine.map(|(g, _)| g.value.clone());
+        Ok(self.record(out.y, &inputs, || Op::LayerNorm { x: x.value.clone(), stats: out.stats, gamma }))
+    }
+
+    /// adaLN modulation `x·(1+scale)+shift`: x `[B, T, D]`, scale and shift `[B, D]`.
+    pub fn modulate(&mut self, x: &Var, scale: &Var, shift: &Var) -> anyhow::Result<Var> {
+        let y = norm::modulate(&x.value, &scale.value, &shift.value)?;
+        Ok(self.record(y, &[x, scale, shift], || Op::Modulate { x: x.value.clone(), scale: scale.value.clone() }))
+    }
+
+    /// Multi-head self-attention of a packed qkv `[B, T, 3D]`; see [`attention::attention`].
+    pub fn attention(&mut self, qkv: &Var, heads: usize, key_mask: Option<&Tensor>) -> anyhow::Result<Var> {
+        let out = attention::attention(&qkv.value, heads, key_mask)?;
+        Ok(self.record(out.y, &[qkv], || Op::Attention { qkv: qkv.value.clone(), probs: out.probs, heads }))
+    }
+
+    /// Entries `start .. start + len` along `axis`.
+    pub fn slice(&mut self, x: &Var, axis: usize, start: usize, len: usize) -> anyhow::Result<Var> {
+        let y = shape::slice(&x.value, axis, start, len)?;
+        Ok(self.record(y, &[x], || Op::Slice { in_shape: x.shape().to_vec(), axis, start }))
+    }
+
+    /// `n` equal parts along `axis` (e.g. the six adaLN vectors).
+    pub fn split(&mut self, x: &Var, axis: usize, n: usize) -> anyhow::Result<Vec<Var>> {
+        let extent = *x.shape().get(axis).with_context(|| format!("split: axis {axis} out of range for {:?}", x.shape()))?;
+        ensure!(n > 0 && extent % n == 0, "split: axis {axis} of {:?} does not divide into {n} parts", x.shape());
+        let len = extent / n;
+        (0..n).map(|i| self.slice(x, axis, i * len, len)).collect()
+    }
+
+    /// Concatenation along `axis`.
+    pub fn concat(&mut self, parts: &[&Var], axis: usize) -> anyhow::Result<Var> {
+        let tensors: Vec<&Tensor> = parts.iter().map(|v| &v.value).collect();
+        let y = shape::concat(&tensors, axis)?;
+        let extents = parts.iter().map(|v| v.shape()[axis]).collect();
+        Ok(self.record(y, parts, || Op::Concat { axis, extents }))
+    }
+
+    /// Rows `table[indices[r]]` of a `[rows, dim]` table (embedding lookup).
+    pub fn gather_rows(&mut self, table: &Var, indices: &[usize]) -> anyhow::Result<Var> {
+        let y = shape::gather_rows(&table.value, indices)?;
+        let table_rows = table.shape()[0];
+        Ok(self.record(y, &[table], || Op::GatherRows { indices: indices.to_vec(), table_rows }))
+    }
+
     /// Mean squared error `mean((a - b)²)`, shape `[1]`.
     pub fn mse(&mut self, a: &Var, b: &Var) -> anyhow::Result<Var> {
         ensure!(a.shape() == b.shape(), "mse: shapes {:?} and {:?} differ", a.shape(), b.shape());
@@ -316,6 +386,33 @@ fn node_backward(node: &Node, g: &Tensor) -> anyhow::Result<Vec<Option<Tensor>>>
         }
         Op::Broadcast { in_shape } => vec![Some(reduce::sum_to(g, in_shape)?)],
         Op::Reshape { in_shape } => vec![Some(g.reshape(in_shape)?)],
+        Op::Softmax { y } => vec![Some(norm::softmax_backward(y, g)?)],
+        Op::LayerNorm { x, stats, gamma } => {
+            let dx = if wants(0) { Some(norm::layer_norm_backward(x, stats, gamma.as_ref(), g)?) } else { None };
+            match gamma {
+                Some(_) if wants(1) || wants(2) => {
+                    let (dgamma, dbeta) = norm::layer_norm_param_grads(x, stats, g)?;
+                    vec![dx, Some(dgamma), Some(dbeta)]
+                }
+                _ => vec![dx],
+            }
+        }
+        Op::Modulate { x, scale } => {
+            let (dx, dscale, dshift) = norm::modulate_backward(x, scale, g)?;
+            vec![Some(dx), Some(dscale), Some(dshift)]
+        }
+        Op::Attention { qkv, probs, heads } => vec![Some(attention::attention_backward(qkv, probs, g, *heads)?)],
+        Op::Slice { in_shape, axis, start } => vec![Some(shape::slice_backward(g, in_shape, *axis, *start)?)],
+        Op::Concat { axis, extents } => {
+            let mut start = 0;
+            let mut out = Vec::with_capacity(extents.len());
+            for (k, &e) in extents.iter().enumerate() {
+                out.push(if wants(k) { Some(shape::slice(g, *axis, start, e)?) } else { None });
+                start += e;
+            }
+            out
+        }
+        Op::GatherRows { indices, table_rows } => vec![Some(shape::gather_rows_backward(g, indices, *table_rows)?)],
     })
 }
 

@@ -4,3 +4,6 @@
 pub mod elementwise;
 pub mod matmul;
 pub mod reduce;
+pub mod norm;
+pub mod shape;
+pub mod attention;

@@ -1,0 +1,151 @@
+// Fused multi-head self-attention over a packed qkv tensor [B, T, 3D] laid out as [q | k | v],
+// each split into H heads of Dh = D / H consecutive features, with an optional key-padding mask
+// [B, T] (1 = attend, 0 = padding). The forward saves the attention probabilities P [B, H, T, T]
+// for the backward. One invocation per (batch, head, token) row: index ((b * H) + h) * T + i.
+// Short sequences (tens of tokens) keep each row's loops small; probabilities go through global
+// memory so any T works.
+
+struct Params {
+    batch: u32,
+    tokens: u32,
+    heads: u32,
+    head_dim: u32,
+    scale: f32,     // softmax scale, 1 / sqrt(head_dim)
+    has_mask: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> qkv: array<f32>;
+@group(0) @binding(2) var<storage, read> in1: array<f32>;  // forward: mask; backward: P
+@group(0) @binding(3) var<storage, read> in2: array<f32>;  // backward: dO [B, T, D]
+@group(0) @binding(4) var<storage, read> in3: array<f32>;  // backward (k, v): dS [B, H, T, T]
+@group(0) @binding(8) var<storage, read_write> out0: array<f32>; // forward: O; backward: dqkv
+@group(0) @binding(9) var<storage, read_write> out1: array<f32>; // forward: P; backward (q): dS
+
+fn row_index(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
+    return gid.x + gid.y * groups.x * 64u;
+}
+
+// Offset of feature 0 of head h of part (0 = q, 1 = k, 2 = v) of token t in batch item b.
+fn qkv_offset(b: u32, t: u32, part: u32, h: u32) -> u32 {
+    let d = p.heads * p.head_dim;
+    return (b * p.tokens + t) * 3u * d + part * d + h * p.head_dim;
+}
+
+// Offset of head h of token t in an [B, T, D] tensor.
+fn out_offset(b: u32, t: u32, h: u32) -> u32 {
+    return (b * p.tokens + t) * p.heads * p.head_dim + h * p.head_dim;
+}
+
+@compute @workgroup_size(64)
+fn attention_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let row = row_index(gid, groups);
+    if row >= p.batch * p.heads * p.tokens {
+        return;
+    }
+    let i = row % p.tokens;
+    let h = (row / p.tokens) % p.heads;
+    let b = row / (p.tokens * p.heads);
+    let prow = row * p.tokens;
+    let q = qkv_offset(b, i, 0u, h);
+    var mx = -3.4e38;
+    for (var j = 0u; j < p.tokens; j++) {
+        var s = -3.4e38;
+        if p.has_mask == 0u || in1[b * p.tokens + j] > 0.5 {
+            let k = qkv_offset(b, j, 1u, h);
+            var dot = 0.0;
+            for (var d = 0u; d < p.head_dim; d++) {
+                dot += qkv[q + d] * qkv[k + d];
+            }
+            s = dot * p.scale;
+            mx = max(mx, s);
+        }
+        out1[prow + j] = s;
+    }
+    var total = 0.0;
+    for (var j = 0u; j < p.tokens; j++) {
+        var e = 0.0;
+        if out1[prow + j] > -3.0e38 {
+            e = exp(out1[prow + j] - mx);
+        }
+        out1[prow + j] = e;
+        total += e;
+    }
+    let inv = select(0.0, 1.0 / total, total > 0.0);
+    for (var j = 0u; j < p.tokens; j++) {
+        out1[prow + j] *= inv;
+    }
+    let o = out_offset(b, i, h);
+    for (var d = 0u; d < p.head_dim; d++) {
+        var acc = 0.0;
+        for (var j = 0u; j < p.tokens; j++) {
+            acc += out1[prow + j] * qkv[qkv_offset(b, j, 2u, h) + d];
+        }
+        out0[o + d] = acc;
+    }
+}
+
+// Per query row i: dP_ij = dO_i . v_j, dS_ij = P_ij (dP_ij - sum_j P_ij dP_ij) (saved to out1),
+// dq_i = scale * sum_j dS_ij k_j (written into the q part of dqkv = out0). P = in1, dO = in2.
+@compute @workgroup_size(64)
+fn attention_backward_q(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let row = row_index(gid, groups);
+    if row >= p.batch * p.heads * p.tokens {
+        return;
+    }
+    let i = row % p.tokens;
+    let h = (row / p.tokens) % p.heads;
+    let b = row / (p.tokens * p.heads);
+    let prow = row * p.tokens;
+    let go = out_offset(b, i, h);
+    var weighted = 0.0;
+    for (var j = 0u; j < p.tokens; j++) {
+        let v = qkv_offset(b, j, 2u, h);
+        var dp = 0.0;
+        for (var d = 0u; d < p.head_dim; d++) {
+            dp += in2[go + d] * qkv[v + d];
+        }
+        out1[prow + j] = dp;
+        weighted += in1[prow + j] * dp;
+    }
+    for (var j = 0u; j < p.tokens; j++) {
+        out1[prow + j] = in1[prow + j] * (out1[prow + j] - weighted);
+    }
+    let dq = qkv_offset(b, i, 0u, h);
+    for (var d = 0u; d < p.head_dim; d++) {
+        var acc = 0.0;
+        for (var j = 0u; j < p.tokens; j++) {
+            acc += out1[prow + j] * qkv[qkv_offset(b, j, 1u, h) + d];
+        }
+        out0[dq + d] = acc * p.scale;
+    }
+}
+
+// Per key row j: dk_j = scale * sum_i dS_ij q_i, dv_j = sum_i P_ij dO_i, written into the k and
+// v parts of dqkv = out0. P = in1, dO = in2, dS = in3.
+@compute @workgroup_size(64)
+fn attention_backward_kv(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let row = row_index(gid, groups);
+    if row >= p.batch * p.heads * p.tokens {
+        return;
+    }
+    let j = row % p.tokens;
+    let h = (row / p.tokens) % p.heads;
+    let b = row / (p.tokens * p.heads);
+    let head_rows = (b * p.heads + h) * p.tokens;
+    let dk = qkv_offset(b, j, 1u, h);
+    let dv = qkv_offset(b, j, 2u, h);
+    for (var d = 0u; d < p.head_dim; d++) {
+        var acc_k = 0.0;
+        var acc_v = 0.0;
+        for (var i = 0u; i < p.tokens; i++) {
+            let pij = (head_rows + i) * p.tokens + j;
+            acc_k += in3[pij] * qkv[qkv_offset(b, i, 0u, h) + d];
+            acc_v += in1[pij] * in2[out_offset(b, i, h) + d];
+        }
+        out0[dk + d] = acc_k * p.scale;
+        out0[dv + d] = acc_v;
+    }
+}

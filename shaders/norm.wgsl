@@ -1,0 +1,196 @@
+// Row-wise kernels over the last axis (one invocation per row): softmax, layer norm (optionally
+// affine), and the adaLN modulation y = x * (1 + scale) + shift used by the DiT, each with its
+// backward. Invocation index = gid.x + gid.y * num_workgroups.x * 64.
+
+struct Params {
+    rows: u32,    // number of rows (all leading dimensions flattened)
+    dim: u32,     // row length (the normalised / softmaxed axis)
+    eps: f32,
+    affine: u32,  // layer norm: 1 when gamma and beta are applied
+    tokens: u32,  // modulate: rows per batch item (scale/shift are per batch item)
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> in0: array<f32>;
+@group(0) @binding(2) var<storage, read> in1: array<f32>;
+@group(0) @binding(3) var<storage, read> in2: array<f32>;
+@group(0) @binding(4) var<storage, read> in3: array<f32>;
+@group(0) @binding(8) var<storage, read_write> out0: array<f32>;
+@group(0) @binding(9) var<storage, read_write> out1: array<f32>;
+
+fn index(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
+    return gid.x + gid.y * groups.x * 64u;
+}
+
+// out0 = softmax(in0) along rows.
+@compute @workgroup_size(64)
+fn softmax(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let r = index(gid, groups);
+    if r >= p.rows {
+        return;
+    }
+    let base = r * p.dim;
+    var mx = -3.4e38;
+    for (var j = 0u; j < p.dim; j++) {
+        mx = max(mx, in0[base + j]);
+    }
+    var total = 0.0;
+    for (var j = 0u; j < p.dim; j++) {
+        let e = exp(in0[base + j] - mx);
+        out0[base + j] = e;
+        total += e;
+    }
+    let inv = 1.0 / total;
+    for (var j = 0u; j < p.dim; j++) {
+        out0[base + j] *= inv;
+    }
+}
+
+// out0 = dx = y * (dy - sum(dy * y)), with y = in0, dy = in1.
+@compute @workgroup_size(64)
+fn softmax_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let r = index(gid, groups);
+    if r >= p.rows {
+        return;
+    }
+    let base = r * p.dim;
+    var s = 0.0;
+    for (var j = 0u; j < p.dim; j++) {
+        s += in0[base + j] * in1[base + j];
+    }
+    for (var j = 0u; j < p.dim; j++) {
+        out0[base + j] = in0[base + j] * (in1[base + j] - s);
+    }
+}
+
+// out0 = (x - mean) * rstd [* gamma + beta]; out1 = (mean, rstd) per row.
+// x = in0, gamma = in1, beta = in2.
+@compute @workgroup_size(64)
+fn layer_norm(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let r = index(gid, groups);
+    if r >= p.rows {
+        return;
+    }
+    let base = r * p.dim;
+    var mean = 0.0;
+    for (var j = 0u; j < p.dim; j++) {
+        mean += in0[base + j];
+    }
+    mean /= f32(p.dim);
+    var var_sum = 0.0;
+    for (var j = 0u; j < p.dim; j++) {
+        let d = in0[base + j] - mean;
+        var_sum += d * d;
+    }
+    let rstd = inverseSqrt(var_sum / f32(p.dim) + p.eps);
+    for (var j = 0u; j < p.dim; j++) {
+        var y = (in0[base + j] - mean) * rstd;
+        if p.affine == 1u {
+            y = y * in1[j] + in2[j];
+        }
+        out0[base + j] = y;
+    }
+    out1[2u * r] = mean;
+    out1[2u * r + 1u] = rstd;
+}
+
+// out0 = dx. x = in0, stats = in1, gamma = in2 (unused unless affine), dy = in3.
+@compute @workgroup_size(64)
+fn layer_norm_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let r = index(gid, groups);
+    if r >= p.rows {
+        return;
+    }
+    let base = r * p.dim;
+    let mean = in1[2u * r];
+    let rstd = in1[2u * r + 1u];
+    var sum_g = 0.0;
+    var sum_gx = 0.0;
+    for (var j = 0u; j < p.dim; j++) {
+        var g = in3[base + j];
+        if p.affine == 1u {
+            g *= in2[j];
+        }
+        let xh = (in0[base + j] - mean) * rstd;
+        sum_g += g;
+        sum_gx += g * xh;
+    }
+    let inv_n = 1.0 / f32(p.dim);
+    for (var j = 0u; j < p.dim; j++) {
+        var g = in3[base + j];
+        if p.affine == 1u {
+            g *= in2[j];
+        }
+        let xh = (in0[base + j] - mean) * rstd;
+        out0[base + j] = rstd * (g - sum_g * inv_n - xh * sum_gx * inv_n);
+    }
+}
+
+// One invocation per column j: out0[j] = dgamma = sum_rows dy * xhat, out1[j] = dbeta.
+// x = in0, stats = in1, dy = in2.
+@compute @workgroup_size(64)
+fn layer_norm_param_grads(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let j = index(gid, groups);
+    if j >= p.dim {
+        return;
+    }
+    var dg = 0.0;
+    var db = 0.0;
+    for (var r = 0u; r < p.rows; r++) {
+        let i = r * p.dim + j;
+        let xh = (in0[i] - in1[2u * r]) * in1[2u * r + 1u];
+        dg += in2[i] * xh;
+        db += in2[i];
+    }
+    out0[j] = dg;
+    out1[j] = db;
+}
+
+// One invocation per element: out0 = x * (1 + scale[b]) + shift[b], b = row / tokens.
+// x = in0, scale = in1, shift = in2.
+@compute @workgroup_size(64)
+fn modulate(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let i = index(gid, groups);
+    if i >= p.rows * p.dim {
+        return;
+    }
+    let b = i / (p.tokens * p.dim);
+    let c = b * p.dim + i % p.dim;
+    out0[i] = in0[i] * (1.0 + in1[c]) + in2[c];
+}
+
+// One invocation per element: out0 = dx = dy * (1 + scale[b]). scale = in1, dy = in2.
+@compute @workgroup_size(64)
+fn modulate_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let i = index(gid, groups);
+    if i >= p.rows * p.dim {
+        return;
+    }
+    let b = i / (p.tokens * p.dim);
+    out0[i] = in2[i] * (1.0 + in1[b * p.dim + i % p.dim]);
+}
+
+// One invocation per (batch item, feature) c: out0[c] = dscale = sum_t dy * x,
+// out1[c] = dshift = sum_t dy. x = in0, dy = in1.
+@compute @workgroup_size(64)
+fn modulate_param_grads(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let c = index(gid, groups);
+    let batch = p.rows / p.tokens;
+    if c >= batch * p.dim {
+        return;
+    }
+    let b = c / p.dim;
+    let j = c % p.dim;
+    var ds = 0.0;
+    var dh = 0.0;
+    for (var t = 0u; t < p.tokens; t++) {
+        let i = (b * p.tokens + t) * p.dim + j;
+        ds += in1[i] * in0[i];
+        dh += in1[i];
+    }
+    out0[c] = ds;
+    out1[c] = dh;
+}

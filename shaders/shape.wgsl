@@ -1,0 +1,67 @@
+// Data movement: block copies along one axis (slice, concat and their backwards) and row
+// gathers (embedding lookup) with a deterministic scatter-add backward.
+// Invocation index = gid.x + gid.y * num_workgroups.x * 256.
+
+struct Params {
+    n: u32,         // invocations that do work
+    inner: u32,     // copy_block: product of the dimensions after the axis; gather: row length
+    len: u32,       // copy_block: extent of the copied range along the axis
+    src_axis: u32,  // copy_block: extent of the axis in the source
+    dst_axis: u32,  // copy_block: extent of the axis in the destination
+    src_off: u32,   // copy_block: first copied index along the source axis
+    dst_off: u32,   // copy_block: first written index along the destination axis
+    _pad: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> in0: array<f32>;
+@group(0) @binding(2) var<storage, read> in1: array<f32>;
+@group(0) @binding(3) var<storage, read> in2: array<f32>;
+@group(0) @binding(8) var<storage, read_write> out0: array<f32>;
+
+fn index(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
+    return gid.x + gid.y * groups.x * 256u;
+}
+
+// dst[o, dst_off + j, i] = src[o, src_off + j, i] for j < len; src = in0, dst = out0.
+@compute @workgroup_size(256)
+fn copy_block(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let e = index(gid, groups);
+    if e >= p.n {
+        return;
+    }
+    let i = e % p.inner;
+    let j = (e / p.inner) % p.len;
+    let o = e / (p.inner * p.len);
+    out0[(o * p.dst_axis + p.dst_off + j) * p.inner + i] = in0[(o * p.src_axis + p.src_off + j) * p.inner + i];
+}
+
+// out0[r, :] = table[index[r], :]; table = in0, index = in1 (row numbers stored as f32).
+@compute @workgroup_size(256)
+fn gather_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let e = index(gid, groups);
+    if e >= p.n {
+        return;
+    }
+    let r = e / p.inner;
+    let c = e % p.inner;
+    out0[e] = in0[u32(in1[r]) * p.inner + c];
+}
+
+// Backward of gather_rows, one invocation per table element (v, c): the sum of dy over the
+// output rows that read table row v, listed as positions[starts[v] .. starts[v + 1]].
+// dy = in0, starts = in1, positions = in2 (all as f32); out0 = dtable.
+@compute @workgroup_size(256)
+fn scatter_add_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let e = index(gid, groups);
+    if e >= p.n {
+        return;
+    }
+    let v = e / p.inner;
+    let c = e % p.inner;
+    var acc = 0.0;
+    for (var k = u32(in1[v]); k < u32(in1[v + 1u]); k++) {
+        acc += in0[u32(in2[k]) * p.inner + c];
+    }
+    out0[e] = acc;
+}

@@ -1,0 +1,106 @@
+//! Fused multi-head self-attention on a packed `qkv` tensor `[B, T, 3D]` (`[q | k | v]`, each
+//! split into heads of `D / heads` consecutive features, as in the DiT reference), with an
+//! optional key-padding mask `[B, T]` (1 = attend, 0 = padding). Output `[B, T, D]`, heads
+//! concatenated. Softmax scale `1 / sqrt(D / heads)`.
+
+use crate::gpu::host::HostTensor;
+use crate::gpu::shaders::{Kernel, ATTENTION};
+use crate::gpu::tensor::Tensor;
+use anyhow::ensure;
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    batch: u32,
+    tokens: u32,
+    heads: u32,
+    head_dim: u32,
+    scale: f32,
+    has_mask: u32,
+    _pad: [u32; 2],
+}
+
+const FORWARD: Kernel = Kernel::new(&ATTENTION, "attention_forward", 2, 2);
+const BACKWARD_Q: Kernel = Kernel::new(&ATTENTION, "attention_backward_q", 3, 2);
+const BACKWARD_KV: Kernel = Kernel::new(&ATTENTION, "attention_backward_kv", 4, 1);
+
+/// Attention output and the probabilities `[B, H, T, T]` its backward needs.
+pub struct AttentionOut {
+    pub y: Tensor,
+    pub probs: Tensor,
+}
+
+/// (batch, tokens, model dim) checked against heads and mask.
+fn dims(qkv: &[usize], heads: usize, mask: Option<&[usize]>) -> anyhow::Result<(usize, usize, usize)> {
+    ensure!(qkv.len() == 3 && qkv[2] % 3 == 0, "attention expects qkv as [batch, tokens, 3·dim], got {qkv:?}");
+    let (b, t, d) = (qkv[0], qkv[1], qkv[2] / 3);
+    ensure!(heads > 0 && d % heads == 0, "attention: model dim {d} is not divisible into {heads} heads");
+    if let Some(m) = mask {
+        ensure!(m == [b, t], "attention key-padding mask must be [{b}, {t}], got {m:?}");
+    }
+    Ok((b, t, d))
+}
+
+fn params(b: usize, t: usize, d: usize, heads: usize, has_mask: bool) -> Params {
+    let head_dim = d / heads;
+    Params {
+        batch: b as u32,
+        tokens: t as u32,
+        heads: heads as u32,
+        head_dim: head_dim as u32,
+        scale: 1.0 / (head_dim as f32).sqrt(),
+        has_mask: has_mask as u32,
+        _pad: [0; 2],
+    }
+}
+
+/// Multi-head self-attention forward.
+pub fn attention(qkv: &Tensor, heads: usize, mask: Option<&Tensor>) -> anyhow::Result<AttentionOut> {
+    let (b, t, d) = dims(qkv.shape(), heads, mask.map(Tensor::shape))?;
+    let gpu = qkv.gpu();
+    let y = Tensor::uninit(gpu, &[b, t, d])?;
+    let probs = Tensor::uninit(gpu, &[b, heads, t, t])?;
+    let m = mask.map(Tensor::buffer).unwrap_or(qkv.buffer());
+    let p = params(b, t, d, heads, mask.is_some());
+    gpu.launch(&FORWARD, &p, &[qkv.buffer(), m], &[y.buffer(), probs.buffer()], gpu.groups_1d(b * heads * t, 64));
+    Ok(AttentionOut { y, probs })
+}
+
+/// Gradient of the packed `qkv` from the output gradient `dy` `[B, T, D]`.
+pub fn attention_backward(qkv: &Tensor, probs: &Tensor, dy: &Tensor, heads: usize) -> anyhow::Result<Tensor> {
+    let (b, t, d) = dims(qkv.shape(), heads, None)?;
+    ensure!(dy.shape() == [b, t, d], "attention backward: dy {:?} should be [{b}, {t}, {d}]", dy.shape());
+    let gpu = qkv.gpu();
+    let dqkv = Tensor::uninit(gpu, qkv.shape())?;
+    let ds = Tensor::uninit(gpu, probs.shape())?;
+    let p = params(b, t, d, heads, false);
+    let groups = gpu.groups_1d(b * heads * t, 64);
+    gpu.launch(&BACKWARD_Q, &p, &[qkv.buffer(), probs.buffer(), dy.buffer()], &[dqkv.buffer(), ds.buffer()], groups);
+    gpu.launch(&BACKWARD_KV, &p, &[qkv.buffer(), probs.buffer(), dy.buffer(), ds.buffer()], &[dqkv.buffer()], groups);
+    Ok(dqkv)
+}
+
+/// CPU reference of [`attention`] (output only; f64 inside).
+pub fn attention_cpu(qkv: &HostTensor, heads: usize, mask: Option<&HostTensor>) -> anyhow::Result<HostTensor> {
+    let (b, t, d) = dims(&qkv.shape, heads, mask.map(|m| &m.shape[..]))?;
+    let dh = d / heads;
+    let scale = 1.0 / (dh as f64).sqrt();
+    let at = |bi: usize, ti: usize, part: usize, h: usize, k: usize| qkv.data[(bi * t + ti) * 3 * d + part * d + h * dh + k] as f64;
+    let mut out = HostTensor::zeros(&[b, t, d]);
+    for bi in 0..b {
+        for h in 0..heads {
+            for i in 0..t {
+                let keep: Vec<bool> = (0..t).map(|j| mask.is_none_or(|m| m.data[bi * t + j] > 0.5)).collect();
+                let scores: Vec<f64> = (0..t).map(|j| (0..dh).map(|k| at(bi, i, 0, h, k) * at(bi, j, 1, h, k)).sum::<f64>() * scale).collect();
+                let mx = (0..t).filter(|&j| keep[j]).map(|j| scores[j]).fold(f64::NEG_INFINITY, f64::max);
+                let e: Vec<f64> = (0..t).map(|j| if keep[j] { (scores[j] - mx).exp() } else { 0.0 }).collect();
+                let total: f64 = e.iter().sum();
+                for k in 0..dh {
+                    let acc: f64 = (0..t).map(|j| e[j] * at(bi, j, 2, h, k)).sum();
+                    out.data[(bi * t + i) * d + h * dh + k] = if total > 0.0 { (acc / total) as f32 } else { 0.0 };
+                }
+            }
+        }
+    }
+    Ok(out)
+}

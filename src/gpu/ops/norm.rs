@@ -1,0 +1,182 @@
+//! Row-wise ops over the last axis: softmax, layer norm (with or without affine gamma/beta) and
+//! the adaLN modulation `x·(1+scale)+shift` (scale/shift per batch item, broadcast over tokens).
+
+use crate::gpu::host::HostTensor;
+use crate::gpu::shaders::{Kernel, NORM};
+use crate::gpu::tensor::Tensor;
+use anyhow::ensure;
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    rows: u32,
+    dim: u32,
+    eps: f32,
+    affine: u32,
+    tokens: u32,
+    _pad: [u32; 3],
+}
+
+const SOFTMAX: Kernel = Kernel::new(&NORM, "softmax", 1, 1);
+const SOFTMAX_BACKWARD: Kernel = Kernel::new(&NORM, "softmax_backward", 2, 1);
+const LAYER_NORM: Kernel = Kernel::new(&NORM, "layer_norm", 3, 2);
+const LAYER_NORM_BACKWARD: Kernel = Kernel::new(&NORM, "layer_norm_backward", 4, 1);
+const LAYER_NORM_PARAM_GRADS: Kernel = Kernel::new(&NORM, "layer_norm_param_grads", 3, 2);
+const MODULATE: Kernel = Kernel::new(&NORM, "modulate", 3, 1);
+const MODULATE_BACKWARD: Kernel = Kernel::new(&NORM, "modulate_backward", 3, 1);
+const MODULATE_PARAM_GRADS: Kernel = Kernel::new(&NORM, "modulate_param_grads", 2, 2);
+
+/// Workgroup size of every kernel in norm.wgsl.
+const GROUP: u32 = 64;
+
+/// (rows, row length) of a tensor viewed as rows along its last axis.
+fn rows_dim(shape: &[usize]) -> anyhow::Result<(usize, usize)> {
+    ensure!(!shape.is_empty(), "row-wise op on a scalar shape");
+    let dim = shape[shape.len() - 1];
+    ensure!(dim > 0, "row-wise op on rows of length 0 (shape {shape:?})");
+    Ok((shape.iter().product::<usize>() / dim, dim))
+}
+
+fn params(rows: usize, dim: usize) -> Params {
+    Params { rows: rows as u32, dim: dim as u32, ..bytemuck::Zeroable::zeroed() }
+}
+
+/// Softmax along the last axis.
+pub fn softmax(x: &Tensor) -> anyhow::Result<Tensor> {
+    let (rows, dim) = rows_dim(x.shape())?;
+    let gpu = x.gpu();
+    let y = Tensor::uninit(gpu, x.shape())?;
+    gpu.launch(&SOFTMAX, &params(rows, dim), &[x.buffer()], &[y.buffer()], gpu.groups_1d(rows, GROUP));
+    Ok(y)
+}
+
+/// Backward of [`softmax`] from its output `y`: `y·(dy − Σ dy·y)`.
+pub fn softmax_backward(y: &Tensor, dy: &Tensor) -> anyhow::Result<Tensor> {
+    ensure!(y.shape() == dy.shape(), "softmax backward: y {:?} and dy {:?} differ", y.shape(), dy.shape());
+    let (rows, dim) = rows_dim(y.shape())?;
+    let gpu = y.gpu();
+    let dx = Tensor::uninit(gpu, y.shape())?;
+    gpu.launch(&SOFTMAX_BACKWARD, &params(rows, dim), &[y.buffer(), dy.buffer()], &[dx.buffer()], gpu.groups_1d(rows, GROUP));
+    Ok(dx)
+}
+
+/// Layer norm output and the per-row `(mean, rstd)` statistics `[rows, 2]` its backward needs.
+pub struct LayerNormOut {
+    pub y: Tensor,
+    pub stats: Tensor,
+}
+
+/// Layer norm along the last axis with `eps` inside the square root; `affine` = (gamma, beta),
+/// each of the row length.
+pub fn layer_norm(x: &Tensor, affine: Option<(&Tensor, &Tensor)>, eps: f32) -> anyhow::Result<LayerNormOut> {
+    let (rows, dim) = rows_dim(x.shape())?;
+    if let Some((g, b)) = affine {
+        ensure!(g.shape() == [dim] && b.shape() == [dim], "layer norm gamma {:?} / beta {:?} must both be [{dim}]", g.shape(), b.shape());
+    }
+    let gpu = x.gpu();
+    let y = Tensor::uninit(gpu, x.shape())?;
+    let stats = Tensor::uninit(gpu, &[rows, 2])?;
+    let (g, b) = affine.map(|(g, b)| (g.buffer(), b.buffer())).unwrap_or((x.buffer(), x.buffer()));
+    let p = Params { eps, affine: affine.is_some() as u32, ..params(rows, dim) };
+    gpu.launch(&LAYER_NORM, &p, &[x.buffer(), g, b], &[y.buffer(), stats.buffer()], gpu.groups_1d(rows, GROUP));
+    Ok(LayerNormOut { y, stats })
+}
+
+/// dx of [`layer_norm`] (gamma given when it was affine).
+pub fn layer_norm_backward(x: &Tensor, stats: &Tensor, gamma: Option<&Tensor>, dy: &Tensor) -> anyhow::Result<Tensor> {
+    let (rows, dim) = rows_dim(x.shape())?;
+    ensure!(dy.shape() == x.shape(), "layer norm backward: dy {:?} vs x {:?}", dy.shape(), x.shape());
+    let gpu = x.gpu();
+    let dx = Tensor::uninit(gpu, x.shape())?;
+    let p = Params { affine: gamma.is_some() as u32, ..params(rows, dim) };
+    let g = gamma.map(Tensor::buffer).unwrap_or(x.buffer());
+    gpu.launch(&LAYER_NORM_BACKWARD, &p, &[x.buffer(), stats.buffer(), g, dy.buffer()], &[dx.buffer()], gpu.groups_1d(rows, GROUP));
+    Ok(dx)
+}
+
+/// (dgamma, dbeta) of an affine [`layer_norm`].
+pub fn layer_norm_param_grads(x: &Tensor, stats: &Tensor, dy: &Tensor) -> anyhow::Result<(Tensor, Tensor)> {
+    let (rows, dim) = rows_dim(x.shape())?;
+    let gpu = x.gpu();
+    let dgamma = Tensor::uninit(gpu, &[dim])?;
+    let dbeta = Tensor::uninit(gpu, &[dim])?;
+    let outs = [dgamma.buffer(), dbeta.buffer()];
+    gpu.launch(&LAYER_NORM_PARAM_GRADS, &params(rows, dim), &[x.buffer(), stats.buffer(), dy.buffer()], &outs, gpu.groups_1d(dim, GROUP));
+    Ok((dgamma, dbeta))
+}
+
+/// (batch, tokens, dim) of a modulate call, checked.
+fn modulate_dims(x: &[usize], scale: &[usize], shift: &[usize]) -> anyhow::Result<(usize, usize, usize)> {
+    ensure!(x.len() == 3, "modulate expects x as [batch, tokens, dim], got {x:?}");
+    let (b, t, d) = (x[0], x[1], x[2]);
+    ensure!(scale == [b, d] && shift == [b, d], "modulate: scale {scale:?} and shift {shift:?} must be [{b}, {d}] for x {x:?}");
+    Ok((b, t, d))
+}
+
+/// adaLN modulation `x·(1 + scale) + shift`; x `[B, T, D]`, scale and shift `[B, D]`.
+pub fn modulate(x: &Tensor, scale: &Tensor, shift: &Tensor) -> anyhow::Result<Tensor> {
+    let (b, t, d) = modulate_dims(x.shape(), scale.shape(), shift.shape())?;
+    let gpu = x.gpu();
+    let y = Tensor::uninit(gpu, x.shape())?;
+    let p = Params { tokens: t as u32, ..params(b * t, d) };
+    gpu.launch(&MODULATE, &p, &[x.buffer(), scale.buffer(), shift.buffer()], &[y.buffer()], gpu.groups_1d(b * t * d, GROUP));
+    Ok(y)
+}
+
+/// Gradients (dx, dscale, dshift) of [`modulate`].
+pub fn modulate_backward(x: &Tensor, scale: &Tensor, dy: &Tensor) -> anyhow::Result<(Tensor, Tensor, Tensor)> {
+    let (b, t, d) = modulate_dims(x.shape(), scale.shape(), scale.shape())?;
+    ensure!(dy.shape() == x.shape(), "modulate backward: dy {:?} vs x {:?}", dy.shape(), x.shape());
+    let gpu = x.gpu();
+    let p = Params { tokens: t as u32, ..params(b * t, d) };
+    let dx = Tensor::uninit(gpu, x.shape())?;
+    gpu.launch(&MODULATE_BACKWARD, &p, &[x.buffer(), scale.buffer(), dy.buffer()], &[dx.buffer()], gpu.groups_1d(b * t * d, GROUP));
+    let dscale = Tensor::uninit(gpu, &[b, d])?;
+    let dshift = Tensor::uninit(gpu, &[b, d])?;
+    gpu.launch(&MODULATE_PARAM_GRADS, &p, &[x.buffer(), dy.buffer()], &[dscale.buffer(), dshift.buffer()], gpu.groups_1d(b * d, GROUP));
+    Ok((dx, dscale, dshift))
+}
+
+/// CPU reference of [`softmax`].
+pub fn softmax_cpu(x: &HostTensor) -> anyhow::Result<HostTensor> {
+    let (_, dim) = rows_dim(&x.shape)?;
+    let mut out = x.clone();
+    for row in out.data.chunks_mut(dim) {
+        let mx = row.iter().cloned().fold(f32::NEG_INFINITY, f32::max) as f64;
+        let total: f64 = row.iter().map(|&v| (v as f64 - mx).exp()).sum();
+        for v in row.iter_mut() {
+            *v = ((*v as f64 - mx).exp() / total) as f32;
+        }
+    }
+    Ok(out)
+}
+
+/// CPU reference of [`layer_norm`] (output only).
+pub fn layer_norm_cpu(x: &HostTensor, affine: Option<(&HostTensor, &HostTensor)>, eps: f32) -> anyhow::Result<HostTensor> {
+    let (_, dim) = rows_dim(&x.shape)?;
+    let mut out = x.clone();
+    for row in out.data.chunks_mut(dim) {
+        let mean = row.iter().map(|&v| v as f64).sum::<f64>() / dim as f64;
+        let var = row.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / dim as f64;
+        let rstd = 1.0 / (var + eps as f64).sqrt();
+        for (j, v) in row.iter_mut().enumerate() {
+            let mut y = (*v as f64 - mean) * rstd;
+            if let Some((g, b)) = affine {
+                y = y * g.data[j] as f64 + b.data[j] as f64;
+            }
+            *v = y as f32;
+        }
+    }
+    Ok(out)
+}
+
+/// CPU reference of [`modulate`].
+pub fn modulate_cpu(x: &HostTensor, scale: &HostTensor, shift: &HostTensor) -> anyhow::Result<HostTensor> {
+    let (_, t, d) = modulate_dims(&x.shape, &scale.shape, &shift.shape)?;
+    let mut out = x.clone();
+    for (i, v) in out.data.iter_mut().enumerate() {
+        let c = (i / (t * d)) * d + i % d;
+        *v = *v * (1.0 + scale.data[c]) + shift.data[c];
+    }
+    Ok(out)
+}
