@@ -35,11 +35,13 @@ pub mod host;
 pub mod ops;
 mod pool;
 mod recorder;
+pub mod rng;
 mod shaders;
 pub mod tape;
 mod tensor;
 
 pub use device::{AdapterSummary, Gpu, KernelFlavor, ADAPTER_ENV};
 pub use host::{max_rel_err, HostTensor};
+pub use rng::RngStream;
 pub use tape::{Grads, Tape, Var};
 pub use tensor::{numel, Tensor};

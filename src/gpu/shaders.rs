@@ -28,10 +28,11 @@ shader!(REDUCE, "reduce.wgsl");
 shader!(NORM, "norm.wgsl");
 shader!(SHAPE, "shape.wgsl");
 shader!(ATTENTION, "attention.wgsl");
+shader!(RNG, "rng.wgsl");
 
 /// Every shader file, for validation.
 #[cfg(test)]
-pub(crate) const ALL: &[&Shader] = &[&MATMUL, &ELEMENTWISE, &REDUCE, &NORM, &SHAPE, &ATTENTION];
+pub(crate) const ALL: &[&Shader] = &[&MATMUL, &ELEMENTWISE, &REDUCE, &NORM, &SHAPE, &ATTENTION, &RNG];
 
 /// A compute entry point with its binding counts and pipeline-overridable constants.
 pub(crate) struct Kernel {
