@@ -33,6 +33,7 @@
 mod device;
 pub mod host;
 pub mod ops;
+pub mod optim;
 mod pool;
 mod recorder;
 pub mod rng;
@@ -42,6 +43,7 @@ mod tensor;
 
 pub use device::{AdapterSummary, Gpu, KernelFlavor, ADAPTER_ENV};
 pub use host::{max_rel_err, HostTensor};
+pub use optim::{AdamW, AdamWConfig};
 pub use rng::RngStream;
 pub use tape::{Grads, Tape, Var};
 pub use tensor::{numel, Tensor};

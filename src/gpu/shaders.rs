@@ -29,10 +29,11 @@ shader!(NORM, "norm.wgsl");
 shader!(SHAPE, "shape.wgsl");
 shader!(ATTENTION, "attention.wgsl");
 shader!(RNG, "rng.wgsl");
+shader!(OPTIM, "optim.wgsl");
 
 /// Every shader file, for validation.
 #[cfg(test)]
-pub(crate) const ALL: &[&Shader] = &[&MATMUL, &ELEMENTWISE, &REDUCE, &NORM, &SHAPE, &ATTENTION, &RNG];
+pub(crate) const ALL: &[&Shader] = &[&MATMUL, &ELEMENTWISE, &REDUCE, &NORM, &SHAPE, &ATTENTION, &RNG, &OPTIM];
 
 /// A compute entry point with its binding counts and pipeline-overridable constants.
 pub(crate) struct Kernel {

@@ -1,0 +1,89 @@
+// Optimiser kernels: per-tensor sums of squares and the global-norm clip factor, the AdamW
+// update (bias-corrected moments, decoupled weight decay, gradients scaled by the clip factor
+// read from the GPU so no readback is needed), and the EMA of weights.
+
+struct Params {
+    n: u32,          // elements (or tensors, for clip_factor)
+    slot: u32,       // sum_squares: index of the output slot
+    use_clip: u32,   // adamw: 1 to multiply gradients by clip[1]
+    _pad0: u32,
+    lr: f32,
+    beta1: f32,
+    beta2: f32,
+    eps: f32,
+    decay: f32,        // adamw: multiplicative weight decay 1 - lr * weight_decay; ema: decay rate
+    bias_corr1: f32,   // 1 - beta1^t
+    bias_corr2: f32,   // 1 - beta2^t
+    max_norm: f32,     // clip_factor
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> in0: array<f32>;
+@group(0) @binding(2) var<storage, read> in1: array<f32>;
+@group(0) @binding(8) var<storage, read_write> out0: array<f32>;
+@group(0) @binding(9) var<storage, read_write> out1: array<f32>;
+@group(0) @binding(10) var<storage, read_write> out2: array<f32>;
+
+var<workgroup> partial: array<f32, 256>;
+
+// One workgroup: out0[slot] = sum of in0[i]^2 over the n elements.
+@compute @workgroup_size(256)
+fn sum_squares(@builtin(local_invocation_id) lid: vec3<u32>) {
+    var acc = 0.0;
+    for (var i = lid.x; i < p.n; i += 256u) {
+        acc += in0[i] * in0[i];
+    }
+    partial[lid.x] = acc;
+    workgroupBarrier();
+    for (var half = 128u; half > 0u; half /= 2u) {
+        if lid.x < half {
+            partial[lid.x] += partial[lid.x + half];
+        }
+        workgroupBarrier();
+    }
+    if lid.x == 0u {
+        out0[p.slot] = partial[0];
+    }
+}
+
+// One invocation: out0 = (global norm, clip factor min(1, max_norm / (norm + 1e-6))) from the
+// n per-tensor sums of squares in in0.
+@compute @workgroup_size(1)
+fn clip_factor() {
+    var total = 0.0;
+    for (var i = 0u; i < p.n; i++) {
+        total += in0[i];
+    }
+    let norm = sqrt(total);
+    out0[0] = norm;
+    out0[1] = min(1.0, p.max_norm / (norm + 1e-6));
+}
+
+// AdamW step: g = in0 (times clip factor in1[1]), param = out0, m = out1, v = out2.
+@compute @workgroup_size(256)
+fn adamw(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let i = gid.x + gid.y * groups.x * 256u;
+    if i >= p.n {
+        return;
+    }
+    var g = in0[i];
+    if p.use_clip == 1u {
+        g *= in1[1];
+    }
+    let m = p.beta1 * out1[i] + (1.0 - p.beta1) * g;
+    let v = p.beta2 * out2[i] + (1.0 - p.beta2) * g * g;
+    out1[i] = m;
+    out2[i] = v;
+    let update = (m / p.bias_corr1) / (sqrt(v / p.bias_corr2) + p.eps);
+    out0[i] = out0[i] * p.decay - p.lr * update;
+}
+
+// EMA of weights: out0 = decay * out0 + (1 - decay) * in0.
+@compute @workgroup_size(256)
+fn ema(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let i = gid.x + gid.y * groups.x * 256u;
+    if i >= p.n {
+        return;
+    }
+    out0[i] = p.decay * out0[i] + (1.0 - p.decay) * in0[i];
+}

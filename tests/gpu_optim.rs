@@ -1,0 +1,156 @@
+//! AdamW, gradient clipping and EMA against hand-computed values and the CPU reference, and a
+//! 3-layer MLP trained with AdamW giving the same losses on the GPU and on the CPU.
+
+mod gpu_common;
+use gpu_common::{assert_close, gpu, Rng};
+use hoi_gpu::gpu::ops::elementwise::{binary_cpu, unary_backward_cpu, unary_cpu, Binary, Unary};
+use hoi_gpu::gpu::ops::matmul::matmul_cpu;
+use hoi_gpu::gpu::ops::reduce::sum_to_cpu;
+use hoi_gpu::gpu::optim::{adamw_step_cpu, ema_update, grad_norm_clip, grad_norm_clip_cpu};
+use hoi_gpu::gpu::{AdamW, AdamWConfig, HostTensor, Tape, Tensor};
+
+#[test]
+fn first_adamw_step_matches_the_hand_computed_value() {
+    let g = gpu();
+    // Step 1 from zero moments: m̂ = g, v̂ = g², so the update is g / (|g| + eps) ≈ ±1.
+    let p = Tensor::from_slice(g, &[2], &[1.0, -2.0]).unwrap();
+    let grad = Tensor::from_slice(g, &[2], &[0.5, -4.0]).unwrap();
+    let cfg = AdamWConfig { lr: 0.1, weight_decay: 0.01, ..AdamWConfig::default() };
+    let mut opt = AdamW::new(cfg, &[&p]).unwrap();
+    opt.step(&[&p], &[&grad], None).unwrap();
+    let got = p.to_vec().unwrap();
+    // 1·(1 − 0.1·0.01) − 0.1 = 0.899 ; −2·0.999 + 0.1 = −1.898
+    assert!((got[0] - 0.899).abs() < 1e-6 && (got[1] + 1.898).abs() < 1e-6, "{got:?}");
+    assert_eq!(opt.steps(), 1);
+}
+
+#[test]
+fn adamw_steps_with_clipping_match_the_cpu_reference() {
+    let g = gpu();
+    let mut rng = Rng::new(20);
+    let cfg = AdamWConfig { lr: 0.05, weight_decay: 0.1, ..AdamWConfig::default() };
+    let mut hp = [rng.host(&[3, 5]), rng.host(&[7])];
+    let mut hm = [HostTensor::zeros(&[3, 5]), HostTensor::zeros(&[7])];
+    let mut hv = hm.clone();
+    let params: Vec<Tensor> = hp.iter().map(|h| h.to_gpu(g).unwrap()).collect();
+    let mut opt = AdamW::new(cfg, &[&params[0], &params[1]]).unwrap();
+    opt.exclude_from_weight_decay(1);
+    for step in 1..=4 {
+        let grads = [rng.host(&[3, 5]).map(|v| v * 3.0), rng.host(&[7]).map(|v| v * 3.0)];
+        let gg: Vec<Tensor> = grads.iter().map(|h| h.to_gpu(g).unwrap()).collect();
+        let stats = opt.step(&[&params[0], &params[1]], &[&gg[0], &gg[1]], Some(1.0)).unwrap().unwrap().to_vec().unwrap();
+        let (norm, factor) = grad_norm_clip_cpu(&[&grads[0], &grads[1]], 1.0);
+        assert!((stats[0] - norm).abs() < 1e-4 * norm && (stats[1] - factor).abs() < 1e-5, "{stats:?} vs {norm} {factor}");
+        for i in 0..2 {
+            adamw_step_cpu(&cfg, step, &mut hp[i], &grads[i], &mut hm[i], &mut hv[i], factor, i == 0);
+        }
+    }
+    for i in 0..2 {
+        assert_close(&format!("param {i}"), &params[i].to_vec().unwrap(), &hp[i].data);
+    }
+}
+
+#[test]
+fn gradient_clipping_norm_and_factor() {
+    let g = gpu();
+    let a = Tensor::from_slice(g, &[1], &[3.0]).unwrap();
+    let b = Tensor::from_slice(g, &[300], &[&[4.0f32][..], &[0.0; 299][..]].concat()).unwrap();
+    let clipped = grad_norm_clip(&[&a, &b], 1.0).unwrap().to_vec().unwrap();
+    assert!((clipped[0] - 5.0).abs() < 1e-6, "norm of (3, 4) is 5, got {}", clipped[0]);
+    assert!((clipped[1] - 0.2).abs() < 1e-6, "factor 1/5, got {}", clipped[1]);
+    let unclipped = grad_norm_clip(&[&a, &b], 10.0).unwrap().to_vec().unwrap();
+    assert_eq!(unclipped[1], 1.0, "no clipping below the threshold");
+}
+
+#[test]
+fn ema_moves_towards_the_parameters() {
+    let g = gpu();
+    let ema = Tensor::from_slice(g, &[2], &[1.0, 0.0]).unwrap();
+    let p = Tensor::from_slice(g, &[2], &[3.0, -1.0]).unwrap();
+    ema_update(&[&ema], &[&p], 0.9).unwrap();
+    let got = ema.to_vec().unwrap();
+    assert!((got[0] - 1.2).abs() < 1e-6 && (got[1] + 0.1).abs() < 1e-6, "{got:?}");
+}
+
+/// Weights of a 3-layer MLP, PyTorch Linear convention (w: [out, in]).
+struct Mlp {
+    layers: Vec<(HostTensor, HostTensor)>,
+}
+
+/// One forward + backward of `mse(W3 gelu(W2 gelu(W1 x + b1) + b2) + b3, y)` on the CPU:
+/// returns the loss and the gradients in parameter order.
+fn cpu_loss_and_grads(mlp: &Mlp, x: &HostTensor, y: &HostTensor) -> (f32, Vec<HostTensor>) {
+    let mut acts = vec![x.clone()];
+    let mut pre = Vec::new();
+    for (i, (w, b)) in mlp.layers.iter().enumerate() {
+        let z = binary_cpu(&matmul_cpu(acts.last().unwrap(), w, false, true).unwrap(), b, Binary::Add).unwrap();
+        let a = if i + 1 < mlp.layers.len() { unary_cpu(&z, Unary::Gelu) } else { z.clone() };
+        pre.push(z);
+        acts.push(a);
+    }
+    let out = acts.last().unwrap();
+    let n = out.numel() as f64;
+    let diff = binary_cpu(out, y, Binary::Sub).unwrap();
+    let loss = diff.data.iter().map(|&d| d as f64 * d as f64).sum::<f64>() / n;
+    let mut grad = diff.map(|d| (2.0 * d as f64 / n) as f32);
+    let mut grads = vec![None; 2 * mlp.layers.len()];
+    for i in (0..mlp.layers.len()).rev() {
+        if i + 1 < mlp.layers.len() {
+            grad = unary_backward_cpu(&pre[i], &grad, Unary::Gelu);
+        }
+        let (w, b) = &mlp.layers[i];
+        grads[2 * i] = Some(matmul_cpu(&grad, &acts[i], true, false).unwrap());
+        grads[2 * i + 1] = Some(sum_to_cpu(&grad, &b.shape).unwrap());
+        grad = matmul_cpu(&grad, w, false, false).unwrap();
+    }
+    (loss as f32, grads.into_iter().map(|g| g.expect("every gradient set")).collect())
+}
+
+#[test]
+fn three_layer_mlp_trains_to_the_same_losses_on_gpu_and_cpu() {
+    let g = gpu();
+    let mut rng = Rng::new(21);
+    let dims = [6, 16, 16, 3];
+    let mut mlp = Mlp { layers: (0..3).map(|i| (rng.host(&[dims[i + 1], dims[i]]).map(|v| v * 0.5), rng.host(&[dims[i + 1]]).map(|v| v * 0.1))).collect() };
+    let (x, y) = (rng.host(&[10, 6]), rng.host(&[10, 3]));
+    let cfg = AdamWConfig { lr: 1e-2, ..AdamWConfig::default() };
+
+    let params: Vec<Tensor> = mlp.layers.iter().flat_map(|(w, b)| [w.to_gpu(g).unwrap(), b.to_gpu(g).unwrap()]).collect();
+    let refs: Vec<&Tensor> = params.iter().collect();
+    let mut opt = AdamW::new(cfg, &refs).unwrap();
+    let (xg, yg) = (x.to_gpu(g).unwrap(), y.to_gpu(g).unwrap());
+    let mut gpu_losses = Vec::new();
+    for _ in 0..5 {
+        let mut tape = Tape::new();
+        let vars: Vec<_> = params.iter().map(|p| tape.param(p)).collect();
+        let mut h = tape.constant(&xg);
+        for l in 0..3 {
+            h = tape.matmul(&h, &vars[2 * l], false, true).unwrap();
+            h = tape.add(&h, &vars[2 * l + 1]).unwrap();
+            if l < 2 {
+                h = tape.gelu(&h).unwrap();
+            }
+        }
+        let target = tape.constant(&yg);
+        let loss = tape.mse(&h, &target).unwrap();
+        let grads = tape.backward(&loss).unwrap();
+        let grad_list: Vec<&Tensor> = vars.iter().map(|v| grads.get(v).expect("every parameter has a gradient")).collect();
+        opt.step(&refs, &grad_list, Some(1.0)).unwrap();
+        gpu_losses.push(loss.value().to_scalar().unwrap());
+    }
+
+    let mut moments: Vec<(HostTensor, HostTensor)> = refs.iter().map(|p| (HostTensor::zeros(p.shape()), HostTensor::zeros(p.shape()))).collect();
+    let mut cpu_losses = Vec::new();
+    for step in 1..=5 {
+        let (loss, grads) = cpu_loss_and_grads(&mlp, &x, &y);
+        let (_, factor) = grad_norm_clip_cpu(&grads.iter().collect::<Vec<_>>(), 1.0);
+        for (k, g) in grads.iter().enumerate() {
+            let (m, v) = &mut moments[k];
+            let p = if k % 2 == 0 { &mut mlp.layers[k / 2].0 } else { &mut mlp.layers[k / 2].1 };
+            adamw_step_cpu(&cfg, step, p, g, m, v, factor, true);
+        }
+        cpu_losses.push(loss);
+    }
+    assert_close("losses", &gpu_losses, &cpu_losses);
+    assert!(gpu_losses[4] < gpu_losses[0], "training lowers the loss: {gpu_losses:?}");
+}
