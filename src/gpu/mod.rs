@@ -30,6 +30,7 @@
 //! # Ok(()) }
 //! ```
 
+pub mod checkpoint;
 mod device;
 pub mod host;
 pub mod ops;
@@ -41,6 +42,7 @@ mod shaders;
 pub mod tape;
 mod tensor;
 
+pub use checkpoint::Checkpoint;
 pub use device::{AdapterSummary, Gpu, KernelFlavor, ADAPTER_ENV};
 pub use host::{max_rel_err, HostTensor};
 pub use optim::{AdamW, AdamWConfig};

@@ -118,30 +118,45 @@ impl Tensor {
 
     /// Downloads the values (submits pending work and waits).
     pub fn to_vec(&self) -> anyhow::Result<Vec<f32>> {
-        let bytes = self.bytes();
-        if bytes == 0 {
-            return Ok(Vec::new());
+        Ok(Tensor::read_many(&[self])?.pop().unwrap_or_default())
+    }
+
+    /// Downloads several tensors with one submit and one wait.
+    pub fn read_many(tensors: &[&Tensor]) -> anyhow::Result<Vec<Vec<f32>>> {
+        let Some(first) = tensors.first() else { return Ok(Vec::new()) };
+        let gpu = first.gpu.clone();
+        let mut offsets = Vec::with_capacity(tensors.len());
+        let mut total = 0u64;
+        for t in tensors {
+            offsets.push(total);
+            total += t.bytes();
         }
-        let device = &self.gpu.inner.device;
+        if total == 0 {
+            return Ok(tensors.iter().map(|_| Vec::new()).collect());
+        }
+        let device = &gpu.inner.device;
         let staging = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("hoi-gpu readback"),
-            size: bytes,
+            size: total,
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
         {
-            let mut rec = self.gpu.recorder();
-            rec.copy(device, self.buffer(), 0, &staging, 0, bytes);
-            rec.submit(&self.gpu.inner.queue);
+            let mut rec = gpu.recorder();
+            for (t, &off) in tensors.iter().zip(&offsets) {
+                rec.copy(device, t.buffer(), 0, &staging, off, t.bytes());
+            }
+            rec.submit(&gpu.inner.queue);
         }
         let (tx, rx) = std::sync::mpsc::channel();
         staging.map_async(wgpu::MapMode::Read, .., move |r| {
             let _ = tx.send(r);
         });
-        self.gpu.wait()?;
+        gpu.wait()?;
         rx.recv().context("readback callback never ran")?.context("mapping the readback buffer failed")?;
         let view = staging.get_mapped_range(..).context("reading the mapped readback buffer")?;
-        let out = bytemuck::cast_slice::<u8, f32>(&view).to_vec();
+        let all: &[f32] = bytemuck::cast_slice(&view);
+        let out = tensors.iter().zip(&offsets).map(|(t, &off)| all[(off / 4) as usize..(off / 4) as usize + t.numel()].to_vec()).collect();
         drop(view);
         staging.unmap();
         Ok(out)
