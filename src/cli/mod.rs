@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod gpu;
 mod motion;
 
 #[derive(Parser)]
@@ -16,6 +17,8 @@ struct Cli {
 enum Command {
     /// Print the skeleton (joint names, parents, rest offsets) of a body shape.
     Skeleton(motion::SkeletonArgs),
+    /// Show the GPU adapter the engine uses, its limits and features, and run a self-test.
+    Info(gpu::InfoArgs),
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.
@@ -23,6 +26,7 @@ pub fn run() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Skeleton(a) => motion::skeleton(a),
+        Command::Info(a) => gpu::info(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -66,9 +66,7 @@ impl Gpu {
 
     /// Like [`Gpu::new`] but with the adapter-name substring given explicitly (None: automatic).
     pub fn with_adapter(name_substring: Option<&str>) -> anyhow::Result<Gpu> {
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
-        let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
-        let adapter = choose_adapter(adapters, name_substring)?;
+        let adapter = choose_adapter(enumerate(), name_substring)?;
         let info = adapter.get_info();
         let limits = wanted_limits(&adapter.limits());
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
@@ -184,6 +182,27 @@ fn wanted_limits(adapter: &wgpu::Limits) -> wgpu::Limits {
     adapter.clone()
 }
 
+/// Adapters of the primary backends (Vulkan, Metal, DX12); the GL backend only when those
+/// offer none (probing GL without a display prints EGL noise and is slower).
+fn enumerate() -> Vec<wgpu::Adapter> {
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
+    let primary = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::PRIMARY));
+    if !primary.is_empty() {
+        return primary;
+    }
+    pollster::block_on(instance.enumerate_adapters(wgpu::Backends::SECONDARY))
+}
+
+/// Every adapter the engine would choose from, as "name (type, backend)" lines.
+pub fn list_adapters() -> Vec<String> {
+    enumerate().iter().map(describe).collect()
+}
+
+fn describe(a: &wgpu::Adapter) -> String {
+    let i = a.get_info();
+    format!("{} ({:?}, {:?})", i.name, i.device_type, i.backend)
+}
+
 /// Ranking of device types when no name is given: discrete > integrated > virtual > CPU.
 fn type_rank(t: wgpu::DeviceType) -> u8 {
     match t {
@@ -205,13 +224,7 @@ fn backend_rank(b: wgpu::Backend) -> u8 {
 }
 
 fn choose_adapter(adapters: Vec<wgpu::Adapter>, name_substring: Option<&str>) -> anyhow::Result<wgpu::Adapter> {
-    let found: Vec<String> = adapters
-        .iter()
-        .map(|a| {
-            let i = a.get_info();
-            format!("{} ({:?}, {:?})", i.name, i.device_type, i.backend)
-        })
-        .collect();
+    let found: Vec<String> = adapters.iter().map(describe).collect();
     let install_hint = "on Debian/Ubuntu install the software Vulkan driver (lavapipe) with \
                         `apt-get install mesa-vulkan-drivers`, or install your GPU's Vulkan driver";
     if adapters.is_empty() {
@@ -222,7 +235,7 @@ fn choose_adapter(adapters: Vec<wgpu::Adapter>, name_substring: Option<&str>) ->
         Some(want) => {
             let want_lc = want.to_lowercase();
             adapters.into_iter().filter(|a| a.get_info().name.to_lowercase().contains(&want_lc)).max_by_key(|a| backend_rank(a.get_info().backend))
-                .with_context(|| format!("{ADAPTER_ENV}={want:?} matches no adapter; found: {}", found.join("; ")))?
+                .with_context(|| format!("adapter name {want:?} (from --adapter or {ADAPTER_ENV}) matches no adapter; found: {}", found.join("; ")))?
         }
         None => adapters
             .into_iter()

@@ -43,7 +43,7 @@ pub mod tape;
 mod tensor;
 
 pub use checkpoint::Checkpoint;
-pub use device::{AdapterSummary, Gpu, KernelFlavor, ADAPTER_ENV};
+pub use device::{list_adapters, AdapterSummary, Gpu, KernelFlavor, ADAPTER_ENV};
 pub use host::{max_rel_err, HostTensor};
 pub use optim::{AdamW, AdamWConfig};
 pub use rng::RngStream;
