@@ -1,10 +1,11 @@
 //! hoi-gpu: physically realistic whole-body human-object interaction generation (SimGenHOI).
 //!
 //! Stages, each in its own module, in data-path order (a stage depends only on those above it):
-//! `gpu` <- `nn`; `motion`, `geometry` <- `data` <- `sim`; `eval` and `io` read all of them.
+//! `gpu` <- `nn` <- `diffusion` (DiT denoiser, schedules, DDPM); `motion`, `geometry` <- `data` <- `sim`; `eval` and `io` read all of them.
 
 pub mod atomic_file;
 pub mod data;
+pub mod diffusion;
 pub mod eval;
 pub mod geometry;
 pub mod gpu;

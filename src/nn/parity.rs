@@ -1,0 +1,146 @@
+//! File format of `hoi-gpu parity dit-block`: a safetensors file of block inputs and weights in,
+//! a safetensors file of the output and gradients out. Lets another framework (benches/peers)
+//! cross-check our DiT block tensor by tensor.
+//!
+//! Input tensors (all F32, PyTorch nn.Linear convention: weight [out, in]): `x` [B,T,D], `c` [B,D],
+//! `gy` [B,T,D] (upstream gradient of `y`), `qkv.weight` [3D,D], `qkv.bias` [3D], `proj.weight`
+//! [D,D], `proj.bias` [D], `fc1.weight` [H,D], `fc1.bias` [H], `fc2.weight` [D,H], `fc2.bias` [D],
+//! `ada.weight` [6D,D], `ada.bias` [6D]; metadata `n_heads` (a decimal integer dividing D).
+//! Output tensors: `y` and the gradients of sum(y·gy): `grad.x`, `grad.c`, `grad.<weight name>`.
+
+use anyhow::{bail, ensure, Context, Result};
+use safetensors::{tensor::TensorView, Dtype, SafeTensors};
+use std::collections::HashMap;
+use std::path::Path;
+
+/// The block's linear layers, in the order of the file format.
+pub const LINEAR_NAMES: [&str; 5] = ["qkv", "proj", "fc1", "fc2", "ada"];
+
+/// A host tensor: row-major f32 values and their shape.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostTensor {
+    pub shape: Vec<usize>,
+    pub data: Vec<f32>,
+}
+
+/// Everything a parity run needs, validated.
+#[derive(Clone, Debug)]
+pub struct DitBlockParityInput {
+    pub batch: usize,
+    pub tokens: usize,
+    pub d_model: usize,
+    pub n_heads: usize,
+    pub mlp_hidden: usize,
+    pub x: HostTensor,
+    pub c: HostTensor,
+    pub gy: HostTensor,
+    /// `qkv.weight`, `qkv.bias`, ... keyed by their file names.
+    pub weights: HashMap<String, HostTensor>,
+}
+
+impl DitBlockParityInput {
+    /// Reads and validates a parity input file.
+    pub fn read(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).with_context(|| format!("cannot read parity input {}", path.display()))?;
+        Self::parse(&bytes).with_context(|| format!("invalid parity input {}", path.display()))
+    }
+
+    /// Parses and validates the bytes of a parity input file.
+    pub fn parse(bytes: &[u8]) -> Result<Self> {
+        let file = SafeTensors::deserialize(bytes).context("not a valid safetensors file")?;
+        let n_heads = read_n_heads(bytes)?;
+        let x = read_f32(&file, "x")?;
+        ensure!(x.shape.len() == 3, "tensor `x` must be [B,T,D], got shape {:?}", x.shape);
+        let (batch, tokens, d_model) = (x.shape[0], x.shape[1], x.shape[2]);
+        ensure!(batch > 0 && tokens > 0 && d_model > 0, "tensor `x` has an empty dimension: shape {:?}", x.shape);
+        ensure!(
+            d_model % n_heads == 0,
+            "d_model {d_model} (last dimension of `x`) is not divisible by n_heads {n_heads}"
+        );
+        let fc1 = read_f32(&file, "fc1.weight")?;
+        ensure!(fc1.shape.len() == 2 && fc1.shape[0] > 0, "tensor `fc1.weight` must be [H,D] with H > 0, got shape {:?}", fc1.shape);
+        let mlp_hidden = fc1.shape[0];
+        let (d, h) = (d_model, mlp_hidden);
+        let expected: [(&str, Vec<usize>); 12] = [
+            ("c", vec![batch, d]),
+            ("gy", vec![batch, tokens, d]),
+            ("qkv.weight", vec![3 * d, d]),
+            ("qkv.bias", vec![3 * d]),
+            ("proj.weight", vec![d, d]),
+            ("proj.bias", vec![d]),
+            ("fc1.weight", vec![h, d]),
+            ("fc1.bias", vec![h]),
+            ("fc2.weight", vec![d, h]),
+            ("fc2.bias", vec![d]),
+            ("ada.weight", vec![6 * d, d]),
+            ("ada.bias", vec![6 * d]),
+        ];
+        let mut tensors = HashMap::new();
+        for (name, shape) in expected {
+            let t = read_f32(&file, name)?;
+            ensure!(
+                t.shape == shape,
+                "tensor `{name}` has shape {:?} but {shape:?} is expected (from `x` [B,T,D] = {:?} and `fc1.weight` [H,D] = {:?})",
+                t.shape, x.shape, fc1.shape
+            );
+            tensors.insert(name.to_string(), t);
+        }
+        let c = tensors.remove("c").expect("validated above");
+        let gy = tensors.remove("gy").expect("validated above");
+        Ok(Self { batch, tokens, d_model, n_heads, mlp_hidden, x, c, gy, weights: tensors })
+    }
+
+    /// The weight named `name` (e.g. `fc1.bias`); every name of the format is present once parsed.
+    pub fn weight(&self, name: &str) -> &HostTensor {
+        self.weights.get(name).unwrap_or_else(|| panic!("parity input lacks validated weight {name}"))
+    }
+}
+
+fn read_n_heads(bytes: &[u8]) -> Result<usize> {
+    let (_, meta) = SafeTensors::read_metadata(bytes).context("not a valid safetensors header")?;
+    let raw = meta
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get("n_heads"))
+        .context("metadata entry `n_heads` is missing: save with metadata={\"n_heads\": \"<heads>\"}")?;
+    match raw.trim().parse::<usize>() {
+        Ok(n) if n > 0 => Ok(n),
+        _ => bail!("metadata entry `n_heads` = {raw:?} is not a positive integer"),
+    }
+}
+
+fn read_f32(file: &SafeTensors, name: &str) -> Result<HostTensor> {
+    let view = file
+        .tensor(name)
+        .map_err(|_| anyhow::anyhow!("tensor `{name}` is missing (the file has {:?})", sorted_names(file)))?;
+    ensure!(
+        view.dtype() == Dtype::F32,
+        "tensor `{name}` is {:?}; parity needs F32 (in PyTorch: tensor.float())",
+        view.dtype()
+    );
+    let data = view
+        .data()
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
+    Ok(HostTensor { shape: view.shape().to_vec(), data })
+}
+
+fn sorted_names(file: &SafeTensors) -> Vec<String> {
+    let mut names: Vec<String> = file.names().into_iter().map(str::to_string).collect();
+    names.sort();
+    names
+}
+
+/// Writes named f32 tensors as safetensors, atomically.
+pub fn write_tensors(path: &Path, tensors: &[(String, HostTensor)]) -> Result<()> {
+    let bytes: Vec<Vec<u8>> = tensors.iter().map(|(_, t)| t.data.iter().flat_map(|v| v.to_le_bytes()).collect()).collect();
+    let views = tensors
+        .iter()
+        .zip(&bytes)
+        .map(|((name, t), b)| Ok((name.clone(), TensorView::new(Dtype::F32, t.shape.clone(), b)?)))
+        .collect::<Result<Vec<_>, safetensors::SafeTensorError>>()
+        .context("tensor data does not match its shape")?;
+    let encoded = safetensors::serialize(views, None).context("cannot encode safetensors")?;
+    crate::atomic_file::write_atomic(path, &encoded)
+}
