@@ -1,0 +1,3 @@
+//! Support shared by the nn integration tests.
+
+pub mod dit_reference;
