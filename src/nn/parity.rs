@@ -8,6 +8,7 @@
 //! `ada.weight` [6D,D], `ada.bias` [6D]; metadata `n_heads` (a decimal integer dividing D).
 //! Output tensors: `y` and the gradients of sum(y·gy): `grad.x`, `grad.c`, `grad.<weight name>`.
 
+use crate::gpu::HostTensor;
 use anyhow::{bail, ensure, Context, Result};
 use safetensors::{tensor::TensorView, Dtype, SafeTensors};
 use std::collections::HashMap;
@@ -15,13 +16,6 @@ use std::path::Path;
 
 /// The block's linear layers, in the order of the file format.
 pub const LINEAR_NAMES: [&str; 5] = ["qkv", "proj", "fc1", "fc2", "ada"];
-
-/// A host tensor: row-major f32 values and their shape.
-#[derive(Clone, Debug, PartialEq)]
-pub struct HostTensor {
-    pub shape: Vec<usize>,
-    pub data: Vec<f32>,
-}
 
 /// Everything a parity run needs, validated.
 #[derive(Clone, Debug)]

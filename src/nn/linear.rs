@@ -1,0 +1,43 @@
+//! Linear layer in the PyTorch convention: y = x·Wᵀ + b with W [out, in].
+
+use super::init::Init;
+use super::params::{Builder, Graph, ParamId};
+use crate::gpu::Var;
+use anyhow::{ensure, Result};
+
+#[derive(Clone, Debug)]
+pub struct Linear {
+    pub weight: ParamId,
+    pub bias: Option<ParamId>,
+    pub in_features: usize,
+    pub out_features: usize,
+}
+
+impl Linear {
+    /// Registers `<name>.weight` [out, in] (drawn by `init`) and, with `bias`, `<name>.bias` [out]
+    /// (zeros).
+    pub fn new(b: &mut Builder, name: &str, in_features: usize, out_features: usize, bias: bool, init: Init) -> Result<Linear> {
+        let weight = b.param(&format!("{name}.weight"), &[out_features, in_features], init)?;
+        let bias = if bias { Some(b.param(&format!("{name}.bias"), &[out_features], Init::Zeros)?) } else { None };
+        Ok(Linear { weight, bias, in_features, out_features })
+    }
+
+    /// x [..., in] → [..., out].
+    pub fn forward(&self, g: &mut Graph, x: &Var) -> Result<Var> {
+        ensure!(
+            x.shape().last() == Some(&self.in_features),
+            "linear layer expects {} input features, got a tensor of shape {:?}",
+            self.in_features,
+            x.shape()
+        );
+        let w = g.param(self.weight);
+        let y = g.tape.matmul(x, &w, false, true)?;
+        match self.bias {
+            Some(b) => {
+                let b = g.param(b);
+                g.tape.add(&y, &b)
+            }
+            None => Ok(y),
+        }
+    }
+}
