@@ -4,6 +4,7 @@
 //! `gpu` <- `nn` <- `diffusion` (DiT denoiser, schedules, DDPM); `motion`, `geometry` <- `data` <- `sim`; `eval` and `io` read all of them.
 
 pub mod atomic_file;
+pub mod bench;
 pub mod data;
 pub mod diffusion;
 pub mod eval;

@@ -9,7 +9,7 @@ The model mirrors `hoi_gpu::nn::dit::DitModel` exactly:
     h = x + gate1 * proj(attn(LN(x) * (1 + scale1) + shift1))
     y = h + gate2 * fc2(gelu_tanh(fc1(LN(h) * (1 + scale2) + shift2)))
     (LN without affine, eps 1e-6; qkv laid out [q | k | v]);
-  final: shift, scale = split2(ada_final(silu(c))); Linear(D -> F)(LN(x) * (1 + scale) + shift).
+  final: shift, scale = split2(final.ada(silu(c))); final.linear(D -> F)(LN(x) * (1 + scale) + shift).
 x0-prediction, L1 loss, AdamW; DDPM ancestral sampling over a cosine schedule.
 
 Prints one JSON object per line in the format of `hoi-gpu bench kernels --json`, with
@@ -69,32 +69,51 @@ def timestep_sinusoid(t, dim=T_FREQ_DIM):
     return torch.cat([torch.cos(args), torch.sin(args)], dim=-1)
 
 
+class TimestepEmbedder(nn.Module):
+    def __init__(self, d):
+        super().__init__()
+        self.fc1 = nn.Linear(T_FREQ_DIM, d)
+        self.fc2 = nn.Linear(d, d)
+
+    def forward(self, t):
+        return self.fc2(F.silu(self.fc1(timestep_sinusoid(t))))
+
+
+class FinalLayer(nn.Module):
+    def __init__(self, d, features):
+        super().__init__()
+        self.ada = nn.Linear(d, 2 * d)
+        self.linear = nn.Linear(d, features)
+
+
 class DitModel(nn.Module):
+    """Parameter names equal hoi-gpu's (in_proj, pos_emb, t_embed.fc1, blocks.0.qkv, final.ada, ...)."""
+
     def __init__(self, d_model, depth, n_heads, mlp, tokens, features):
         super().__init__()
         d = d_model
         self.in_proj = nn.Linear(features, d)
         self.pos_emb = nn.Parameter(torch.randn(tokens, d) * 0.02)
-        self.t_fc1 = nn.Linear(T_FREQ_DIM, d)
-        self.t_fc2 = nn.Linear(d, d)
+        self.t_embed = TimestepEmbedder(d)
         self.blocks = nn.ModuleList([DitBlock(d, n_heads, mlp) for _ in range(depth)])
-        self.final_ada = nn.Linear(d, 2 * d)
-        self.out_proj = nn.Linear(d, features)
+        self.final = FinalLayer(d, features)
         for m in self.modules():
             if isinstance(m, nn.Linear):
                 nn.init.xavier_uniform_(m.weight)
                 nn.init.zeros_(m.bias)
-        for lin in [b.ada for b in self.blocks] + [self.final_ada]:
+        for lin in (self.t_embed.fc1, self.t_embed.fc2):
+            nn.init.normal_(lin.weight, std=0.02)
+        for lin in [b.ada for b in self.blocks] + [self.final.ada]:
             nn.init.zeros_(lin.weight)
 
     def forward(self, x, t):
         d = self.pos_emb.shape[-1]
-        c = self.t_fc2(F.silu(self.t_fc1(timestep_sinusoid(t))))
+        c = self.t_embed(t)
         h = self.in_proj(x) + self.pos_emb
         for blk in self.blocks:
             h = blk(h, c)
-        shift, scale = self.final_ada(F.silu(c)).split(d, dim=-1)
-        return self.out_proj(modulate(F.layer_norm(h, (d,), eps=1e-6), shift, scale))
+        shift, scale = self.final.ada(F.silu(c)).split(d, dim=-1)
+        return self.final.linear(modulate(F.layer_norm(h, (d,), eps=1e-6), shift, scale))
 
 
 def cosine_schedule(steps, s=0.008):

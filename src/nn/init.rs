@@ -7,6 +7,7 @@ use anyhow::Result;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Init {
     Zeros,
+    Ones,
     /// Normal(0, std²).
     Normal { std: f32 },
     /// Glorot/Xavier uniform for a weight [out, in]: U(±√(6 / (in + out))).
@@ -46,6 +47,7 @@ impl InitRng {
         let n: usize = shape.iter().product();
         match init {
             Init::Zeros => vec![0.0; n],
+            Init::Ones => vec![1.0; n],
             Init::Normal { std } => (0..n).map(|_| (self.normal() * std as f64) as f32).collect(),
             Init::XavierUniform => {
                 let (fan_out, fan_in) = match shape {

@@ -8,7 +8,9 @@
 //! `ada.weight` [6D,D], `ada.bias` [6D]; metadata `n_heads` (a decimal integer dividing D).
 //! Output tensors: `y` and the gradients of sum(y·gy): `grad.x`, `grad.c`, `grad.<weight name>`.
 
-use crate::gpu::HostTensor;
+use super::dit::DitBlock;
+use super::params::{Builder, Graph};
+use crate::gpu::{Gpu, HostTensor};
 use anyhow::{bail, ensure, Context, Result};
 use safetensors::{tensor::TensorView, Dtype, SafeTensors};
 use std::collections::HashMap;
@@ -137,4 +139,36 @@ pub fn write_tensors(path: &Path, tensors: &[(String, HostTensor)]) -> Result<()
         .context("tensor data does not match its shape")?;
     let encoded = safetensors::serialize(views, None).context("cannot encode safetensors")?;
     crate::atomic_file::write_atomic(path, &encoded)
+}
+
+/// Runs the DiT block of `input` forward and backward on the GPU; returns `y`, `grad.x`,
+/// `grad.c` and `grad.<weight name>` for every weight, in that order.
+pub fn run_dit_block(gpu: &Gpu, input: &DitBlockParityInput) -> Result<Vec<(String, HostTensor)>> {
+    let mut builder = Builder::new(gpu, 0);
+    let block = DitBlock::new(&mut builder, "", input.d_model, input.n_heads, input.mlp_hidden)?;
+    let params = builder.store;
+    for (name, tensor) in &input.weights {
+        params.set(name, &tensor.data)?;
+    }
+    let x = input.x.to_gpu(gpu)?;
+    let c = input.c.to_gpu(gpu)?;
+    let gy = input.gy.to_gpu(gpu)?;
+    let mut g = Graph::training(&params);
+    let (xv, cv) = (g.tape.param(&x), g.tape.param(&c));
+    let c_silu = g.tape.silu(&cv)?;
+    let y = block.forward(&mut g, &xv, &c_silu, None)?;
+    let y_host = HostTensor::from_gpu(y.value())?;
+    let (param_grads, input_grads) = g.backward_with(&y, &gy)?;
+    let mut out = vec![("y".to_string(), y_host)];
+    for (name, var) in [("x", &xv), ("c", &cv)] {
+        out.push((format!("grad.{name}"), HostTensor::from_gpu(&input_grads.get_or_zeros(var)?)?));
+    }
+    for id in params.ids() {
+        let grad = match param_grads.get(id) {
+            Some(t) => HostTensor::from_gpu(t)?,
+            None => HostTensor::zeros(params.get(id).shape()),
+        };
+        out.push((format!("grad.{}", params.name(id)), grad));
+    }
+    Ok(out)
 }

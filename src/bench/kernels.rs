@@ -1,0 +1,184 @@
+//! GPU kernel and DiT benchmarks: matmul GFLOPS (square and the DiT's layer shapes), fused
+//! attention, one DiT training step (fwd + bwd + AdamW) and a 200-step DDPM sampling loop.
+//!
+//! Every timing first runs the work once untimed (pipeline creation costs ~0.15 s per pipeline
+//! on lavapipe), then records the timed repetitions into as few submits as the work allows and
+//! waits for the GPU before stopping the clock. Long loops time fewer steps and scale; the line
+//! then says so (`timed_steps` < `steps`).
+
+use super::time_s;
+use crate::diffusion::ddpm::{self, SampleOptions};
+use crate::diffusion::schedule::{BetaKind, NoiseSchedule};
+use crate::gpu::ops::{attention, matmul};
+use crate::gpu::{Gpu, Tensor};
+use crate::nn::dit::{DitConfig, DitModel};
+use crate::nn::init::{Init, InitRng};
+use anyhow::Result;
+use serde_json::{json, Value};
+
+/// DDPM steps of the sampling benchmark (the paper's sampler).
+pub const SAMPLE_STEPS: usize = 200;
+/// Windows per training step.
+pub const TRAIN_BATCH: usize = 32;
+
+/// How long the benchmarks run.
+#[derive(Clone, Copy, Debug)]
+pub struct KernelBenchOptions {
+    /// Fewer repetitions and steps (a smoke run of every figure in well under a minute).
+    pub quick: bool,
+}
+
+impl KernelBenchOptions {
+    /// Floating-point work per matmul figure.
+    fn matmul_flops(&self) -> f64 {
+        if self.quick { 1.0e9 } else { 6.0e9 }
+    }
+    fn train_steps(&self) -> usize {
+        if self.quick { 1 } else { 3 }
+    }
+    /// Timed sampling steps at `batch` (scaled to SAMPLE_STEPS).
+    fn sample_steps(&self, batch: usize) -> usize {
+        match (self.quick, batch) {
+            (true, 1) => 10,
+            (true, _) => 1,
+            (false, 1) => 40,
+            (false, _) => 4,
+        }
+    }
+}
+
+/// (m, n, k, label) of the DiT's linear layers for `cfg` at the training batch: x [B·T, in] · Wᵀ.
+pub fn dit_matmul_shapes(name: &str, cfg: &DitConfig) -> Vec<(usize, usize, usize, String)> {
+    let rows = TRAIN_BATCH * cfg.tokens;
+    let d = cfg.d_model;
+    [("in_proj", cfg.features, d), ("qkv", d, 3 * d), ("proj", d, d), ("fc1", d, cfg.mlp_hidden), ("fc2", cfg.mlp_hidden, d), ("final", d, cfg.features)]
+        .into_iter()
+        .map(|(layer, k, n)| (rows, n, k, format!("{name}.{layer}")))
+        .collect()
+}
+
+/// Runs every benchmark, calling `emit` with each result line as it is measured.
+pub fn run(gpu: &Gpu, opts: KernelBenchOptions, emit: &mut dyn FnMut(Value)) -> Result<()> {
+    let adapter = gpu.adapter_info().name.clone();
+    let mut out = |mut v: Value| {
+        v["adapter"] = json!(adapter);
+        emit(v)
+    };
+    for n in [256, 512, 1024] {
+        out(bench_matmul(gpu, n, n, n, false, "square", opts)?);
+    }
+    let configs = [("d512", DitConfig::D512), ("d256", DitConfig::D256)];
+    for (name, cfg) in &configs {
+        for (m, n, k, label) in dit_matmul_shapes(name, cfg) {
+            out(bench_matmul(gpu, m, n, k, true, &label, opts)?);
+        }
+    }
+    for (name, cfg) in &configs {
+        out(bench_attention(gpu, name, cfg, opts)?);
+    }
+    for (name, cfg) in &configs {
+        out(bench_dit_train(gpu, name, *cfg, opts)?);
+        for batch in [1, TRAIN_BATCH] {
+            out(bench_dit_sample(gpu, name, *cfg, batch, opts)?);
+        }
+    }
+    Ok(())
+}
+
+fn random_tensor(gpu: &Gpu, rng: &mut InitRng, shape: &[usize]) -> Result<Tensor> {
+    rng.tensor(gpu, shape, Init::Normal { std: 1.0 })
+}
+
+/// GFLOPS of `reps` matmuls A [m, k] · B (B [k, n], or [n, k] with `trans_b`) in one submit.
+pub fn bench_matmul(gpu: &Gpu, m: usize, n: usize, k: usize, trans_b: bool, label: &str, opts: KernelBenchOptions) -> Result<Value> {
+    let mut rng = InitRng::new(1);
+    let a = random_tensor(gpu, &mut rng, &[m, k])?;
+    let b = random_tensor(gpu, &mut rng, &if trans_b { [n, k] } else { [k, n] })?;
+    let flops = 2.0 * (m * n * k) as f64;
+    let reps = ((opts.matmul_flops() / flops).ceil() as usize).clamp(3, 1000);
+    matmul::matmul(&a, &b, false, trans_b)?;
+    gpu.sync()?;
+    let (_, secs) = time_s(|| {
+        for _ in 0..reps {
+            matmul::matmul(&a, &b, false, trans_b)?;
+        }
+        gpu.sync()
+    })?;
+    Ok(json!({"bench": "matmul", "shape": label, "m": m, "n": n, "k": k, "trans_b": trans_b,
+              "reps": reps, "ms_per_call": secs * 1e3 / reps as f64, "gflops": flops * reps as f64 / secs / 1e9}))
+}
+
+/// Fused attention at the training batch: forward and forward + backward, ms per call.
+pub fn bench_attention(gpu: &Gpu, name: &str, cfg: &DitConfig, opts: KernelBenchOptions) -> Result<Value> {
+    let mut rng = InitRng::new(2);
+    let shape = [TRAIN_BATCH, cfg.tokens, 3 * cfg.d_model];
+    let qkv = random_tensor(gpu, &mut rng, &shape)?;
+    let dy = random_tensor(gpu, &mut rng, &[TRAIN_BATCH, cfg.tokens, cfg.d_model])?;
+    let reps = if opts.quick { 5 } else { 20 };
+    let fwd_bwd = || -> Result<()> {
+        let out = attention::attention(&qkv, cfg.n_heads, None)?;
+        attention::attention_backward(&qkv, &out.probs, &dy, cfg.n_heads)?;
+        Ok(())
+    };
+    fwd_bwd()?;
+    gpu.sync()?;
+    let (_, fwd_s) = time_s(|| {
+        for _ in 0..reps {
+            attention::attention(&qkv, cfg.n_heads, None)?;
+        }
+        gpu.sync()
+    })?;
+    let (_, both_s) = time_s(|| {
+        for _ in 0..reps {
+            fwd_bwd()?;
+        }
+        gpu.sync()
+    })?;
+    Ok(json!({"bench": "attention", "config": name, "batch": TRAIN_BATCH, "tokens": cfg.tokens,
+              "d_model": cfg.d_model, "heads": cfg.n_heads, "reps": reps,
+              "fwd_ms": fwd_s * 1e3 / reps as f64, "fwd_bwd_ms": both_s * 1e3 / reps as f64}))
+}
+
+/// Training windows per second: noising, DiT forward, L1 loss, backward and AdamW, one submit
+/// per step, the loss read back only at the end.
+pub fn bench_dit_train(gpu: &Gpu, name: &str, cfg: DitConfig, opts: KernelBenchOptions) -> Result<Value> {
+    let model = DitModel::new(gpu, cfg, 7)?;
+    let schedule = NoiseSchedule::new(BetaKind::Cosine, SAMPLE_STEPS)?;
+    let mut trainer = ddpm::Trainer::new(&model, schedule, ddpm::TrainOptions::default())?;
+    let mut rng = InitRng::new(3);
+    let x0 = random_tensor(gpu, &mut rng, &[TRAIN_BATCH, cfg.tokens, cfg.features])?;
+    trainer.step(&model, &x0)?;
+    gpu.sync()?;
+    let steps = opts.train_steps();
+    let (loss, secs) = time_s(|| {
+        let mut loss = None;
+        for _ in 0..steps {
+            loss = Some(trainer.step(&model, &x0)?);
+        }
+        loss.expect("at least one step").to_scalar()
+    })?;
+    Ok(json!({"bench": "dit_train", "config": name, "batch": TRAIN_BATCH, "timed_steps": steps,
+              "s_per_step": secs / steps as f64, "windows_per_s": (TRAIN_BATCH * steps) as f64 / secs,
+              "params": model.params.numel(), "last_loss": loss}))
+}
+
+/// Seconds per window of a SAMPLE_STEPS-step ancestral sampling loop at `batch`, all timed steps
+/// in one submit.
+pub fn bench_dit_sample(gpu: &Gpu, name: &str, cfg: DitConfig, batch: usize, opts: KernelBenchOptions) -> Result<Value> {
+    let model = DitModel::new(gpu, cfg, 7)?;
+    let schedule = NoiseSchedule::new(BetaKind::Cosine, SAMPLE_STEPS)?;
+    let timed = opts.sample_steps(batch);
+    let run = |steps: usize| -> Result<()> {
+        let x = ddpm::sample(&model, &schedule, gpu, SampleOptions { batch, seed: 5, steps_per_submit: usize::MAX, steps: Some(steps) })?;
+        x.to_vec().map(|_| ())
+    };
+    run(1)?;
+    let (_, secs) = time_s(|| run(timed))?;
+    let loop_s = secs * SAMPLE_STEPS as f64 / timed as f64;
+    let mut line = json!({"bench": "dit_sample", "config": name, "batch": batch, "steps": SAMPLE_STEPS,
+                          "timed_steps": timed, "s_per_loop": loop_s, "s_per_window": loop_s / batch as f64});
+    if timed < SAMPLE_STEPS {
+        line["note"] = json!(format!("timed {timed} steps, scaled to {SAMPLE_STEPS}"));
+    }
+    Ok(line)
+}

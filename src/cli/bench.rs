@@ -1,0 +1,56 @@
+//! `hoi-gpu bench ...`: performance figures, one JSON object per line with `--json`.
+
+use anyhow::Result;
+use hoi_gpu::bench::kernels::{self, KernelBenchOptions};
+use hoi_gpu::gpu::Gpu;
+use serde_json::Value;
+
+#[derive(clap::Subcommand)]
+pub enum BenchCommand {
+    /// GPU kernels and the DiT: matmul GFLOPS (256³, 512³, 1024³ and the DiT's layer shapes),
+    /// attention, a DiT training step (windows/s) and a 200-step DDPM sampling loop (s/window)
+    /// for configs d512 and d256.
+    Kernels(KernelsArgs),
+}
+
+#[derive(clap::Args)]
+pub struct KernelsArgs {
+    /// One JSON object per line instead of a readable line.
+    #[arg(long)]
+    json: bool,
+    /// Fewer repetitions and steps: a smoke run of every figure.
+    #[arg(long)]
+    quick: bool,
+}
+
+pub fn run(cmd: BenchCommand) -> Result<()> {
+    match cmd {
+        BenchCommand::Kernels(a) => {
+            let gpu = Gpu::new()?;
+            if !a.json {
+                println!("adapter: {}", gpu.adapter_info().name);
+            }
+            kernels::run(&gpu, KernelBenchOptions { quick: a.quick }, &mut |line| {
+                if a.json {
+                    println!("{line}");
+                } else {
+                    println!("{}", readable(&line));
+                }
+            })
+        }
+    }
+}
+
+/// `bench key=value ...` without the adapter (printed once above).
+fn readable(line: &Value) -> String {
+    let Some(obj) = line.as_object() else { return line.to_string() };
+    let mut parts = vec![obj.get("bench").and_then(Value::as_str).unwrap_or("?").to_string()];
+    for (k, v) in obj.iter().filter(|(k, _)| *k != "bench" && *k != "adapter") {
+        parts.push(match v {
+            Value::Number(n) if n.is_f64() => format!("{k}={:.4}", n.as_f64().unwrap_or(f64::NAN)),
+            Value::String(s) => format!("{k}={s}"),
+            other => format!("{k}={other}"),
+        });
+    }
+    parts.join(" ")
+}

@@ -1,0 +1,117 @@
+//! DDPM with x0-prediction: the training loss (L1 between the predicted and the clean window)
+//! and ancestral sampling on the GPU. A sampling loop records many denoising steps into one
+//! submit (`steps_per_submit`), so the CPU never waits on the GPU between steps.
+
+use super::schedule::NoiseSchedule;
+use crate::gpu::ops::elementwise as ew;
+use crate::gpu::{Gpu, Tensor, Var};
+use crate::nn::dit::DitModel;
+use crate::nn::params::Graph;
+use anyhow::{ensure, Context, Result};
+
+/// Standard-normal noise of `shape` from the engine's counter-based RNG: `(seed, stream)` picks
+/// an independent stream, so every step of a loop draws fresh numbers reproducibly.
+pub fn gaussian(gpu: &Gpu, shape: &[usize], seed: u64, stream: u64) -> Result<Tensor> {
+    crate::gpu::ops::rng::normal(gpu, shape, seed ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+}
+
+/// q(x_t | x_0) for one timestep per window: √ᾱ_t · x0 + √(1 − ᾱ_t) · ε, x0 and ε [B, T, F].
+pub fn noised(schedule: &NoiseSchedule, x0: &Tensor, noise: &Tensor, timesteps: &[usize]) -> Result<Tensor> {
+    let (signal, sigma) = per_window_weights(schedule, x0, timesteps)?;
+    let a = ew::mul(x0, &signal)?;
+    let b = ew::mul(noise, &sigma)?;
+    ew::add(&a, &b)
+}
+
+/// [B, 1, 1] tensors of √ᾱ_t and √(1 − ᾱ_t) per window.
+fn per_window_weights(schedule: &NoiseSchedule, x0: &Tensor, timesteps: &[usize]) -> Result<(Tensor, Tensor)> {
+    let batch = x0.shape().first().copied().unwrap_or(0);
+    ensure!(timesteps.len() == batch, "{} timesteps for a batch of {batch} windows", timesteps.len());
+    if let Some(&t) = timesteps.iter().find(|&&t| t >= schedule.steps()) {
+        anyhow::bail!("timestep {t} is outside the schedule's {} steps", schedule.steps());
+    }
+    let (signal, sigma): (Vec<f32>, Vec<f32>) = timesteps.iter().map(|&t| schedule.noising_weights(t)).unzip();
+    let gpu = x0.gpu();
+    Ok((Tensor::from_slice(gpu, &[batch, 1, 1], &signal)?, Tensor::from_slice(gpu, &[batch, 1, 1], &sigma)?))
+}
+
+/// Training loss of x0-prediction: L1(model(x_t, c(t)), x0), with x_t noised from x0 by `noise`
+/// at `timesteps` (one per window). Returns the scalar loss on `g`'s tape.
+pub fn training_loss(
+    g: &mut Graph,
+    model: &DitModel,
+    schedule: &NoiseSchedule,
+    x0: &Tensor,
+    noise: &Tensor,
+    timesteps: &[usize],
+) -> Result<Var> {
+    let xt = noised(schedule, x0, noise, timesteps)?;
+    let t: Vec<f32> = timesteps.iter().map(|&t| t as f32).collect();
+    let c = model.timestep_condition(g, x0.gpu(), &t)?;
+    let xt = g.constant(&xt);
+    let pred = model.forward(g, &xt, &c)?;
+    let target = g.constant(x0);
+    g.tape.l1(&pred, &target)
+}
+
+/// One ancestral step from the model's x̂0: x_{t−1} = c_x0[t]·x̂0 + c_xt[t]·x_t + √β̃_t · z
+/// (no noise at t = 0; `noise` may then be None).
+pub fn posterior_step(schedule: &NoiseSchedule, t: usize, xt: &Tensor, x0_hat: &Tensor, noise: Option<&Tensor>) -> Result<Tensor> {
+    ensure!(t < schedule.steps(), "timestep {t} is outside the schedule's {} steps", schedule.steps());
+    let a = ew::scale(x0_hat, schedule.posterior_coef_x0[t])?;
+    let b = ew::scale(xt, schedule.posterior_coef_xt[t])?;
+    let mean = ew::add(&a, &b)?;
+    let var = schedule.posterior_variance[t];
+    match noise {
+        Some(z) if var > 0.0 => {
+            let z = ew::scale(z, var.sqrt())?;
+            ew::add(&mean, &z)
+        }
+        _ => Ok(mean),
+    }
+}
+
+/// CPU reference of [`posterior_step`] on host values.
+pub fn posterior_step_cpu(schedule: &NoiseSchedule, t: usize, xt: &[f32], x0_hat: &[f32], noise: &[f32]) -> Vec<f32> {
+    let sd = (schedule.posterior_variance[t] as f64).sqrt();
+    let (cx0, cxt) = (schedule.posterior_coef_x0[t] as f64, schedule.posterior_coef_xt[t] as f64);
+    xt.iter()
+        .zip(x0_hat)
+        .zip(noise)
+        .map(|((&x, &x0), &z)| (cx0 * x0 as f64 + cxt * x as f64 + sd * z as f64) as f32)
+        .collect()
+}
+
+/// How a sampling loop runs.
+#[derive(Clone, Copy, Debug)]
+pub struct SampleOptions {
+    pub batch: usize,
+    pub seed: u64,
+    /// Denoising steps recorded per submit (the whole loop is one submit when ≥ the step count).
+    pub steps_per_submit: usize,
+    /// Run only the last `steps` of the schedule's steps (None: all), e.g. to time a shorter loop.
+    pub steps: Option<usize>,
+}
+
+/// Ancestral sampling from pure noise: x_T ~ N(0, I), then T denoising steps down to x_0;
+/// returns x_0 [batch, tokens, features] (not read back).
+pub fn sample(model: &DitModel, schedule: &NoiseSchedule, gpu: &Gpu, opts: SampleOptions) -> Result<Tensor> {
+    let cfg = model.config;
+    ensure!(opts.batch > 0, "sampling needs a batch of at least one window");
+    let steps = opts.steps.unwrap_or(schedule.steps()).min(schedule.steps());
+    let shape = [opts.batch, cfg.tokens, cfg.features];
+    let mut x = gaussian(gpu, &shape, opts.seed, u64::MAX).context("initial noise")?;
+    for (i, t) in (0..steps).rev().enumerate() {
+        let mut g = Graph::inference(&model.params);
+        let c = model.timestep_condition(&mut g, gpu, &vec![t as f32; opts.batch])?;
+        let xv = g.constant(&x);
+        let x0_hat = model.forward(&mut g, &xv, &c)?;
+        let z = if t > 0 { Some(gaussian(gpu, &shape, opts.seed, t as u64)?) } else { None };
+        x = posterior_step(schedule, t, &x, x0_hat.value(), z.as_ref())?;
+        if (i + 1) % opts.steps_per_submit.max(1) == 0 {
+            gpu.submit();
+        }
+    }
+    gpu.submit();
+    Ok(x)
+}

@@ -1,0 +1,177 @@
+//! The DiT denoiser: adaLN-Zero transformer blocks over a window of motion frames.
+//!
+//! Block (issue 2 item 8, as in the DiT reference implementation):
+//! `shift1, scale1, gate1, shift2, scale2, gate2 = split6(ada(silu(c)))`;
+//! `h = x + gate1 · proj(attn(LN(x)·(1+scale1) + shift1))`;
+//! `y = h + gate2 · fc2(gelu_tanh(fc1(LN(h)·(1+scale2) + shift2)))`; LN without affine, eps 1e-6.
+//!
+//! Model: `in_proj` (features → D) + learned `pos_emb` [T, D]; conditioning vector
+//! `c = t_embed(t)` (sinusoid + MLP; further conditioning, e.g. text, is added to `c` by the
+//! caller of [`DitModel::forward`]); `depth` blocks; final adaLN (`final.ada`, shift and scale),
+//! LN, `final.linear` back to the features. Predicts x0. Every `ada` layer starts at zero, so each
+//! block starts as the identity.
+
+use super::init::Init;
+use super::attention::MultiHeadAttention;
+use super::embeddings::TimestepEmbedding;
+use super::linear::Linear;
+use super::mlp::Mlp;
+use super::norm::LayerNorm;
+use super::params::{join, Builder, Graph, ParamId, ParamStore};
+use crate::gpu::ops::elementwise::Unary;
+use crate::gpu::{Gpu, Tensor, Var};
+use anyhow::{bail, ensure, Result};
+
+/// LayerNorm epsilon of every adaLN norm.
+pub const ADALN_EPS: f32 = 1e-6;
+
+/// One adaLN-Zero transformer block.
+#[derive(Clone, Debug)]
+pub struct DitBlock {
+    pub attn: MultiHeadAttention,
+    pub mlp: Mlp,
+    /// silu(c) [B, D] → the six modulation vectors [B, 6D].
+    pub ada: Linear,
+    pub d_model: usize,
+}
+
+impl DitBlock {
+    /// Registers `<name>.qkv`, `<name>.proj`, `<name>.fc1`, `<name>.fc2` (Xavier weights, zero
+    /// biases) and `<name>.ada` (all zeros) — the names of the parity file format.
+    pub fn new(b: &mut Builder, name: &str, d_model: usize, n_heads: usize, mlp_hidden: usize) -> Result<DitBlock> {
+        let attn = MultiHeadAttention::new(b, name, d_model, n_heads, Init::XavierUniform)?;
+        let mlp = Mlp::new(b, name, d_model, mlp_hidden, d_model, Unary::Gelu, Init::XavierUniform)?;
+        let ada = Linear::new(b, &join(name, "ada"), d_model, 6 * d_model, true, Init::Zeros)?;
+        Ok(DitBlock { attn, mlp, ada, d_model })
+    }
+
+    /// x [B, T, D] and `c_silu` = silu(c) [B, D] (computed once and shared by all blocks) →
+    /// [B, T, D]. `key_valid` [B, T] masks padded tokens out of attention.
+    pub fn forward(&self, g: &mut Graph, x: &Var, c_silu: &Var, key_valid: Option<&Tensor>) -> Result<Var> {
+        let d = self.d_model;
+        ensure!(x.shape().len() == 3 && x.shape()[2] == d, "DiT block of width {d} got x of shape {:?}", x.shape());
+        let ada = self.ada.forward(g, c_silu)?;
+        let [shift1, scale1, gate1, shift2, scale2, gate2]: [Var; 6] =
+            g.tape.split(&ada, 1, 6)?.try_into().expect("split into 6 gives 6 parts");
+        let norm = LayerNorm::plain(d, ADALN_EPS);
+
+        let n1 = norm.forward(g, x)?;
+        let m1 = g.tape.modulate(&n1, &scale1, &shift1)?;
+        let a = self.attn.forward(g, &m1, key_valid)?;
+        let h = gated_residual(g, x, &a, &gate1)?;
+
+        let n2 = norm.forward(g, &h)?;
+        let m2 = g.tape.modulate(&n2, &scale2, &shift2)?;
+        let f = self.mlp.forward(g, &m2)?;
+        gated_residual(g, &h, &f, &gate2)
+    }
+}
+
+/// base + gate · v, with gate [B, D] broadcast over the tokens of v [B, T, D].
+fn gated_residual(g: &mut Graph, base: &Var, v: &Var, gate: &Var) -> Result<Var> {
+    let s = gate.shape().to_vec();
+    let gate = g.tape.reshape(gate, &[s[0], 1, s[1]])?;
+    let gated = g.tape.mul(v, &gate)?;
+    g.tape.add(base, &gated)
+}
+
+/// Sizes of a DiT denoiser.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct DitConfig {
+    /// Floats per token (frame).
+    pub features: usize,
+    /// Tokens (frames or key actions) per window.
+    pub tokens: usize,
+    pub d_model: usize,
+    pub depth: usize,
+    pub n_heads: usize,
+    pub mlp_hidden: usize,
+}
+
+impl DitConfig {
+    /// Paper scale: d_model 512, depth 4, 8 heads, MLP 2048, 25 tokens of 221 features.
+    pub const D512: DitConfig = DitConfig { features: 221, tokens: 25, d_model: 512, depth: 4, n_heads: 8, mlp_hidden: 2048 };
+    /// Half width: d_model 256, depth 4, 4 heads, MLP 1024.
+    pub const D256: DitConfig = DitConfig { features: 221, tokens: 25, d_model: 256, depth: 4, n_heads: 4, mlp_hidden: 1024 };
+
+    /// `d512` or `d256`.
+    pub fn by_name(name: &str) -> Result<DitConfig> {
+        match name {
+            "d512" => Ok(Self::D512),
+            "d256" => Ok(Self::D256),
+            other => bail!("unknown DiT config {other:?}: use d512 or d256"),
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        ensure!(
+            self.features > 0 && self.tokens > 0 && self.depth > 0 && self.mlp_hidden > 0,
+            "DiT config has a zero size: {self:?}"
+        );
+        ensure!(
+            self.n_heads > 0 && self.d_model % self.n_heads == 0,
+            "d_model {} is not divisible by n_heads {}",
+            self.d_model,
+            self.n_heads
+        );
+        Ok(())
+    }
+}
+
+/// The DiT denoiser with its parameters.
+pub struct DitModel {
+    pub config: DitConfig,
+    pub params: ParamStore,
+    pub in_proj: Linear,
+    pub pos_emb: ParamId,
+    pub t_embed: TimestepEmbedding,
+    pub blocks: Vec<DitBlock>,
+    pub final_ada: Linear,
+    pub final_linear: Linear,
+}
+
+impl DitModel {
+    /// A freshly initialised model (the same seed gives the same weights on every adapter).
+    pub fn new(gpu: &Gpu, config: DitConfig, seed: u64) -> Result<DitModel> {
+        config.validate()?;
+        let DitConfig { features, tokens, d_model: d, depth, n_heads, mlp_hidden } = config;
+        let mut b = Builder::new(gpu, seed);
+        let in_proj = Linear::new(&mut b, "in_proj", features, d, true, Init::XavierUniform)?;
+        let pos_emb = b.param("pos_emb", &[tokens, d], Init::Normal { std: 0.02 })?;
+        let t_embed = TimestepEmbedding::new(&mut b, "t_embed", d)?;
+        let blocks = (0..depth)
+            .map(|i| DitBlock::new(&mut b, &format!("blocks.{i}"), d, n_heads, mlp_hidden))
+            .collect::<Result<Vec<_>>>()?;
+        let final_ada = Linear::new(&mut b, "final.ada", d, 2 * d, true, Init::Zeros)?;
+        let final_linear = Linear::new(&mut b, "final.linear", d, features, true, Init::XavierUniform)?;
+        Ok(DitModel { config, params: b.store, in_proj, pos_emb, t_embed, blocks, final_ada, final_linear })
+    }
+
+    /// The timestep part of the conditioning vector: c [B, D] for one timestep per window.
+    pub fn timestep_condition(&self, g: &mut Graph, gpu: &Gpu, timesteps: &[f32]) -> Result<Var> {
+        self.t_embed.forward(g, gpu, timesteps)
+    }
+
+    /// x_t [B, T, features] and the conditioning vector c [B, D] → predicted x0 [B, T, features].
+    pub fn forward(&self, g: &mut Graph, x: &Var, c: &Var) -> Result<Var> {
+        let DitConfig { features, tokens, d_model: d, .. } = self.config;
+        let s = x.shape();
+        ensure!(
+            s.len() == 3 && s[1] == tokens && s[2] == features,
+            "DiT input must be [batch, {tokens}, {features}], got {s:?}"
+        );
+        ensure!(c.shape() == [s[0], d], "conditioning vector must be [{}, {d}], got {:?}", s[0], c.shape());
+        let h = self.in_proj.forward(g, x)?;
+        let pos = g.param(self.pos_emb);
+        let mut h = g.tape.add(&h, &pos)?;
+        let c_silu = g.tape.silu(c)?;
+        for block in &self.blocks {
+            h = block.forward(g, &h, &c_silu, None)?;
+        }
+        let ada = self.final_ada.forward(g, &c_silu)?;
+        let [shift, scale]: [Var; 2] = g.tape.split(&ada, 1, 2)?.try_into().expect("split into 2 gives 2 parts");
+        let n = LayerNorm::plain(d, ADALN_EPS).forward(g, &h)?;
+        let m = g.tape.modulate(&n, &scale, &shift)?;
+        self.final_linear.forward(g, &m)
+    }
+}
