@@ -33,13 +33,17 @@
 mod device;
 pub mod host;
 pub mod ops;
+pub mod optim;
 mod pool;
 mod recorder;
+pub mod rng;
 mod shaders;
 pub mod tape;
 mod tensor;
 
 pub use device::{AdapterSummary, Gpu, KernelFlavor, ADAPTER_ENV};
 pub use host::{max_rel_err, HostTensor};
+pub use optim::{AdamW, AdamWConfig};
+pub use rng::RngStream;
 pub use tape::{Grads, Tape, Var};
 pub use tensor::{numel, Tensor};
