@@ -1,8 +1,18 @@
-//! DiT block: the f64 reference against finite differences.
+//! DiT block: the f64 reference against finite differences, and the GPU block (forward and
+//! backward) against the reference and against finite differences of its own forward.
 
 mod common;
 
-use common::dit_reference::{self as reference, Dims, Named};
+use common::dit_reference::{self as reference, max_rel_err, Dims, Named, Problem};
+use hoi_gpu::gpu::{Gpu, HostTensor};
+use hoi_gpu::nn::parity::{run_dit_block, DitBlockParityInput};
+use std::collections::HashMap;
+use std::sync::OnceLock;
+
+fn gpu() -> &'static Gpu {
+    static GPU: OnceLock<Gpu> = OnceLock::new();
+    GPU.get_or_init(|| Gpu::new().expect("a GPU adapter (install mesa-vulkan-drivers for lavapipe)"))
+}
 
 fn tiny_dims() -> Dims {
     Dims { batch: 2, tokens: 3, d: 8, hidden: 12, heads: 2 }
@@ -14,18 +24,13 @@ fn objective(dims: &Dims, x: &[f64], c: &[f64], w: &Named, gy: &[f64]) -> f64 {
 
 #[test]
 fn reference_backward_matches_central_finite_differences() {
-    let dims = tiny_dims();
-    let n = dims.batch * dims.tokens * dims.d;
-    let x = reference::random_values(1, n, 1.0);
-    let c = reference::random_values(2, dims.batch * dims.d, 1.0);
-    let gy = reference::random_values(3, n, 1.0);
-    let w = reference::random_weights(&dims, 10);
-    let (_, cache) = reference::forward(&dims, &x, &c, &w);
-    let grads = reference::backward(&dims, &c, &w, &cache, &gy);
+    let p = Problem::random(tiny_dims(), 1);
+    let (_, cache) = reference::forward(&p.dims, &p.x, &p.c, &p.weights);
+    let grads = reference::backward(&p.dims, &p.c, &p.weights, &cache, &p.gy);
     let eps = 1e-5;
-    let mut inputs: Named = w.clone();
-    inputs.insert("x".into(), x.clone());
-    inputs.insert("c".into(), c.clone());
+    let mut inputs: Named = p.weights.clone();
+    inputs.insert("x".into(), p.x.clone());
+    inputs.insert("c".into(), p.c.clone());
     for (name, values) in &inputs {
         let analytic = &grads[name];
         assert_eq!(analytic.len(), values.len(), "{name}");
@@ -34,11 +39,84 @@ fn reference_backward_matches_central_finite_differences() {
                 let mut all = inputs.clone();
                 all.get_mut(name).unwrap()[i] += delta;
                 let (xx, cc) = (all.remove("x").unwrap(), all.remove("c").unwrap());
-                objective(&dims, &xx, &cc, &all, &gy)
+                objective(&p.dims, &xx, &cc, &all, &p.gy)
             };
             let numeric = (eval(eps) - eval(-eps)) / (2.0 * eps);
             worst.max((numeric - analytic[i]).abs() / (1.0 + numeric.abs()))
         });
         assert!(worst < 1e-6, "{name}: finite differences disagree by {worst:e}");
+    }
+}
+
+/// The problem in the parity command's in-memory form.
+fn parity_input(p: &Problem) -> DitBlockParityInput {
+    let mut t: HashMap<String, HostTensor> = p
+        .tensors()
+        .into_iter()
+        .map(|(name, shape, v)| (name, HostTensor::new(&shape, v.iter().map(|&x| x as f32).collect()).unwrap()))
+        .collect();
+    let Dims { batch, tokens, d, hidden, heads } = p.dims;
+    DitBlockParityInput {
+        batch,
+        tokens,
+        d_model: d,
+        n_heads: heads,
+        mlp_hidden: hidden,
+        x: t.remove("x").unwrap(),
+        c: t.remove("c").unwrap(),
+        gy: t.remove("gy").unwrap(),
+        weights: t,
+    }
+}
+
+fn as_f64(t: &HostTensor) -> Vec<f64> {
+    t.data.iter().map(|&v| v as f64).collect()
+}
+
+#[test]
+fn gpu_block_forward_and_backward_match_the_reference() {
+    let p = Problem::random(Dims { batch: 2, tokens: 5, d: 16, hidden: 40, heads: 4 }, 20);
+    let expected = p.expected();
+    let outputs = run_dit_block(gpu(), &parity_input(&p)).unwrap();
+    assert_eq!(outputs.len(), expected.len(), "one output per reference tensor");
+    for (name, got) in &outputs {
+        let want = expected.get(name).unwrap_or_else(|| panic!("unexpected output {name}"));
+        let err = max_rel_err(&as_f64(got), want);
+        assert!(err < 1e-4, "{name}: GPU vs reference relative error {err:e}");
+    }
+}
+
+fn tensor_mut<'a>(inp: &'a mut DitBlockParityInput, name: &str) -> &'a mut HostTensor {
+    match name {
+        "x" => &mut inp.x,
+        "c" => &mut inp.c,
+        w => inp.weights.get_mut(w).expect("a weight of the block"),
+    }
+}
+
+#[test]
+fn gpu_block_gradients_match_finite_differences_of_the_gpu_forward() {
+    let p = Problem::random(tiny_dims(), 30);
+    let input = parity_input(&p);
+    let outputs: HashMap<String, HostTensor> = run_dit_block(gpu(), &input).unwrap().into_iter().collect();
+    // sum(y·gy) from the GPU forward, in f64 over the f32 outputs.
+    let objective = |inp: &DitBlockParityInput| -> f64 {
+        let out = run_dit_block(gpu(), inp).unwrap();
+        out[0].1.data.iter().zip(&inp.gy.data).map(|(&a, &b)| a as f64 * b as f64).sum()
+    };
+    let eps = 1e-2f32;
+    for name in ["x", "c", "ada.weight", "qkv.weight", "fc1.bias"] {
+        for i in [0usize, 5, 11] {
+            let mut plus = input.clone();
+            let mut minus = input.clone();
+            tensor_mut(&mut plus, name).data[i] += eps;
+            tensor_mut(&mut minus, name).data[i] -= eps;
+            let numeric = (objective(&plus) - objective(&minus)) / (2.0 * eps as f64);
+            let analytic = outputs[&format!("grad.{name}")].data[i] as f64;
+            assert!(
+                (numeric - analytic).abs() <= 1e-2 * (1.0 + numeric.abs()),
+                "grad.{name}[{i}]: GPU backward {analytic} vs finite differences {numeric}"
+            );
+        }
     }
 }

@@ -4,16 +4,12 @@
 
 use super::schedule::NoiseSchedule;
 use crate::gpu::ops::elementwise as ew;
-use crate::gpu::{Gpu, Tensor, Var};
+use crate::gpu::optim::{AdamW, AdamWConfig};
+use crate::gpu::{Gpu, RngStream, Tensor, Var};
+use crate::nn::init::InitRng;
 use crate::nn::dit::DitModel;
 use crate::nn::params::Graph;
 use anyhow::{ensure, Context, Result};
-
-/// Standard-normal noise of `shape` from the engine's counter-based RNG: `(seed, stream)` picks
-/// an independent stream, so every step of a loop draws fresh numbers reproducibly.
-pub fn gaussian(gpu: &Gpu, shape: &[usize], seed: u64, stream: u64) -> Result<Tensor> {
-    crate::gpu::ops::rng::normal(gpu, shape, seed ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15))
-}
 
 /// q(x_t | x_0) for one timestep per window: √ᾱ_t · x0 + √(1 − ᾱ_t) · ε, x0 and ε [B, T, F].
 pub fn noised(schedule: &NoiseSchedule, x0: &Tensor, noise: &Tensor, timesteps: &[usize]) -> Result<Tensor> {
@@ -52,6 +48,63 @@ pub fn training_loss(
     let pred = model.forward(g, &xt, &c)?;
     let target = g.constant(x0);
     g.tape.l1(&pred, &target)
+}
+
+/// Optimiser settings of DiT training.
+#[derive(Clone, Copy, Debug)]
+pub struct TrainOptions {
+    pub adamw: AdamWConfig,
+    /// Global gradient-norm clip (None: no clipping).
+    pub max_grad_norm: Option<f32>,
+    /// Seed of the timestep draws and the noise stream.
+    pub seed: u64,
+}
+
+impl Default for TrainOptions {
+    /// AdamW lr 1e-4, no weight decay, no clipping (the PyTorch peer's settings).
+    fn default() -> Self {
+        TrainOptions { adamw: AdamWConfig { lr: 1e-4, weight_decay: 0.0, ..AdamWConfig::default() }, max_grad_norm: None, seed: 0 }
+    }
+}
+
+/// DiT training state: schedule, optimiser moments, timestep and noise streams.
+pub struct Trainer {
+    pub schedule: NoiseSchedule,
+    pub optimizer: AdamW,
+    pub options: TrainOptions,
+    timestep_rng: InitRng,
+    noise: RngStream,
+}
+
+impl Trainer {
+    pub fn new(model: &DitModel, schedule: NoiseSchedule, options: TrainOptions) -> Result<Trainer> {
+        let params: Vec<&Tensor> = model.params.tensors().iter().collect();
+        let optimizer = AdamW::new(options.adamw, &params)?;
+        Ok(Trainer { schedule, optimizer, options, timestep_rng: InitRng::new(options.seed), noise: RngStream::new(options.seed) })
+    }
+
+    /// One step on the windows x0 [B, T, F]: uniform timesteps, fresh noise, L1 loss, backward,
+    /// AdamW; recorded into one submit. Returns the loss tensor `[1]` (read it back only when
+    /// logging).
+    pub fn step(&mut self, model: &DitModel, x0: &Tensor) -> Result<Tensor> {
+        let gpu = x0.gpu();
+        let batch = x0.shape().first().copied().unwrap_or(0);
+        let steps = self.schedule.steps();
+        let timesteps: Vec<usize> = (0..batch).map(|_| ((self.timestep_rng.uniform() * steps as f64) as usize).min(steps - 1)).collect();
+        let noise = self.noise.normal(gpu, x0.shape())?;
+        let mut g = Graph::training(&model.params);
+        let loss = training_loss(&mut g, model, &self.schedule, x0, &noise, &timesteps)?;
+        let grads = g.backward(&loss)?;
+        let grads: Vec<Tensor> = model
+            .params
+            .ids()
+            .map(|id| grads.get(id).cloned().map_or_else(|| Tensor::zeros(gpu, model.params.get(id).shape()), Ok))
+            .collect::<Result<_>>()?;
+        let params: Vec<&Tensor> = model.params.tensors().iter().collect();
+        self.optimizer.step(&params, &grads.iter().collect::<Vec<_>>(), self.options.max_grad_norm)?;
+        gpu.submit();
+        Ok(loss.value().clone())
+    }
 }
 
 /// One ancestral step from the model's x̂0: x_{t−1} = c_x0[t]·x̂0 + c_xt[t]·x_t + √β̃_t · z
@@ -94,19 +147,21 @@ pub struct SampleOptions {
 }
 
 /// Ancestral sampling from pure noise: x_T ~ N(0, I), then T denoising steps down to x_0;
-/// returns x_0 [batch, tokens, features] (not read back).
+/// returns x_0 [batch, tokens, features] (not read back). Noise comes from the engine's
+/// counter-based stream `opts.seed`, so a seed gives the same samples on every adapter.
 pub fn sample(model: &DitModel, schedule: &NoiseSchedule, gpu: &Gpu, opts: SampleOptions) -> Result<Tensor> {
     let cfg = model.config;
     ensure!(opts.batch > 0, "sampling needs a batch of at least one window");
     let steps = opts.steps.unwrap_or(schedule.steps()).min(schedule.steps());
     let shape = [opts.batch, cfg.tokens, cfg.features];
-    let mut x = gaussian(gpu, &shape, opts.seed, u64::MAX).context("initial noise")?;
+    let mut rng = RngStream::new(opts.seed);
+    let mut x = rng.normal(gpu, &shape).context("initial noise")?;
     for (i, t) in (0..steps).rev().enumerate() {
         let mut g = Graph::inference(&model.params);
         let c = model.timestep_condition(&mut g, gpu, &vec![t as f32; opts.batch])?;
         let xv = g.constant(&x);
         let x0_hat = model.forward(&mut g, &xv, &c)?;
-        let z = if t > 0 { Some(gaussian(gpu, &shape, opts.seed, t as u64)?) } else { None };
+        let z = if t > 0 { Some(rng.normal(gpu, &shape)?) } else { None };
         x = posterior_step(schedule, t, &x, x0_hat.value(), z.as_ref())?;
         if (i + 1) % opts.steps_per_submit.max(1) == 0 {
             gpu.submit();

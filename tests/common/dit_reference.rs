@@ -158,7 +158,6 @@ pub struct Cache {
     probs: Vec<f64>,
     attn: Vec<f64>,
     a: Vec<f64>,
-    h: Vec<f64>,
     n2: Vec<f64>,
     inv2: Vec<f64>,
     m2: Vec<f64>,
@@ -260,7 +259,7 @@ pub fn forward(dims: &Dims, x: &[f64], c: &[f64], w: &Named) -> (Vec<f64>, Cache
     let g: Vec<f64> = f1.iter().map(|&v| gelu(v)).collect();
     let f2 = linear(&g, &w["fc2.weight"], &w["fc2.bias"], rows, hid, d);
     let y = gated_residual(&h, &f2, &ada, dims, Ada::Gate2);
-    (y, Cache { ada, n1, inv1, m1, qkv, probs, attn, a, h, n2, inv2, m2, f1, g, f2 })
+    (y, Cache { ada, n1, inv1, m1, qkv, probs, attn, a, n2, inv2, m2, f1, g, f2 })
 }
 
 /// Gradients of a modulate: adds d(shift), d(scale) into `dada` and returns d(input).
@@ -329,4 +328,56 @@ pub fn max_rel_err(a: &[f64], b: &[f64]) -> f64 {
     assert_eq!(a.len(), b.len(), "compared tensors differ in length");
     let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-12);
     a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs())) / scale
+}
+
+/// A block problem: sizes, inputs x, c, upstream gradient gy and weights, all exactly
+/// representable in f32 (so the f32 GPU and this f64 reference see the same numbers).
+pub struct Problem {
+    pub dims: Dims,
+    pub x: Vec<f64>,
+    pub c: Vec<f64>,
+    pub gy: Vec<f64>,
+    pub weights: Named,
+}
+
+fn round_f32(v: Vec<f64>) -> Vec<f64> {
+    v.into_iter().map(|x| x as f32 as f64).collect()
+}
+
+impl Problem {
+    pub fn random(dims: Dims, seed: u64) -> Problem {
+        let n = dims.batch * dims.tokens * dims.d;
+        Problem {
+            dims,
+            x: round_f32(random_values(seed, n, 1.0)),
+            c: round_f32(random_values(seed + 1, dims.batch * dims.d, 1.0)),
+            gy: round_f32(random_values(seed + 2, n, 1.0)),
+            weights: random_weights(&dims, seed + 3).into_iter().map(|(k, v)| (k, round_f32(v))).collect(),
+        }
+    }
+
+    /// (name, shape, values) of every tensor of the parity input format.
+    pub fn tensors(&self) -> Vec<(String, Vec<usize>, Vec<f64>)> {
+        let Dims { batch: b, tokens: t, d, .. } = self.dims;
+        let mut out = vec![
+            ("x".to_string(), vec![b, t, d], self.x.clone()),
+            ("c".to_string(), vec![b, d], self.c.clone()),
+            ("gy".to_string(), vec![b, t, d], self.gy.clone()),
+        ];
+        for (name, shape) in self.dims.weight_shapes() {
+            out.push((name.to_string(), shape, self.weights[name].clone()));
+        }
+        out
+    }
+
+    /// Reference y and gradients, keyed as the parity output (`y`, `grad.x`, `grad.qkv.weight`, ...).
+    pub fn expected(&self) -> Named {
+        let (y, cache) = forward(&self.dims, &self.x, &self.c, &self.weights);
+        let mut out: Named = backward(&self.dims, &self.c, &self.weights, &cache, &self.gy)
+            .into_iter()
+            .map(|(k, v)| (format!("grad.{k}"), v))
+            .collect();
+        out.insert("y".into(), y);
+        out
+    }
 }
