@@ -1,5 +1,9 @@
-//! `hoi-gpu parity dit-block`: clear errors on bad input files (these fail before any GPU work).
+//! `hoi-gpu parity dit-block`: a round trip on a tiny block checked against the f64 reference,
+//! and clear errors on bad input files (these fail before any GPU work).
 
+mod common;
+
+use common::dit_reference::{max_rel_err, Dims, Problem};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -98,4 +102,58 @@ fn unreadable_and_corrupt_files_are_rejected() {
     std::fs::write(&corrupt, b"\x10\x00\x00\x00\x00\x00\x00\x00{not json at all").unwrap();
     let (ok, stderr, _) = run_parity(dir.path(), &corrupt);
     assert!(!ok && stderr.contains("not a valid safetensors"), "{stderr}");
+}
+
+#[test]
+fn round_trip_matches_the_reference() {
+    let p = Problem::random(Dims { batch: 2, tokens: 4, d: 12, hidden: 20, heads: 3 }, 40);
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("IN.safetensors");
+    let tensors = p.tensors();
+    let bytes: Vec<Vec<u8>> = tensors.iter().map(|(_, _, v)| v.iter().flat_map(|&x| (x as f32).to_le_bytes()).collect()).collect();
+    let views: Vec<_> = tensors
+        .iter()
+        .zip(&bytes)
+        .map(|((n, s, _), b)| (n.clone(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b).unwrap()))
+        .collect();
+    let meta = HashMap::from([("n_heads".to_string(), "3".to_string())]);
+    std::fs::write(&input, safetensors::serialize(views, Some(meta)).unwrap()).unwrap();
+
+    let (ok, stderr, output) = run_parity(dir.path(), &input);
+    assert!(ok, "parity failed: {stderr}");
+    let out_bytes = std::fs::read(&output).unwrap();
+    let out = safetensors::SafeTensors::deserialize(&out_bytes).unwrap();
+    let expected = p.expected();
+    let mut names = out.names();
+    names.sort();
+    let mut want: Vec<&str> = expected.keys().map(String::as_str).collect();
+    want.sort();
+    assert_eq!(names, want, "output tensors");
+    for (name, reference) in &expected {
+        let view = out.tensor(name).unwrap();
+        let got: Vec<f64> = view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64).collect();
+        let err = max_rel_err(&got, reference);
+        assert!(err < 1e-4, "{name}: relative error {err:e}");
+    }
+    let shape = out.tensor("grad.qkv.weight").unwrap().shape().to_vec();
+    assert_eq!(shape, vec![36, 12]);
+}
+
+#[test]
+fn non_f32_tensors_are_rejected_with_a_hint() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("IN.safetensors");
+    let mut shapes = valid_shapes();
+    shapes.retain(|(n, _)| *n != "x");
+    write_input(&input, &shapes, Some("2"));
+    // Re-encode with x as F64.
+    let original = std::fs::read(&input).unwrap();
+    let file = safetensors::SafeTensors::deserialize(&original).unwrap();
+    let x64: Vec<u8> = (0..48).flat_map(|i| (i as f64).to_le_bytes()).collect();
+    let mut views: Vec<(String, safetensors::tensor::TensorView)> = file.tensors();
+    views.push(("x".into(), safetensors::tensor::TensorView::new(safetensors::Dtype::F64, vec![2, 3, 8], &x64).unwrap()));
+    let meta = HashMap::from([("n_heads".to_string(), "2".to_string())]);
+    std::fs::write(&input, safetensors::serialize(views, Some(meta)).unwrap()).unwrap();
+    let (ok, stderr, _) = run_parity(dir.path(), &input);
+    assert!(!ok && stderr.contains("`x` is F64") && stderr.contains("tensor.float()"), "{stderr}");
 }
