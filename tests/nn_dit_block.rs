@@ -1,10 +1,14 @@
-//! DiT block: the f64 reference against finite differences, and the GPU block (forward and
-//! backward) against the reference and against finite differences of its own forward.
+//! DiT block: the f64 reference against finite differences; the GPU block (forward and backward)
+//! against the reference and against finite differences of its own forward; a few AdamW steps
+//! give the same losses on the GPU and on the CPU (the f64 reference plus the engine's CPU AdamW).
 
 mod common;
 
 use common::dit_reference::{self as reference, max_rel_err, Dims, Named, Problem};
-use hoi_gpu::gpu::{Gpu, HostTensor};
+use hoi_gpu::gpu::optim::adamw_step_cpu;
+use hoi_gpu::gpu::{AdamW, AdamWConfig, Gpu, HostTensor, Tensor};
+use hoi_gpu::nn::dit::DitBlock;
+use hoi_gpu::nn::params::{Builder, Graph};
 use hoi_gpu::nn::parity::{run_dit_block, DitBlockParityInput};
 use std::collections::HashMap;
 use std::sync::OnceLock;
@@ -119,4 +123,73 @@ fn gpu_block_gradients_match_finite_differences_of_the_gpu_forward() {
             );
         }
     }
+}
+
+const STEPS: usize = 5;
+
+fn config() -> AdamWConfig {
+    AdamWConfig { lr: 1e-2, weight_decay: 0.1, ..AdamWConfig::default() }
+}
+
+/// MSE(block(x, c), target) per step on the CPU, with AdamW on every weight.
+fn cpu_losses(p: &Problem, target: &[f64]) -> Vec<f64> {
+    let mut weights = p.weights.clone();
+    let shapes = p.dims.weight_shapes();
+    let mut moments: Vec<(HostTensor, HostTensor)> = shapes.iter().map(|(_, s)| (HostTensor::zeros(s), HostTensor::zeros(s))).collect();
+    let mut losses = Vec::new();
+    for step in 1..=STEPS {
+        let (y, cache) = reference::forward(&p.dims, &p.x, &p.c, &weights);
+        let n = y.len() as f64;
+        losses.push(y.iter().zip(target).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / n);
+        let gy: Vec<f64> = y.iter().zip(target).map(|(a, b)| 2.0 * (a - b) / n).collect();
+        let grads = reference::backward(&p.dims, &p.c, &weights, &cache, &gy);
+        for ((name, shape), (m, v)) in shapes.iter().zip(moments.iter_mut()) {
+            let to_host = |vals: &[f64]| HostTensor::new(shape, vals.iter().map(|&x| x as f32).collect()).unwrap();
+            let mut param = to_host(&weights[*name]);
+            adamw_step_cpu(&config(), step as u64, &mut param, &to_host(&grads[*name]), m, v, 1.0, true);
+            weights.insert(name.to_string(), param.data.iter().map(|&x| x as f64).collect());
+        }
+    }
+    losses
+}
+
+fn gpu_losses(gpu: &Gpu, p: &Problem, target: &[f64]) -> Vec<f64> {
+    let Dims { batch, tokens, d, hidden, heads } = p.dims;
+    let mut builder = Builder::new(gpu, 0);
+    let block = DitBlock::new(&mut builder, "", d, heads, hidden).unwrap();
+    let params = builder.store;
+    for (name, values) in &p.weights {
+        params.set(name, &values.iter().map(|&v| v as f32).collect::<Vec<_>>()).unwrap();
+    }
+    let upload = |shape: &[usize], v: &[f64]| Tensor::from_slice(gpu, shape, &v.iter().map(|&x| x as f32).collect::<Vec<_>>()).unwrap();
+    let x = upload(&[batch, tokens, d], &p.x);
+    let c = upload(&[batch, d], &p.c);
+    let target = upload(&[batch, tokens, d], target);
+    let tensors: Vec<&Tensor> = params.tensors().iter().collect();
+    let mut opt = AdamW::new(config(), &tensors).unwrap();
+    let mut losses = Vec::new();
+    for _ in 0..STEPS {
+        let mut g = Graph::training(&params);
+        let (xv, cv, tv) = (g.constant(&x), g.constant(&c), g.constant(&target));
+        let c_silu = g.tape.silu(&cv).unwrap();
+        let y = block.forward(&mut g, &xv, &c_silu, None).unwrap();
+        let loss = g.tape.mse(&y, &tv).unwrap();
+        let loss_value = loss.value().clone();
+        let grads = g.backward(&loss).unwrap();
+        let grads: Vec<&Tensor> = params.ids().map(|id| grads.get(id).expect("every weight affects the loss")).collect();
+        opt.step(&tensors, &grads, None).unwrap();
+        losses.push(loss_value.to_scalar().unwrap() as f64);
+    }
+    losses
+}
+
+#[test]
+fn dit_block_adamw_losses_agree_on_gpu_and_cpu() {
+    let p = Problem::random(Dims { batch: 2, tokens: 4, d: 8, hidden: 16, heads: 2 }, 50);
+    let target = reference::random_values(99, p.x.len(), 1.0);
+    let cpu = cpu_losses(&p, &target);
+    let gpu = gpu_losses(gpu(), &p, &target);
+    assert!(cpu[STEPS - 1] < 0.9 * cpu[0], "training should reduce the loss: {cpu:?}");
+    let err = max_rel_err(&gpu, &cpu);
+    assert!(err < 1e-4, "GPU losses {gpu:?} vs CPU losses {cpu:?} (relative error {err:e})");
 }
