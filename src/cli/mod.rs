@@ -2,11 +2,13 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod data;
 mod eval;
 mod gpu;
 mod motion;
 mod omomo;
+mod parity;
 mod task;
 mod viz;
 
@@ -38,6 +40,12 @@ enum Command {
     Viz(viz::VizCommand),
     /// Show the GPU adapter the engine uses, its limits and features, and run a self-test.
     Info(gpu::InfoArgs),
+    /// Cross-check a building block against another framework (see benches/peers).
+    #[command(subcommand)]
+    Parity(parity::ParityCommand),
+    /// Performance benchmarks (kernels and the DiT).
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.
@@ -51,6 +59,8 @@ pub fn run() -> std::process::ExitCode {
         Command::Task(c) => task::run(c),
         Command::Viz(c) => viz::run(c),
         Command::Info(a) => gpu::info(a),
+        Command::Parity(c) => parity::run(c),
+        Command::Bench(c) => bench::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
