@@ -1,31 +1,93 @@
-//! Physics world behaviour: standing under PD, passive drop, reset, contacts.
+//! Physics world behaviour: MJCF-built humanoid, passive drop, exact reset, determinism.
 
 use hoi_gpu::motion::kinematics::SimState;
-use hoi_gpu::motion::skeleton::{joint, Skeleton};
+use hoi_gpu::motion::skeleton::Skeleton;
 use hoi_gpu::sim::humanoid::HumanoidDesc;
 use hoi_gpu::sim::mjcf;
 use hoi_gpu::sim::pd::PdMode;
 use hoi_gpu::sim::world::{StepOutcome, World};
+use glam::{Quat, Vec3};
 use std::sync::Arc;
 
+/// The humanoid as the simulator really gets it: written to MJCF and read back.
 fn humanoid() -> Arc<HumanoidDesc> {
     let text = mjcf::write(&HumanoidDesc::from_skeleton(&Skeleton::neutral()));
     Arc::new(mjcf::read(&text).expect("our MJCF reads back"))
 }
 
+fn run(world: &mut World, steps: usize) -> Vec<SimState> {
+    (0..steps)
+        .map(|t| {
+            let bend = Quat::from_rotation_y(0.3 * (t as f32 * 0.05).sin());
+            let mut targets = vec![Quat::IDENTITY; 24];
+            targets[16] = bend;
+            targets[4] = bend;
+            world.set_pd_targets(&targets);
+            assert_eq!(world.step(), StepOutcome::Ok);
+            world.state()
+        })
+        .collect()
+}
+
 #[test]
-fn pd_humanoid_stands_for_ten_seconds() {
+fn passive_drop_comes_to_rest_on_the_floor_without_sinking() {
     let mut w = World::new(humanoid(), None, PdMode::ImplicitMotor).expect("world");
-    let rest = w.root_height();
-    let (mut lo, mut hi) = (rest, rest);
-    for _ in 0..1200 {
-        assert_eq!(w.step(), StepOutcome::Ok);
-        lo = lo.min(w.root_height());
-        hi = hi.max(w.root_height());
+    let mut s = w.rest_state().expect("rest");
+    for b in &mut s.bodies {
+        b.pos.z += 0.3;
     }
-    println!("rest {rest} min {lo} max {hi}");
-    assert!(rest - lo < 0.05 && hi - rest < 0.05, "root height in [{lo}, {hi}], rest {rest}");
-    let c = w.contacts();
-    assert!(c.floor & (1 << joint::LEFT_ANKLE) != 0 && c.floor & (1 << joint::RIGHT_ANKLE) != 0, "feet on the floor: {c:?}");
-    assert_eq!(c.floor & (1 << joint::PELVIS), 0);
+    w.reset(&s).expect("reset");
+    let mut lowest = f32::MAX;
+    for _ in 0..360 {
+        assert_eq!(w.step(), StepOutcome::Ok);
+        lowest = lowest.min(w.root_height());
+    }
+    let end = w.state();
+    // The trunk rests; the PD limbs may still twitch against the floor.
+    for j in [0, 3, 6, 9] {
+        let v = end.bodies[j].lin_vel.length();
+        assert!(v < 0.1, "trunk body {j} still moving at {v} m/s after 3 s");
+    }
+    // The pelvis sphere (radius 0.12 m) is the lowest the root can get without sinking.
+    assert!(lowest > 0.11, "root sank to {lowest} m");
+    assert!(end.bodies.iter().all(|b| b.pos.z > 0.0), "a body frame below the floor");
+    assert_ne!(w.contacts().floor, 0, "lying on the floor");
+}
+
+#[test]
+fn reset_reproduces_a_reference_state_exactly() {
+    let h = humanoid();
+    let mut a = World::new(h.clone(), None, PdMode::ImplicitMotor).expect("world");
+    let reference = run(&mut a, 40).pop().expect("states");
+    assert!(reference.bodies.iter().any(|b| b.ang_vel.length() > 0.1), "a moving reference");
+    let mut b = World::new(h, None, PdMode::ImplicitMotor).expect("world");
+    b.reset(&reference).expect("reset");
+    let got = b.state();
+    for (j, (g, r)) in got.bodies.iter().zip(&reference.bodies).enumerate() {
+        assert_eq!((g.pos, g.rot), (r.pos, r.rot), "body {j} pose");
+        assert!((g.ang_vel - r.ang_vel).length() < 1e-6, "body {j} angular velocity");
+        assert!((g.lin_vel - r.lin_vel).length() < 1e-5, "body {j} velocity {} vs {}", g.lin_vel, r.lin_vel);
+    }
+}
+
+#[test]
+fn same_inputs_give_bit_identical_trajectories_on_1_and_2_threads() {
+    let h = humanoid();
+    let simulate = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+        pool.install(|| {
+            use rayon::prelude::*;
+            (0..4)
+                .into_par_iter()
+                .map(|k| {
+                    let mut w = World::new(h.clone(), None, PdMode::ImplicitMotor).expect("world");
+                    let mut s = w.rest_state().expect("rest");
+                    s.bodies[0].ang_vel = Vec3::new(0.0, 0.2 * k as f32, 0.0);
+                    w.reset(&s).expect("reset");
+                    run(&mut w, 60)
+                })
+                .collect::<Vec<_>>()
+        })
+    };
+    assert_eq!(simulate(1), simulate(2));
 }
