@@ -1,7 +1,11 @@
 //! Physics environments on rapier: humanoid, world, PD control, observations, rewards, terminations,
 //! parallel worlds.
 
+pub mod config;
 pub mod humanoid;
 pub mod mjcf;
+pub mod obs;
 pub mod pd;
+pub mod reward;
+pub mod termination;
 pub mod world;
