@@ -30,8 +30,23 @@ fn run(world: &mut World, steps: usize) -> Vec<SimState> {
 }
 
 #[test]
+fn pd_humanoid_stands_upright_for_ten_seconds() {
+    let mut w = World::new(humanoid(), None, PdMode::SoftLock).expect("world");
+    let rest = w.root_height();
+    let (mut lo, mut hi) = (rest, rest);
+    for _ in 0..1200 {
+        assert_eq!(w.step(), StepOutcome::Ok);
+        lo = lo.min(w.root_height());
+        hi = hi.max(w.root_height());
+    }
+    assert!(rest - lo < 0.05 && hi - rest < 0.05, "root height in [{lo}, {hi}] m, rest {rest} m");
+    let c = w.contacts();
+    assert!(c.floor & (1 << 7) != 0 && c.floor & (1 << 8) != 0, "both feet on the floor: {c:?}");
+}
+
+#[test]
 fn passive_drop_comes_to_rest_on_the_floor_without_sinking() {
-    let mut w = World::new(humanoid(), None, PdMode::ImplicitMotor).expect("world");
+    let mut w = World::new(humanoid(), None, PdMode::SoftLock).expect("world");
     let mut s = w.rest_state().expect("rest");
     for b in &mut s.bodies {
         b.pos.z += 0.3;
@@ -57,10 +72,10 @@ fn passive_drop_comes_to_rest_on_the_floor_without_sinking() {
 #[test]
 fn reset_reproduces_a_reference_state_exactly() {
     let h = humanoid();
-    let mut a = World::new(h.clone(), None, PdMode::ImplicitMotor).expect("world");
+    let mut a = World::new(h.clone(), None, PdMode::SoftLock).expect("world");
     let reference = run(&mut a, 40).pop().expect("states");
     assert!(reference.bodies.iter().any(|b| b.ang_vel.length() > 0.1), "a moving reference");
-    let mut b = World::new(h, None, PdMode::ImplicitMotor).expect("world");
+    let mut b = World::new(h, None, PdMode::SoftLock).expect("world");
     b.reset(&reference).expect("reset");
     let got = b.state();
     for (j, (g, r)) in got.bodies.iter().zip(&reference.bodies).enumerate() {
@@ -80,7 +95,7 @@ fn same_inputs_give_bit_identical_trajectories_on_1_and_2_threads() {
             (0..4)
                 .into_par_iter()
                 .map(|k| {
-                    let mut w = World::new(h.clone(), None, PdMode::ImplicitMotor).expect("world");
+                    let mut w = World::new(h.clone(), None, PdMode::SoftLock).expect("world");
                     let mut s = w.rest_state().expect("rest");
                     s.bodies[0].ang_vel = Vec3::new(0.0, 0.2 * k as f32, 0.0);
                     w.reset(&s).expect("reset");

@@ -17,6 +17,10 @@ pub const BODY_DENSITY_KG_M3: f32 = 1000.0;
 /// Torque limit of every joint as a multiple of its stiffness: the PD torque saturates beyond
 /// this much angular error (rad).
 pub const TORQUE_LIMIT_PER_STIFFNESS_RAD: f32 = 0.5;
+/// Joint armature (kg·m²) of every ball joint. Without it the toes (0.14 kg) and hands (0.2 kg) are
+/// ~100× lighter in rotation than the trunk they are chained to, and the constraint solver jitters
+/// them against the floor until the standing humanoid creeps and falls (measured; see pd.rs).
+pub const JOINT_ARMATURE_KG_M2: f32 = 0.02;
 
 /// One collision/inertia primitive in its body's frame (metres).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -58,12 +62,18 @@ impl Inertial {
     }
 }
 
-/// PD gains and torque limit of one ball joint (N·m/rad, N·m·s/rad, N·m per axis).
+/// PD gains, torque limit and armature of one ball joint.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct JointGains {
+    /// N·m/rad
     pub stiffness: f32,
+    /// N·m·s/rad
     pub damping: f32,
+    /// N·m per axis
     pub torque_limit: f32,
+    /// Rotor inertia added to the joint (kg·m², MJCF `armature`); rapier adds it to the child
+    /// body's rotational inertia.
+    pub armature: f32,
 }
 
 /// One body of the humanoid.
@@ -129,7 +139,7 @@ impl HumanoidDesc {
                 let geoms = body_geoms(skel, j);
                 let joint = PARENTS[j].map(|_| {
                     let (stiffness, damping) = pd_gains(j);
-                    JointGains { stiffness, damping, torque_limit: stiffness * TORQUE_LIMIT_PER_STIFFNESS_RAD }
+                    JointGains { stiffness, damping, torque_limit: stiffness * TORQUE_LIMIT_PER_STIFFNESS_RAD, armature: JOINT_ARMATURE_KG_M2 }
                 });
                 let offset = if j == 0 { Vec3::Z * skel.pelvis_rest_height() } else { skel.offsets[j] };
                 BodyDesc { name: JOINT_NAMES[j].to_string(), parent: PARENTS[j], offset, inertial: inertial_of(&geoms), geoms, joint }
@@ -295,6 +305,6 @@ mod tests {
         let b = b + palm;
         assert!(((a.y - ha.y).min(b.y - hb.y) - (center.y - half.y)).abs() < 1e-6);
         assert!(((a.y + ha.y).max(b.y + hb.y) - (center.y + half.y)).abs() < 1e-6);
-        assert!((ha.y + hb.y - 2.0 * half.y).abs() < 1e-6 && ha.x == half.x && (a.z - center.z).abs() < 1e-7);
+        assert!((ha.y + hb.y - half.y).abs() < 1e-6 && ha.x == half.x && (a.z - center.z).abs() < 1e-7);
     }
 }

@@ -55,7 +55,7 @@ fn write_body(out: &mut String, h: &HumanoidDesc, j: usize, depth: usize) {
             let _ = writeln!(out, "{pad}  <freejoint name=\"root\"/>");
         }
         Some(g) => {
-            let _ = writeln!(out, "{pad}  <joint name=\"{}\" type=\"ball\" stiffness=\"{}\" damping=\"{}\"/>", b.name, g.stiffness, g.damping);
+            let _ = writeln!(out, "{pad}  <joint name=\"{}\" type=\"ball\" stiffness=\"{}\" damping=\"{}\" armature=\"{}\"/>", b.name, g.stiffness, g.damping, g.armature);
         }
     }
     let i = &b.inertial;
@@ -124,7 +124,8 @@ fn read_body(e: &xml::Element, parent: Option<usize>, limits: &[(String, f32)], 
                 .find(|(n, _)| n == name)
                 .map(|(_, l)| *l)
                 .ok_or_else(|| anyhow!("joint {name:?} has no <numeric name=\"{TORQUE_LIMIT_PREFIX}{name}\"> torque limit"))?;
-            Some(JointGains { stiffness: floats::<1>(jt, "stiffness").with_context(ctx)?[0], damping: floats::<1>(jt, "damping").with_context(ctx)?[0], torque_limit })
+            let value = |key: &str| floats::<1>(jt, key).map(|v| v[0]).with_context(ctx);
+            Some(JointGains { stiffness: value("stiffness")?, damping: value("damping")?, torque_limit, armature: value("armature")? })
         }
         _ => bail!("body {name:?}: the root needs a <freejoint>, every other body one ball <joint>"),
     };

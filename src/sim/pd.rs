@@ -1,75 +1,122 @@
 //! PD control of the humanoid's 23 ball joints toward target local rotations.
 //!
-//! Two laws, same gains (N·m/rad, N·m·s/rad) and per-axis torque limits:
-//! - [`PdMode::ImplicitMotor`]: rapier's joint motors (`MotorModel::ForceBased`) on the three
-//!   angular axes of each spherical impulse joint, solved implicitly with the constraints. The
-//!   target is put into the joint's parent-side frame (`local_frame1 = offset · target`), so the
-//!   motors drive the relative rotation `target⁻¹ · q_local` to identity on all three axes at once,
-//!   exact for any 3-axis target (rapier reads the per-axis error as 2·asin of the error
-//!   quaternion's imaginary part).
-//! - [`PdMode::ExplicitTorque`]: τ = −kp·log(q_local·target⁻¹) − kd·(ω_child − ω_parent), applied as
-//!   external torques every sub-step (physics dt / `substeps`).
+//! Every joint is a rigid spherical impulse joint (the anchor never stretches) plus the PD law,
+//! one of three kinds, all with the same gains (N·m/rad, N·m·s/rad):
+//! - [`PdMode::SoftLock`] (default): a second joint between the same bodies that locks the three
+//!   angular axes with rapier's constraint softness. A soft locked row is an implicit spring-damper
+//!   of stiffness m·ω² and damping 2ζ·m·ω for the row's projected inertia m, so ω and ζ are chosen
+//!   from kp, kd and the joint's reduced rest inertia ([`soft_lock_spring`]). Solved implicitly with
+//!   the contacts, it holds PHC gains at 120 Hz.
+//! - [`PdMode::Motor`]: rapier's joint motors (`MotorModel::ForceBased`) on the three angular axes.
+//!   Measured: statically ~10× softer than kp at kd = kp/10 (a 1 kg, 0.2 m pendulum at kp 800 sags
+//!   0.025 rad instead of 0.0025), so the standing humanoid folds at the ankles and falls.
+//! - [`PdMode::ExplicitTorque`]: τ = −kp·log(q_local·target⁻¹) − kd·(ω_child − ω_parent) as external
+//!   torques every sub-step (physics dt / `substeps`); unstable on the light hands and toes unless
+//!   the sub-step is tiny (kd·dt/I ≫ 2).
 //!
-//! The default is the implicit motor: it is stable at PHC gains at 120 Hz, where explicit torques
-//! need many sub-steps (each a full rapier step); see the measurements in the crate README.
+//! In all three the target enters through the parent-side joint frame (`local_frame1 = offset ·
+//! target`), so the law drives `target⁻¹ · q_local` to identity on all three axes at once.
 
 use super::humanoid::JointGains;
 use anyhow::{bail, Result};
-use glam::{Quat, Vec3};
-use rapier3d::prelude::{GenericJoint, JointAxis, MotorModel, Pose, SphericalJointBuilder};
+use glam::{Mat3, Quat, Vec3};
+use rapier3d::prelude::{GenericJoint, GenericJointBuilder, JointAxesMask, JointAxis, MotorModel, Pose, SphericalJointBuilder, SpringCoefficients};
 
 /// How PD torques are produced.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum PdMode {
-    /// rapier joint motors, implicit (default).
-    ImplicitMotor,
+    /// Soft locked angular constraints (default).
+    #[default]
+    SoftLock,
+    /// rapier joint motors, ForceBased.
+    Motor,
     /// Explicit torques, recomputed on each of `substeps` physics sub-steps per 120 Hz step.
     ExplicitTorque { substeps: u32 },
 }
 
-impl Default for PdMode {
-    fn default() -> Self {
-        PdMode::ImplicitMotor
-    }
-}
-
 impl PdMode {
-    /// Parses `implicit` or `explicit:N` (N sub-steps per physics step, 1..=64).
+    /// Parses `soft`, `motor` or `explicit:N` (N sub-steps per physics step, 1..=64).
     pub fn parse(s: &str) -> Result<PdMode> {
-        if s == "implicit" {
-            return Ok(PdMode::ImplicitMotor);
+        match s {
+            "soft" => return Ok(PdMode::SoftLock),
+            "motor" => return Ok(PdMode::Motor),
+            _ => {}
         }
         if let Some(n) = s.strip_prefix("explicit:") {
             if let Ok(substeps @ 1..=64) = n.parse::<u32>() {
                 return Ok(PdMode::ExplicitTorque { substeps });
             }
         }
-        bail!("PD mode {s:?} is not `implicit` or `explicit:N` with N sub-steps in 1..=64")
+        bail!("PD mode {s:?} is not `soft`, `motor` or `explicit:N` with N sub-steps in 1..=64")
     }
 
     /// rapier steps per 120 Hz physics step.
     pub fn substeps(self) -> u32 {
         match self {
-            PdMode::ImplicitMotor => 1,
             PdMode::ExplicitTorque { substeps } => substeps,
+            _ => 1,
         }
     }
 }
 
 const ANGULAR_AXES: [JointAxis; 3] = [JointAxis::AngX, JointAxis::AngY, JointAxis::AngZ];
 
-/// The spherical joint for a body at `anchor` in its parent's frame, with motors when implicit.
-pub fn ball_joint(mode: PdMode, anchor: Vec3, gains: &JointGains) -> GenericJoint {
-    let mut b = SphericalJointBuilder::new().local_anchor1(anchor).local_anchor2(Vec3::ZERO).contacts_enabled(false);
-    if mode == PdMode::ImplicitMotor {
-        for axis in ANGULAR_AXES {
-            b = b
-                .motor_model(axis, MotorModel::ForceBased)
-                .motor_position(axis, 0.0, gains.stiffness, gains.damping)
-                .motor_max_force(axis, gains.torque_limit);
+/// The joints between a body at `anchor` (in its parent's frame) and its parent: the rigid ball
+/// joint, and for [`PdMode::SoftLock`] the soft angular lock. `reduced_inertia` (kg·m²) is
+/// [`reduced_inertia`] of the pair. The joint that carries the PD target is the last one.
+pub fn joints(mode: PdMode, anchor: Vec3, gains: &JointGains, reduced_inertia: f32, dt: f32, substeps: usize) -> Vec<GenericJoint> {
+    let mut ball = SphericalJointBuilder::new().local_anchor1(anchor).local_anchor2(Vec3::ZERO).contacts_enabled(false);
+    match mode {
+        PdMode::Motor => {
+            for axis in ANGULAR_AXES {
+                ball = ball
+                    .motor_model(axis, MotorModel::ForceBased)
+                    .motor_position(axis, 0.0, gains.stiffness, gains.damping)
+                    .motor_max_force(axis, gains.torque_limit);
+            }
+            vec![ball.build().into()]
+        }
+        PdMode::ExplicitTorque { .. } => vec![ball.build().into()],
+        PdMode::SoftLock => {
+            let lock = GenericJointBuilder::new(JointAxesMask::ANG_AXES)
+                .local_anchor1(anchor)
+                .local_anchor2(Vec3::ZERO)
+                .contacts_enabled(false)
+                .softness(soft_lock_spring(gains, reduced_inertia, dt, substeps))
+                .build();
+            vec![ball.build().into(), lock]
         }
     }
-    b.build().into()
+}
+
+/// Softness of an angular lock whose static stiffness is kp on a row of projected inertia `inertia`.
+///
+/// rapier solves a soft row in each of its `substeps` sub-steps (length h) and then removes the
+/// bias velocity in a stabilisation pass, so the spring's static stiffness is not m·ω² but, with
+/// x = h·ω (measured with pendulums and fitted, within ~30 %):
+/// k = m·x² / (h·dt·(x² + 2ζx + 1)). We solve that for ω with the damping ratio ζ derived from
+/// the gains, ζ = kd / (2√(kp·m)), clamped to [0.1, 1]; gains beyond what a rigid row gives
+/// (k → m/(h·dt)) get a near-rigid row.
+pub fn soft_lock_spring(gains: &JointGains, inertia: f32, dt: f32, substeps: usize) -> SpringCoefficients<f32> {
+    let h = dt / substeps as f32;
+    let zeta = (gains.damping / (2.0 * (gains.stiffness * inertia).sqrt())).clamp(0.1, 1.0);
+    let a = gains.stiffness * h * dt / inertia;
+    let x = if a < 0.99 { (zeta * a + (zeta * zeta * a * a + a * (1.0 - a)).sqrt()) / (1.0 - a) } else { 1.0e3 };
+    SpringCoefficients { natural_frequency: x / h / std::f32::consts::TAU, damping_ratio: zeta }
+}
+
+/// Static stiffness (N·m/rad) of a soft angular row in rapier, the model [`soft_lock_spring`] inverts.
+pub fn soft_lock_stiffness(spring: &SpringCoefficients<f32>, inertia: f32, dt: f32, substeps: usize) -> f32 {
+    let h = dt / substeps as f32;
+    let x = h * spring.natural_frequency * std::f32::consts::TAU;
+    inertia * x * x / (h * dt * (x * x + 2.0 * spring.damping_ratio * x + 1.0))
+}
+
+/// Reduced rotational inertia of two bodies about a joint (kg·m²): the inverse of the mean over
+/// axes of I_parent⁻¹ + I_child⁻¹, i.e. what rapier's angular rows see at rest.
+pub fn reduced_inertia(parent: Mat3, child: Mat3) -> f32 {
+    let inv = parent.inverse() + child.inverse();
+    3.0 / (inv.x_axis.x + inv.y_axis.y + inv.z_axis.z)
 }
 
 /// Parent-side joint frame that makes `target` (local rotation, parent → child) the motors' zero.
@@ -94,7 +141,7 @@ pub fn explicit_torque(g: &JointGains, parent_rot: Quat, child_rot: Quat, parent
 mod tests {
     use super::*;
 
-    const G: JointGains = JointGains { stiffness: 800.0, damping: 80.0, torque_limit: 400.0 };
+    const G: JointGains = JointGains { stiffness: 800.0, damping: 80.0, torque_limit: 400.0, armature: 0.0 };
 
     #[test]
     fn explicit_torque_is_a_spring_toward_the_target() {
@@ -115,8 +162,18 @@ mod tests {
     }
 
     #[test]
+    fn soft_lock_spring_reproduces_the_gains() {
+        let (i, g) = (0.05, JointGains { stiffness: 800.0, damping: 80.0, torque_limit: 400.0, armature: 0.0 });
+        let s = soft_lock_spring(&g, i, 1.0 / 120.0, 4);
+        assert!((soft_lock_stiffness(&s, i, 1.0 / 120.0, 4) - g.stiffness).abs() < 1e-2 * g.stiffness);
+        let r = reduced_inertia(Mat3::from_diagonal(Vec3::splat(0.1)), Mat3::from_diagonal(Vec3::splat(0.1)));
+        assert!((r - 0.05).abs() < 1e-7, "two equal bodies halve the inertia: {r}");
+    }
+
+    #[test]
     fn parse_modes() {
-        assert_eq!(PdMode::parse("implicit").expect("valid"), PdMode::ImplicitMotor);
+        assert_eq!(PdMode::parse("soft").expect("valid"), PdMode::SoftLock);
+        assert_eq!(PdMode::parse("motor").expect("valid"), PdMode::Motor);
         assert_eq!(PdMode::parse("explicit:8").expect("valid"), PdMode::ExplicitTorque { substeps: 8 });
         assert!(PdMode::parse("explicit:0").is_err() && PdMode::parse("pd").is_err());
     }

@@ -6,7 +6,7 @@
 //! the history of the world it runs in (contact caches, warm starts): that keeps seeded runs
 //! bit-identical whatever happened before.
 
-use super::humanoid::{Geom, HumanoidDesc};
+use super::humanoid::{BodyDesc, Geom, HumanoidDesc};
 use super::mjcf::{FRICTION, TIMESTEP_S};
 use super::pd::{self, PdMode};
 use crate::motion::kinematics::{BodyState, SimState};
@@ -119,7 +119,7 @@ pub struct World {
     pd: PdMode,
     physics: PhysicsWorld,
     bodies: Vec<RigidBodyHandle>,
-    /// Joint of body j (None for the root).
+    /// The joint of body j that carries its PD target (None for the root).
     joints: Vec<Option<ImpulseJointHandle>>,
     object_body: Option<RigidBodyHandle>,
     floor_collider: ColliderHandle,
@@ -193,7 +193,7 @@ impl World {
     pub fn set_pd_targets(&mut self, local: &[Quat]) {
         for j in 1..NUM_JOINTS {
             self.targets[j] = local[j].normalize();
-            if let (PdMode::ImplicitMotor, Some(h)) = (self.pd, self.joints[j]) {
+            if let (PdMode::SoftLock | PdMode::Motor, Some(h)) = (self.pd, self.joints[j]) {
                 let anchor = self.humanoid.bodies[j].offset;
                 if let Some(joint) = self.physics.impulse_joints.get_mut(h, false) {
                     joint.data.set_local_frame1(pd::target_frame(anchor, self.targets[j]));
@@ -273,14 +273,16 @@ impl World {
         let mut bodies = Vec::with_capacity(NUM_JOINTS);
         let mut joints = Vec::with_capacity(NUM_JOINTS);
         for (j, b) in self.humanoid.bodies.iter().enumerate() {
-            let i = &b.inertial;
-            let mass = MassProperties::with_inertia_matrix(i.com, i.mass_kg, i.matrix());
+            let mass = MassProperties::with_inertia_matrix(b.inertial.com, b.inertial.mass_kg, body_inertia(b));
             let handle = physics.insert_body(RigidBodyBuilder::dynamic().additional_mass_properties(mass).can_sleep(false));
             for g in &b.geoms {
                 physics.insert_collider(human_collider(g, j), Some(handle));
             }
             let joint = match (b.parent, &b.joint) {
-                (Some(p), Some(gains)) => Some(physics.insert_impulse_joint(bodies[p], handle, pd::ball_joint(self.pd, b.offset, gains))),
+                (Some(p), Some(gains)) => {
+                    let inertia = pd::reduced_inertia(body_inertia(&self.humanoid.bodies[p]), body_inertia(b));
+                    pd::joints(self.pd, b.offset, gains, inertia, physics.integration_parameters.dt, physics.integration_parameters.num_solver_iterations).into_iter().map(|jt| physics.insert_impulse_joint(bodies[p], handle, jt)).last()
+                }
                 _ => None,
             };
             bodies.push(handle);
@@ -334,6 +336,11 @@ impl World {
         };
         self.bodies.iter().chain(self.object_body.iter()).any(|h| bad(&self.physics.bodies[*h]))
     }
+}
+
+/// A body's inertia tensor about its centre of mass with its joint's armature added (kg·m²).
+fn body_inertia(b: &BodyDesc) -> glam::Mat3 {
+    b.inertial.matrix() + glam::Mat3::from_diagonal(Vec3::splat(b.joint.map_or(0.0, |g| g.armature)))
 }
 
 fn human_collider(g: &Geom, j: usize) -> ColliderBuilder {
