@@ -41,7 +41,7 @@ fn pd_humanoid_stands_upright_for_ten_seconds() {
     }
     assert!(rest - lo < 0.05 && hi - rest < 0.05, "root height in [{lo}, {hi}] m, rest {rest} m");
     let c = w.contacts();
-    assert!(c.floor & (1 << 7) != 0 && c.floor & (1 << 8) != 0, "both feet on the floor: {c:?}");
+    assert!(c.floor[7] && c.floor[8] && !c.floor[0], "both feet on the floor: {c:?}");
 }
 
 #[test]
@@ -66,7 +66,7 @@ fn passive_drop_comes_to_rest_on_the_floor_without_sinking() {
     // The pelvis sphere (radius 0.12 m) is the lowest the root can get without sinking.
     assert!(lowest > 0.11, "root sank to {lowest} m");
     assert!(end.bodies.iter().all(|b| b.pos.z > 0.0), "a body frame below the floor");
-    assert_ne!(w.contacts().floor, 0, "lying on the floor");
+    assert!(w.contacts().floor.iter().any(|&f| f), "lying on the floor");
 }
 
 #[test]

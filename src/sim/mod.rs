@@ -8,4 +8,5 @@ pub mod obs;
 pub mod pd;
 pub mod reward;
 pub mod termination;
+pub mod vec_env;
 pub mod world;

@@ -7,10 +7,12 @@
 //! bit-identical whatever happened before.
 
 use super::humanoid::{BodyDesc, Geom, HumanoidDesc};
+use super::obs::Contacts;
+use crate::geometry::objects::{CatalogueObject, Primitive, Shape};
 use super::mjcf::{FRICTION, TIMESTEP_S};
 use super::pd::{self, PdMode};
 use crate::motion::kinematics::{BodyState, SimState};
-use crate::motion::skeleton::{joint, NUM_JOINTS};
+use crate::motion::skeleton::NUM_JOINTS;
 use anyhow::{ensure, Result};
 use glam::{Quat, Vec3};
 use rapier3d::parry::mass_properties::MassProperties;
@@ -25,32 +27,25 @@ pub const MAX_ANGULAR_SPEED_RAD_S: f32 = 1000.0;
 /// A body farther than this from the origin (m) means the simulation exploded.
 pub const MAX_DISTANCE_M: f32 = 1000.0;
 
+/// Collider tags (`user_data`); humanoid colliders carry their body index 0..24.
 const FLOOR_TAG: u128 = 100;
 const OBJECT_TAG: u128 = 101;
 const HUMAN: Group = Group::GROUP_1;
 const FLOOR: Group = Group::GROUP_2;
 const OBJECT: Group = Group::GROUP_3;
 
-/// One primitive of an object, in the object's rest frame (centred at its mesh's vertex centroid).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ObjectPart {
-    pub center: Vec3,
-    pub rotation: Quat,
-    pub shape: PartShape,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum PartShape {
-    Box { half_extents: Vec3 },
-    /// Axis along the part's local z.
-    Cylinder { radius: f32, half_height: f32 },
-}
-
-/// A rigid object as the simulator sees it: a compound of primitives and its total mass.
+/// A rigid object as the simulator sees it: a compound of primitives (in the object's rest frame,
+/// centred at its mesh's vertex centroid) and its total mass.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ObjectDesc {
-    pub parts: Vec<ObjectPart>,
+    pub parts: Vec<Primitive>,
     pub mass_kg: f32,
+}
+
+impl From<&CatalogueObject> for ObjectDesc {
+    fn from(o: &CatalogueObject) -> ObjectDesc {
+        ObjectDesc { parts: o.parts.clone(), mass_kg: o.mass_kg }
+    }
 }
 
 impl ObjectDesc {
@@ -61,14 +56,12 @@ impl ObjectDesc {
             .parts
             .iter()
             .map(|p| {
-                let shape = match p.shape {
-                    PartShape::Box { half_extents } => SharedShape::cuboid(half_extents.x, half_extents.y, half_extents.z),
+                let (shape, turn) = match p.shape {
+                    Shape::Cuboid { half_extents: h } => (SharedShape::cuboid(h.x, h.y, h.z), Quat::IDENTITY),
                     // parry's cylinders run along y: turn y onto the part's z.
-                    PartShape::Cylinder { radius, half_height } => SharedShape::cylinder(half_height, radius),
-                };
-                let turn = match p.shape {
-                    PartShape::Box { .. } => Quat::IDENTITY,
-                    PartShape::Cylinder { .. } => Quat::from_rotation_x(std::f32::consts::FRAC_PI_2),
+                    Shape::Cylinder { radius, half_height } => {
+                        (SharedShape::cylinder(half_height, radius), Quat::from_rotation_x(std::f32::consts::FRAC_PI_2))
+                    }
                 };
                 (Pose::from_parts(p.center, p.rotation * turn), shape)
             })
@@ -76,31 +69,10 @@ impl ObjectDesc {
         Ok(SharedShape::compound(shapes))
     }
 
-    /// Lowest point of the object in its rest frame (m), to set it down on the floor.
-    pub fn lowest_z(&self) -> Result<f32> {
-        Ok(self.compound()?.compute_local_aabb().mins.z)
-    }
-}
-
-/// Which humanoid bodies touch the object and the floor (bit j = body j).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct Contacts {
-    pub object: u32,
-    pub floor: u32,
-    /// The object touches the floor.
-    pub object_floor: bool,
-}
-
-impl Contacts {
-    /// DATA.md contact labels: left hand, right hand (object), left foot, right foot (floor).
-    pub fn labels(&self) -> [f32; 4] {
-        let any = |mask: u32, bodies: [usize; 2]| if bodies.iter().any(|&b| mask & (1 << b) != 0) { 1.0 } else { 0.0 };
-        [
-            any(self.object, [joint::LEFT_WRIST, joint::LEFT_PALM]),
-            any(self.object, [joint::RIGHT_WRIST, joint::RIGHT_PALM]),
-            any(self.floor, [joint::LEFT_ANKLE, joint::LEFT_FOOT]),
-            any(self.floor, [joint::RIGHT_ANKLE, joint::RIGHT_FOOT]),
-        ]
+    /// Bounding box of the collision parts in the rest frame: minimum and maximum corner (m).
+    pub fn aabb(&self) -> Result<(Vec3, Vec3)> {
+        let b = self.compound()?.compute_local_aabb();
+        Ok((b.mins, b.maxs))
     }
 }
 
@@ -164,7 +136,7 @@ impl World {
         let p = self.humanoid.rest_positions();
         let bodies = std::array::from_fn(|j| BodyState { pos: p[j], ..BodyState::REST });
         let object_z = match &self.object {
-            Some(o) => -o.lowest_z()?,
+            Some(o) => -o.aabb()?.0.z,
             None => 0.0,
         };
         let object = BodyState { pos: Vec3::new(1.0, 0.0, object_z), ..BodyState::REST };
@@ -221,7 +193,8 @@ impl World {
     pub fn state(&self) -> SimState {
         let bodies = std::array::from_fn(|j| read_body(&self.physics.bodies[self.bodies[j]]));
         let object = self.object_body.map_or(BodyState::REST, |h| read_body(&self.physics.bodies[h]));
-        SimState { bodies, object, contact: self.contacts().labels() }
+        let contacts = self.contacts();
+        SimState { bodies, object, contact: std::array::from_fn(|l| if contacts.label(l) { 1.0 } else { 0.0 }) }
     }
 
     /// Root (pelvis) height above the floor (m).
@@ -232,30 +205,25 @@ impl World {
     /// Which bodies touch the object and the floor, from the narrow phase's active contact pairs
     /// of the last step.
     pub fn contacts(&self) -> Contacts {
-        let mut c = Contacts::default();
-        let colliders = &self.physics.colliders;
-        let tag = |h: ColliderHandle| colliders.get(h).map(|c| c.user_data);
-        let touching = |with: ColliderHandle| {
-            let mut mask = 0u32;
-            let mut object_floor = false;
-            for pair in self.physics.narrow_phase.contact_pairs_with(with) {
-                if !pair.has_any_active_contact() {
-                    continue;
-                }
-                let other = if pair.collider1 == with { pair.collider2 } else { pair.collider1 };
-                match tag(other) {
-                    Some(j) if j < NUM_JOINTS as u128 => mask |= 1 << j,
-                    Some(FLOOR_TAG) | Some(OBJECT_TAG) => object_floor = true,
-                    _ => {}
-                }
-            }
-            (mask, object_floor)
-        };
-        (c.floor, c.object_floor) = touching(self.floor_collider);
+        let mut c = Contacts::NONE;
+        self.touching(self.floor_collider, &mut c.floor);
         if let Some(o) = self.object_collider {
-            c.object = touching(o).0;
+            self.touching(o, &mut c.object);
         }
         c
+    }
+
+    /// Marks the humanoid bodies in active contact with collider `with`.
+    fn touching(&self, with: ColliderHandle, bodies: &mut [bool; NUM_JOINTS]) {
+        for pair in self.physics.narrow_phase.contact_pairs_with(with) {
+            if !pair.has_any_active_contact() {
+                continue;
+            }
+            let other = if pair.collider1 == with { pair.collider2 } else { pair.collider1 };
+            if let Some(j) = self.physics.colliders.get(other).map(|c| c.user_data as usize).filter(|&j| j < NUM_JOINTS) {
+                bodies[j] = true;
+            }
+        }
     }
 
     fn build(&mut self) -> Result<()> {

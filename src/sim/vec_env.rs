@@ -1,0 +1,322 @@
+//! N environments stepped in parallel on a rayon pool of their own, with flat f32 buffers for the
+//! policy: observations [N × obs_dim], rewards [N], dones [N], terminated [N].
+//!
+//! One policy step (30 Hz) = PD targets from the action, 4 physics steps (120 Hz), then reward,
+//! termination and the next observation (`sim::obs`, `sim::reward`, `sim::termination`). An ended
+//! episode resets at once (reference state initialisation at a random frame of a random
+//! reference), so the observation row is already the new episode's first one.
+//!
+//! Determinism: every environment owns its world and a random stream seeded from (seed, index),
+//! and environments never share state, so the buffers are bit-identical for any thread count.
+
+use super::config::TaskConfig;
+use super::humanoid::HumanoidDesc;
+use super::obs::{write_obs, Contacts, ObsInput, ObsLayout};
+use super::pd::PdMode;
+use super::reward::reward;
+use super::termination::{box_corners, Mode, Termination, TerminationState};
+use super::world::{ObjectDesc, StepOutcome, World};
+use crate::motion::kinematics::SimState;
+use crate::motion::skeleton::{BodyShape, NUM_JOINTS};
+use anyhow::{ensure, Context, Result};
+use glam::{Quat, Vec3};
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// Physics steps per policy step: 120 Hz physics, 30 Hz policy.
+pub const PHYSICS_STEPS_PER_POLICY_STEP: usize = 4;
+/// Action floats per environment: an axis-angle offset (3) for each of the 23 joints.
+pub const ACTION_DIM: usize = (NUM_JOINTS - 1) * 3;
+
+/// One reference motion with the models it is simulated with.
+pub struct Reference {
+    pub name: String,
+    /// R2G states at 30 fps; at least 2.
+    pub states: Vec<SimState>,
+    pub humanoid: Arc<HumanoidDesc>,
+    pub body_shape: BodyShape,
+    pub object: Option<Arc<ObjectDesc>>,
+    /// The object's geometry code Ĝ (`task.obs.geometry_code_dim` floats).
+    pub geometry_code: Vec<f32>,
+}
+
+impl Reference {
+    /// Local rotation targets that hold reference frame `t` (index 0 unused).
+    fn local_targets(&self, t: usize) -> Vec<Quat> {
+        let global: Vec<Quat> = self.states[t].bodies.iter().map(|b| b.rot).collect();
+        self.humanoid.local_rotations(&global)
+    }
+}
+
+/// How the environments run.
+#[derive(Clone, Debug)]
+pub struct VecEnvConfig {
+    pub num_envs: usize,
+    /// Worker threads of the pool (1 = sequential).
+    pub threads: usize,
+    pub seed: u64,
+    pub pd: PdMode,
+    pub task: TaskConfig,
+    pub mode: Mode,
+}
+
+/// Why the last episode of an environment ended and how long it ran.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeEnd {
+    pub steps: usize,
+    /// None: it reached the end of its reference or the episode cap.
+    pub termination: Option<Termination>,
+}
+
+struct Env {
+    world: Option<World>,
+    reference: Arc<Reference>,
+    /// Index of the reference frame the simulation is at.
+    t: usize,
+    steps: usize,
+    rules: TerminationState,
+    contacts: Contacts,
+    keypoints: Vec<Vec3>,
+    rng: SplitMix64,
+    last_end: Option<EpisodeEnd>,
+}
+
+/// The parallel environments and their output buffers.
+pub struct VecEnv {
+    cfg: VecEnvConfig,
+    layout: ObsLayout,
+    references: Vec<Arc<Reference>>,
+    envs: Vec<Env>,
+    pool: rayon::ThreadPool,
+    obs: Vec<f32>,
+    rewards: Vec<f32>,
+    dones: Vec<f32>,
+    terminated: Vec<f32>,
+}
+
+impl VecEnv {
+    /// Builds `num_envs` worlds and resets each into a random reference frame.
+    pub fn new(cfg: VecEnvConfig, references: Vec<Arc<Reference>>) -> Result<VecEnv> {
+        ensure!(cfg.num_envs > 0, "need at least one environment");
+        ensure!(cfg.threads > 0, "need at least one thread");
+        ensure!(!references.is_empty(), "need at least one reference motion");
+        cfg.task.validate().context("task config")?;
+        for r in &references {
+            ensure!(r.states.len() >= 2, "reference {} has {} frames; at least 2 are needed", r.name, r.states.len());
+            ensure!(
+                r.geometry_code.len() == cfg.task.obs.geometry_code_dim,
+                "reference {}: geometry code has {} floats, the task expects {}",
+                r.name,
+                r.geometry_code.len(),
+                cfg.task.obs.geometry_code_dim
+            );
+        }
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(cfg.threads).build().context("building the environment thread pool")?;
+        let layout = ObsLayout::new(&cfg.task);
+        let n = cfg.num_envs;
+        let envs = (0..n)
+            .map(|i| Env {
+                world: None,
+                reference: references[0].clone(),
+                t: 0,
+                steps: 0,
+                rules: TerminationState::new(),
+                contacts: Contacts::NONE,
+                keypoints: Vec::new(),
+                rng: SplitMix64::new(cfg.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)),
+                last_end: None,
+            })
+            .collect();
+        let mut v = VecEnv {
+            obs: vec![0.0; n * layout.dim],
+            rewards: vec![0.0; n],
+            dones: vec![0.0; n],
+            terminated: vec![0.0; n],
+            layout,
+            references,
+            envs,
+            pool,
+            cfg,
+        };
+        v.reset_all()?;
+        Ok(v)
+    }
+
+    pub fn num_envs(&self) -> usize {
+        self.cfg.num_envs
+    }
+    pub fn obs_dim(&self) -> usize {
+        self.layout.dim
+    }
+    /// Observations, `num_envs × obs_dim`, row-major.
+    pub fn observations(&self) -> &[f32] {
+        &self.obs
+    }
+    /// Rewards of the last step.
+    pub fn rewards(&self) -> &[f32] {
+        &self.rewards
+    }
+    /// 1 where the episode ended in the last step (the row now holds the next episode).
+    pub fn dones(&self) -> &[f32] {
+        &self.dones
+    }
+    /// 1 where it ended by a termination rule (0 for the end of the reference or the step cap).
+    pub fn terminated(&self) -> &[f32] {
+        &self.terminated
+    }
+    /// How each environment's last finished episode ended.
+    pub fn last_episode_ends(&self) -> Vec<Option<EpisodeEnd>> {
+        self.envs.iter().map(|e| e.last_end).collect()
+    }
+
+    /// Resets every environment into a new random episode and writes its observation.
+    pub fn reset_all(&mut self) -> Result<()> {
+        let (cfg, layout, refs) = (&self.cfg, &self.layout, &self.references);
+        let envs = &mut self.envs;
+        let obs = &mut self.obs;
+        self.pool.install(|| {
+            envs.par_iter_mut().zip(obs.par_chunks_mut(layout.dim)).try_for_each(|(env, out)| {
+                env.reset(cfg, refs)?;
+                env.observe(cfg, layout, out)
+            })
+        })
+    }
+
+    /// One policy step of every environment. `actions` holds `num_envs × ACTION_DIM` floats in
+    /// [−1, 1] (clamped): per joint 1..24, an axis-angle offset of the PD target from the next
+    /// reference frame's local rotation, scaled by `task.action_scale_rad`.
+    pub fn step(&mut self, actions: &[f32]) -> Result<()> {
+        ensure!(actions.len() == self.cfg.num_envs * ACTION_DIM, "got {} action floats, expected {} envs × {ACTION_DIM}", actions.len(), self.cfg.num_envs);
+        let (cfg, layout, refs) = (&self.cfg, &self.layout, &self.references);
+        let envs = &mut self.envs;
+        let rows = self.obs.par_chunks_mut(layout.dim).zip(self.rewards.par_iter_mut()).zip(self.dones.par_iter_mut()).zip(self.terminated.par_iter_mut());
+        self.pool.install(|| {
+            envs.par_iter_mut().zip(actions.par_chunks(ACTION_DIM)).zip(rows).try_for_each(|((env, action), (((out, reward), done), terminated))| {
+                let (r, end) = env.step(cfg, action)?;
+                *reward = r;
+                *done = if end.is_some() { 1.0 } else { 0.0 };
+                *terminated = if end.is_some_and(|e| e.termination.is_some()) { 1.0 } else { 0.0 };
+                if let Some(end) = end {
+                    env.last_end = Some(end);
+                    env.reset(cfg, refs)?;
+                }
+                env.observe(cfg, layout, out)
+            })
+        })
+    }
+}
+
+impl Env {
+    fn world(&self) -> &World {
+        self.world.as_ref().expect("an environment has a world once reset")
+    }
+
+    /// Reference state initialisation: a random frame (not the last) of a random reference.
+    fn reset(&mut self, cfg: &VecEnvConfig, refs: &[Arc<Reference>]) -> Result<()> {
+        let reference = refs[self.rng.below(refs.len())].clone();
+        let same_models = self.world.is_some()
+            && Arc::ptr_eq(&reference.humanoid, &self.reference.humanoid)
+            && opt_ptr_eq(&reference.object, &self.reference.object);
+        if !same_models {
+            self.world = Some(World::new(reference.humanoid.clone(), reference.object.clone(), cfg.pd)?);
+            self.keypoints = match &reference.object {
+                Some(o) => {
+                    let (lo, hi) = o.aabb()?;
+                    box_corners(lo, hi).to_vec()
+                }
+                None => Vec::new(),
+            };
+        }
+        self.t = self.rng.below(reference.states.len() - 1);
+        let start = &reference.states[self.t];
+        self.world.as_mut().expect("world was just built").reset(start).with_context(|| format!("reset into {} frame {}", reference.name, self.t))?;
+        self.reference = reference;
+        self.steps = 0;
+        self.rules = TerminationState::new();
+        self.contacts = Contacts::NONE;
+        Ok(())
+    }
+
+    /// The simulated state as the rules see it; without an object the object terms see the
+    /// reference's object (nothing to track).
+    fn sim_state(&self) -> SimState {
+        let mut s = self.world().state();
+        if self.reference.object.is_none() {
+            s.object = self.reference.states[self.t].object;
+        }
+        s
+    }
+
+    fn step(&mut self, cfg: &VecEnvConfig, action: &[f32]) -> Result<(f32, Option<EpisodeEnd>)> {
+        let next = self.t + 1;
+        let mut targets = self.reference.local_targets(next);
+        for j in 1..NUM_JOINTS {
+            let a = Vec3::from_slice(&action[(j - 1) * 3..j * 3]).clamp(Vec3::splat(-1.0), Vec3::splat(1.0));
+            targets[j] = targets[j] * Quat::from_scaled_axis(a * cfg.task.action_scale_rad);
+        }
+        let world = self.world.as_mut().expect("an environment has a world once reset");
+        world.set_pd_targets(&targets);
+        let mut exploded = false;
+        for _ in 0..PHYSICS_STEPS_PER_POLICY_STEP {
+            if world.step() == StepOutcome::Exploded {
+                exploded = true;
+                break;
+            }
+        }
+        self.t = next;
+        self.steps += 1;
+        self.contacts = self.world().contacts();
+        let sim = self.sim_state();
+        let reference = &self.reference.states[self.t];
+        let r = if exploded { 0.0 } else { reward(&cfg.task, &sim, &self.contacts, reference).total };
+        let termination = if exploded {
+            Some(Termination::NonFinite)
+        } else {
+            self.rules.check(&cfg.task, cfg.mode, &sim, &self.contacts, reference, &self.keypoints)
+        };
+        let out_of_time = self.t + 1 >= self.reference.states.len() || self.steps >= cfg.task.max_episode_steps;
+        let end = (termination.is_some() || out_of_time).then_some(EpisodeEnd { steps: self.steps, termination });
+        Ok((r, end))
+    }
+
+    fn observe(&self, cfg: &VecEnvConfig, layout: &ObsLayout, out: &mut [f32]) -> Result<()> {
+        let sim = self.sim_state();
+        let input = ObsInput {
+            sim: &sim,
+            contacts: &self.contacts,
+            reference: &self.reference.states,
+            next: self.t + 1,
+            body_shape: &self.reference.body_shape,
+            geometry_code: &self.reference.geometry_code,
+        };
+        write_obs(&cfg.task, layout, &input, out)
+    }
+}
+
+fn opt_ptr_eq<T>(a: &Option<Arc<T>>, b: &Option<Arc<T>>) -> bool {
+    match (a, b) {
+        (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+        (None, None) => true,
+        _ => false,
+    }
+}
+
+/// SplitMix64: a small, fast, well-mixed generator; one stream per environment.
+struct SplitMix64(u64);
+
+impl SplitMix64 {
+    fn new(seed: u64) -> SplitMix64 {
+        SplitMix64(seed)
+    }
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in 0..n (n > 0).
+    fn below(&mut self, n: usize) -> usize {
+        (self.next_u64() % n as u64) as usize
+    }
+}
