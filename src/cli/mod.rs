@@ -2,7 +2,9 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod motion;
+mod sim;
 mod task;
 
 #[derive(Parser)]
@@ -22,6 +24,15 @@ enum Command {
     /// Tracking task: reward/observation/termination config and the observation layout.
     #[command(subcommand)]
     Task(task::TaskCommand),
+    /// Physics simulation: PD standing test, open-loop replay of a sequence.
+    #[command(subcommand)]
+    Sim(sim::SimCommand),
+    /// Export models to other tools' formats (MJCF for MuJoCo).
+    #[command(subcommand)]
+    Export(sim::ExportCommand),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.
@@ -31,6 +42,9 @@ pub fn run() -> std::process::ExitCode {
         Command::Skeleton(a) => motion::skeleton(a),
         Command::Keyactions(a) => motion::keyactions(a),
         Command::Task(c) => task::run(c),
+        Command::Sim(c) => sim::run_sim(c),
+        Command::Export(c) => sim::run_export(c),
+        Command::Bench(c) => bench::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -7,6 +7,7 @@ pub mod mjcf;
 pub mod obs;
 pub mod pd;
 pub mod reward;
+pub mod runs;
 pub mod termination;
 pub mod vec_env;
 pub mod world;
