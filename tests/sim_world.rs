@@ -106,3 +106,21 @@ fn same_inputs_give_bit_identical_trajectories_on_1_and_2_threads() {
     };
     assert_eq!(simulate(1), simulate(2));
 }
+
+#[test]
+fn dropped_catalogue_object_rests_on_the_floor() {
+    let smallbox = hoi_gpu::geometry::objects::object("smallbox").expect("catalogue");
+    let object = Arc::new(hoi_gpu::sim::world::ObjectDesc::from(&smallbox));
+    let mut w = World::new(humanoid(), Some(object), PdMode::SoftLock).expect("world");
+    let mut s = w.rest_state().expect("rest");
+    s.object.pos = Vec3::new(1.0, 0.0, smallbox.rest_height() + 0.5);
+    s.object.rot = Quat::from_rotation_z(0.3);
+    w.reset(&s).expect("reset");
+    for _ in 0..240 {
+        assert_eq!(w.step(), StepOutcome::Ok);
+    }
+    let o = w.state().object;
+    assert!((o.pos.z - smallbox.rest_height()).abs() < 0.01, "box centre at {} m, rests at {} m", o.pos.z, smallbox.rest_height());
+    assert!(o.lin_vel.length() < 0.05, "box still moving at {}", o.lin_vel);
+    assert!(w.contacts().object.iter().all(|&c| !c), "nobody touches the box");
+}

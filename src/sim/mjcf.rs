@@ -23,7 +23,7 @@ pub fn write(h: &HumanoidDesc) -> String {
     let mut out = String::new();
     out.push_str("<mujoco model=\"hoi-gpu-humanoid\">\n");
     out.push_str("  <!-- written by `hoi-gpu export mjcf`: metres, kilograms, seconds, z up. Ball-joint stiffness/damping\n");
-    out.push_str("       are the PD gains (N m/rad, N m s/rad); the PD target is the joint's springref. -->\n");
+    out.push_str("       are the PD gains (N m/rad, N m s/rad); the PD target is the spring reference (qpos_spring). -->\n");
     out.push_str("  <compiler angle=\"radian\" inertiafromgeom=\"false\"/>\n");
     let _ = writeln!(out, "  <option timestep=\"{TIMESTEP_S}\" gravity=\"0 0 -9.81\" integrator=\"implicitfast\"/>");
     // Humanoid geoms: contype 1, conaffinity 2; floor: contype 2, conaffinity 1. Two geoms touch if
