@@ -48,15 +48,17 @@ def run(m: mujoco.MjModel, steps: int, has_object: bool) -> dict:
     pelvis = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "pelvis")
     rest = float(d.xpos[pelvis][2])
     lowest = rest
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     for _ in range(steps):
         mujoco.mj_step(m, d)
         lowest = min(lowest, float(d.xpos[pelvis][2]))
     seconds = time.perf_counter() - start
+    cpu = time.process_time() - cpu_start
     return {
         "engine": f"mujoco {mujoco.__version__}", "envs": 1, "threads": 1, "object": has_object,
         "policy_steps": steps // POLICY_SUBSTEPS, "seconds": seconds,
-        "us_per_physics_step": seconds * 1e6 / steps, "env_steps_per_s": steps / seconds,
+        "us_per_physics_step": seconds * 1e6 / steps, "cpu_us_per_physics_step": cpu * 1e6 / steps,
+        "env_steps_per_s": steps / seconds,
         "policy_steps_per_s": steps / POLICY_SUBSTEPS / seconds,
         "fell": lowest < rest - FALL_DROP_M, "min_root_height_m": lowest, "rest_root_height_m": rest,
     }

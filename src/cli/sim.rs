@@ -163,13 +163,14 @@ fn stand(a: StandArgs) -> Result<()> {
         println!("| {t:.1} | {h:.3} |");
     }
     println!(
-        "rest {:.3} m, min {:.3} m, max {:.3} m, fell: {}{}, {:.1} us per physics step",
+        "rest {:.3} m, min {:.3} m, max {:.3} m, fell: {}{}, {:.1} us per physics step (wall), {} (CPU)",
         r.rest_root_height_m,
         r.min_root_height_m,
         r.max_root_height_m,
         r.fell,
         if r.exploded { " (simulation exploded)" } else { "" },
-        r.us_per_physics_step
+        r.us_per_physics_step,
+        r.cpu_us_per_physics_step.map_or("n/a".to_string(), |c| format!("{c:.1} us"))
     );
     Ok(())
 }
@@ -239,7 +240,7 @@ pub fn bench_physics(a: BenchPhysicsArgs) -> Result<()> {
         thread_counts.push(all);
     }
     if !a.json {
-        println!("| envs | threads | object | us per physics step (CPU) | env steps/s | policy steps/s |\n|---|---|---|---|---|---|");
+        println!("| envs | threads | object | wall us per physics step x threads | CPU us per physics step | env steps/s | policy steps/s |\n|---|---|---|---|---|---|---|");
     }
     for object in [None, Some(&smallbox)] {
         for &threads in &thread_counts {
@@ -247,7 +248,8 @@ pub fn bench_physics(a: BenchPhysicsArgs) -> Result<()> {
             if a.json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {
-                println!("| {} | {} | {} | {:.1} | {:.0} | {:.0} |", r.envs, r.threads, r.object, r.us_per_physics_step, r.env_steps_per_s, r.policy_steps_per_s);
+                let cpu = r.cpu_us_per_physics_step.map_or("n/a".to_string(), |c| format!("{c:.1}"));
+                println!("| {} | {} | {} | {:.1} | {cpu} | {:.0} | {:.0} |", r.envs, r.threads, r.object, r.us_per_physics_step, r.env_steps_per_s, r.policy_steps_per_s);
             }
         }
     }

@@ -37,6 +37,9 @@ pub struct StandReport {
     pub exploded: bool,
     /// Wall time per 120 Hz physics step, this build and machine (µs).
     pub us_per_physics_step: f64,
+    /// Process CPU time per physics step (µs; Linux only): unlike wall time it does not grow when
+    /// other programs share the cores.
+    pub cpu_us_per_physics_step: Option<f64>,
 }
 
 /// Holds the rest pose with PD for `seconds` from a standing start.
@@ -47,7 +50,7 @@ pub fn stand(humanoid: Arc<HumanoidDesc>, pd: PdMode, seconds: f32) -> Result<St
     let steps = (seconds / TIMESTEP_S).round() as usize;
     let sample_every = (0.5 / TIMESTEP_S).round() as usize;
     let (mut lo, mut hi, mut samples, mut exploded) = (rest, rest, vec![(0.0, rest)], false);
-    let start = Instant::now();
+    let (start, cpu_start) = (Instant::now(), process_cpu_seconds());
     for k in 1..=steps {
         if w.step() == StepOutcome::Exploded {
             exploded = true;
@@ -61,7 +64,18 @@ pub fn stand(humanoid: Arc<HumanoidDesc>, pd: PdMode, seconds: f32) -> Result<St
         }
     }
     let us = start.elapsed().as_secs_f64() * 1e6 / steps as f64;
-    Ok(StandReport { seconds, rest_root_height_m: rest, min_root_height_m: lo, max_root_height_m: hi, fell: exploded || lo < rest - FALL_DROP_M, samples, exploded, us_per_physics_step: us })
+    let cpu_us = cpu_since(cpu_start).map(|s| s * 1e6 / steps as f64);
+    Ok(StandReport {
+        seconds,
+        rest_root_height_m: rest,
+        min_root_height_m: lo,
+        max_root_height_m: hi,
+        fell: exploded || lo < rest - FALL_DROP_M,
+        samples,
+        exploded,
+        us_per_physics_step: us,
+        cpu_us_per_physics_step: cpu_us,
+    })
 }
 
 /// Result of open-loop PD tracking of a reference (no policy).
@@ -160,6 +174,8 @@ pub struct BenchRow {
     pub env_steps_per_s: f64,
     /// Policy steps (4 physics steps each) of all worlds per wall second.
     pub policy_steps_per_s: f64,
+    /// Process CPU time per physics step of one world (µs; Linux only), insensitive to other load.
+    pub cpu_us_per_physics_step: Option<f64>,
 }
 
 /// Steps `envs` environments standing in place (zero actions, PD on, auto-reset) for
@@ -171,11 +187,12 @@ pub fn bench_physics(envs: usize, policy_steps: usize, threads: usize, object: O
     let cfg = VecEnvConfig { num_envs: envs, threads, seed: 1, pd: PdMode::SoftLock, task, mode: Mode::Training };
     let mut env = VecEnv::new(cfg, vec![reference])?;
     let actions = vec![0.0; envs * ACTION_DIM];
-    let start = Instant::now();
+    let (start, cpu_start) = (Instant::now(), process_cpu_seconds());
     for _ in 0..policy_steps {
         env.step(&actions)?;
     }
     let seconds = start.elapsed().as_secs_f64();
+    let cpu = cpu_since(cpu_start);
     let physics_steps = (envs * policy_steps * PHYSICS_STEPS_PER_POLICY_STEP) as f64;
     Ok(BenchRow {
         envs,
@@ -186,5 +203,22 @@ pub fn bench_physics(envs: usize, policy_steps: usize, threads: usize, object: O
         us_per_physics_step: seconds * 1e6 * threads as f64 / physics_steps,
         env_steps_per_s: physics_steps / seconds,
         policy_steps_per_s: (envs * policy_steps) as f64 / seconds,
+        cpu_us_per_physics_step: cpu.map(|c| c * 1e6 / physics_steps),
     })
+}
+
+/// CPU time of this process so far, all threads, user + system (s), from `/proc/self/stat`
+/// (Linux reports it in 1/100 s ticks); None where that file does not exist.
+pub fn process_cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = &stat[stat.rfind(')')? + 1..];
+    let mut fields = rest.split_whitespace().skip(11);
+    let utime: f64 = fields.next()?.parse().ok()?;
+    let stime: f64 = fields.next()?.parse().ok()?;
+    Some((utime + stime) / 100.0)
+}
+
+fn cpu_since(start: Option<f64>) -> Option<f64> {
+    Some(process_cpu_seconds()? - start?)
 }

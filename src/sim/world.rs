@@ -7,10 +7,11 @@
 //! bit-identical whatever happened before.
 
 use super::humanoid::{BodyDesc, Geom, HumanoidDesc};
-use super::obs::Contacts;
-use crate::geometry::objects::{CatalogueObject, Primitive, Shape};
 use super::mjcf::{FRICTION, TIMESTEP_S};
+use super::obs::Contacts;
 use super::pd::{self, PdMode};
+use super::termination::state_is_finite;
+use crate::geometry::objects::{CatalogueObject, Primitive, Shape};
 use crate::motion::kinematics::{BodyState, SimState};
 use crate::motion::skeleton::NUM_JOINTS;
 use anyhow::{ensure, Result};
@@ -21,8 +22,9 @@ use std::sync::Arc;
 
 /// Standard gravity (m/s²), along −z.
 pub const GRAVITY_M_S2: f32 = 9.81;
-/// A body faster than this (m/s) or spinning faster (rad/s) means the simulation exploded.
+/// A body faster than this (m/s) means the simulation exploded.
 pub const MAX_LINEAR_SPEED_M_S: f32 = 100.0;
+/// A body spinning faster than this (rad/s) means the simulation exploded.
 pub const MAX_ANGULAR_SPEED_RAD_S: f32 = 1000.0;
 /// A body farther than this from the origin (m) means the simulation exploded.
 pub const MAX_DISTANCE_M: f32 = 1000.0;
@@ -163,6 +165,7 @@ impl World {
     /// Sets the PD target of every joint: `local[j]` is body j's rotation relative to its parent
     /// (`local[0]` is ignored: the root is free).
     pub fn set_pd_targets(&mut self, local: &[Quat]) {
+        assert_eq!(local.len(), NUM_JOINTS, "one PD target per body");
         for j in 1..NUM_JOINTS {
             self.targets[j] = local[j].normalize();
             if let (PdMode::SoftLock | PdMode::Motor, Some(h)) = (self.pd, self.joints[j]) {
@@ -340,8 +343,4 @@ fn read_body(rb: &RigidBody) -> BodyState {
     let com = pose.translation + pose.rotation * rb.local_center_of_mass();
     let ang_vel = rb.angvel();
     BodyState { pos: pose.translation, rot: pose.rotation, lin_vel: rb.linvel() + ang_vel.cross(pose.translation - com), ang_vel }
-}
-
-fn state_is_finite(s: &SimState) -> bool {
-    s.bodies.iter().chain(std::iter::once(&s.object)).all(|b| b.pos.is_finite() && b.rot.is_finite() && b.lin_vel.is_finite() && b.ang_vel.is_finite())
 }
