@@ -5,12 +5,16 @@ use hoi_gpu::bench::kernels::{self, KernelBenchOptions};
 use hoi_gpu::gpu::Gpu;
 use serde_json::Value;
 
+use super::sim;
+
 #[derive(clap::Subcommand)]
 pub enum BenchCommand {
     /// GPU kernels and the DiT: matmul GFLOPS (256³, 512³, 1024³ and the DiT's layer shapes),
     /// attention, a DiT training step (windows/s) and a 200-step DDPM sampling loop (s/window)
     /// for configs d512 and d256.
     Kernels(KernelsArgs),
+    /// Physics: env-steps/s and µs per physics step, with and without an object, 1 and all threads.
+    Physics(sim::BenchPhysicsArgs),
 }
 
 #[derive(clap::Args)]
@@ -21,16 +25,24 @@ pub struct KernelsArgs {
     /// Fewer repetitions and steps: a smoke run of every figure.
     #[arg(long)]
     quick: bool,
+    /// Run only this benchmark (repeatable): matmul, attention, dit_train, dit_sample.
+    #[arg(long)]
+    only: Vec<String>,
+    /// Run only this DiT config (repeatable): d512, d256.
+    #[arg(long)]
+    config: Vec<String>,
 }
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
+        BenchCommand::Physics(a) => sim::bench_physics(a),
         BenchCommand::Kernels(a) => {
             let gpu = Gpu::new()?;
             if !a.json {
                 println!("adapter: {}", gpu.adapter_info().name);
             }
-            kernels::run(&gpu, KernelBenchOptions { quick: a.quick }, &mut |line| {
+            let opts = KernelBenchOptions { quick: a.quick, only: a.only, configs: a.config };
+            kernels::run(&gpu, &opts, &mut |line| {
                 if a.json {
                     println!("{line}");
                 } else {

@@ -9,6 +9,7 @@ mod gpu;
 mod motion;
 mod omomo;
 mod parity;
+mod sim;
 mod task;
 mod viz;
 
@@ -43,7 +44,13 @@ enum Command {
     /// Cross-check a building block against another framework (see benches/peers).
     #[command(subcommand)]
     Parity(parity::ParityCommand),
-    /// Performance benchmarks (kernels and the DiT).
+    /// Physics simulation: PD standing test, open-loop replay of a sequence.
+    #[command(subcommand)]
+    Sim(sim::SimCommand),
+    /// Export models to other tools' formats (MJCF for MuJoCo).
+    #[command(subcommand)]
+    Export(sim::ExportCommand),
+    /// Performance benchmarks: GPU kernels and the DiT (`kernels`), physics (`physics`).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
 }
@@ -60,6 +67,8 @@ pub fn run() -> std::process::ExitCode {
         Command::Viz(c) => viz::run(c),
         Command::Info(a) => gpu::info(a),
         Command::Parity(c) => parity::run(c),
+        Command::Sim(c) => sim::run_sim(c),
+        Command::Export(c) => sim::run_export(c),
         Command::Bench(c) => bench::run(c),
     };
     match result {
