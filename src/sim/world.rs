@@ -217,14 +217,14 @@ impl World {
     }
 
     /// Marks the humanoid bodies in active contact with collider `with`.
-    fn touching(&self, with: ColliderHandle, bodies: &mut [bool; NUM_JOINTS]) {
+    fn touching(&self, with: ColliderHandle, bodies: &mut u32) {
         for pair in self.physics.narrow_phase.contact_pairs_with(with) {
             if !pair.has_any_active_contact() {
                 continue;
             }
             let other = if pair.collider1 == with { pair.collider2 } else { pair.collider1 };
             if let Some(j) = self.physics.colliders.get(other).map(|c| c.user_data as usize).filter(|&j| j < NUM_JOINTS) {
-                bodies[j] = true;
+                *bodies |= 1 << j;
             }
         }
     }
