@@ -11,4 +11,5 @@ pub mod gpu;
 pub mod io;
 pub mod motion;
 pub mod nn;
+pub mod pipeline;
 pub mod sim;

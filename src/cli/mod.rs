@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 mod eval;
 mod motion;
+mod pipeline;
 mod task;
 
 #[derive(Parser)]
@@ -22,6 +23,9 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Extract key actions from a dataset's windows and report key counts and reconstruction error.
     Keyactions(motion::KeyActionsArgs),
+    /// Baselines written as prediction folders (`baseline lin`: interpolated GT key actions).
+    #[command(subcommand)]
+    Baseline(pipeline::BaselineCommand),
     /// Tracking task: reward/observation/termination config and the observation layout.
     #[command(subcommand)]
     Task(task::TaskCommand),
@@ -35,6 +39,7 @@ pub fn run() -> std::process::ExitCode {
         Command::Eval(a) => eval::eval(a),
         Command::Keyactions(a) => motion::keyactions(a),
         Command::Task(c) => task::run(c),
+        Command::Baseline(c) => pipeline::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

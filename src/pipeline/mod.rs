@@ -1,0 +1,3 @@
+//! End-to-end runs built from the other stages: baselines and the demo pipeline.
+
+pub mod baseline;
