@@ -1,10 +1,12 @@
-//! `hoi-gpu baseline lin`: the Lin baseline as a prediction folder.
+//! `hoi-gpu baseline lin` (the Lin baseline as a prediction folder) and `hoi-gpu demo` (the
+//! end-to-end pipeline with its report).
 
 use super::motion::SplitArg;
 use clap::{Args, Subcommand};
 use hoi_gpu::data::dataset::Dataset;
 use hoi_gpu::motion::keyactions::DEFAULT_THRESHOLD_M;
-use hoi_gpu::pipeline::baseline::{check_output_folder, split_label, write_lin, LinOptions};
+use hoi_gpu::pipeline::baseline::{check_output_folder, key_count_table, split_label, write_lin, LinOptions};
+use hoi_gpu::pipeline::demo::{run_demo, DemoOptions};
 use std::path::PathBuf;
 
 #[derive(Subcommand)]
@@ -57,7 +59,35 @@ fn lin(a: LinArgs) -> anyhow::Result<()> {
     }
     println!("Lin baseline of {} ({} split): threshold {} m, max keys {}; wrote {}\n",
         a.data.display(), split_label(opts.split), opts.threshold_m, opts.max_keys.map_or("none".to_string(), |k| k.to_string()), a.out.display());
-    print!("{}", lin.stats.markdown());
+    print!("{}", key_count_table(&[("Lin", &lin.stats)]));
     println!("\nscore it with: hoi-gpu eval motion --pred {} --gt {} --split {}", a.out.display(), a.data.display(), split_label(opts.split));
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct DemoArgs {
+    /// Output folder: data/, lin/, lin_conditions/, viz/, report.md, report.json.
+    #[arg(long)]
+    out: PathBuf,
+    /// Sequences to generate (default: the embedded default dataset; 17 with --quick).
+    #[arg(long)]
+    sequences: Option<usize>,
+    /// Seed of the procedural dataset.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// A small dataset (one sequence per subject): a first look in seconds.
+    #[arg(long)]
+    quick: bool,
+    /// Regenerate OUT/data even if it already holds a dataset (default: reuse it).
+    #[arg(long)]
+    fresh: bool,
+}
+
+/// `hoi-gpu demo`: every stage, then the report on stdout.
+pub fn demo(a: DemoArgs) -> anyhow::Result<()> {
+    let opts = DemoOptions { out: a.out, sequences: a.sequences, seed: a.seed, quick: a.quick, fresh: a.fresh };
+    let report = run_demo(&opts)?;
+    print!("{}", report.markdown()?);
+    eprintln!("wrote {} and {}", opts.out.join("report.md").display(), opts.out.join("report.json").display());
     Ok(())
 }

@@ -95,19 +95,24 @@ impl KeyCountStats {
             pooled,
         })
     }
+}
 
-    /// One markdown table row set: the statistics with units.
-    pub fn markdown(&self) -> String {
-        let p = &self.pooled;
-        format!(
-            "| sequences | keys/window mean (median, min-max) | frames per key | max joint err (mm) | mean joint err (mm) | max weighted err (mm) | max object err (mm) | contact agreement | budget-limited | shorter than 120 |\n\
-             |---|---|---|---|---|---|---|---|---|---|\n\
-             | {} | {:.2} ({:.1}, {}-{}) | {:.2} | {:.1} | {:.2} | {:.1} | {:.1} | {:.3} | {} | {} |\n",
-            self.sequences, self.mean_keys, self.median_keys, self.min_keys, self.max_keys, p.compression_ratio(),
+/// Markdown table of key-count statistics, one row per (label, statistics).
+pub fn key_count_table(rows: &[(&str, &KeyCountStats)]) -> String {
+    let mut s = String::from(
+        "| | sequences | keys/window mean (median, min-max) | frames per key | max joint err (mm) | mean joint err (mm) | max weighted err (mm) | max object err (mm) | contact agreement | budget-limited | shorter than 120 |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for (label, k) in rows {
+        let p = &k.pooled;
+        s.push_str(&format!(
+            "| {label} | {} | {:.2} ({:.1}, {}-{}) | {:.2} | {:.1} | {:.2} | {:.1} | {:.1} | {:.3} | {} | {} |\n",
+            k.sequences, k.mean_keys, k.median_keys, k.min_keys, k.max_keys, p.compression_ratio(),
             p.max_joint_error_m * 1e3, p.mean_joint_error_m * 1e3, p.max_weighted_error_m * 1e3, p.max_object_error_m * 1e3,
-            p.contact_agreement, self.budget_limited, self.short_sequences,
-        )
+            p.contact_agreement, k.budget_limited, k.short_sequences,
+        ));
     }
+    s
 }
 
 /// The Lin prediction of one split.
