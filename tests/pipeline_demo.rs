@@ -29,13 +29,14 @@ fn quick_demo_reports_every_stage_and_resumes() {
     let run = demo(&out, &[]);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "{stderr}");
-    for stage in ["data", "check", "keyactions", "baseline", "views"] {
+    for stage in ["gpu", "data", "check", "keyactions", "baseline", "views"] {
         assert!(stderr.contains(&format!("{stage} done")), "progress names stage {stage}: {stderr}");
     }
 
     let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
     assert_eq!(String::from_utf8_lossy(&run.stdout), md, "stdout is the report");
     for needle in [
+        "## 0. Compute adapter", "| adapter | type | backend |",
         "## 1. Data", "| train sequences | test sequences |",
         "## 2. Ground-truth quality", "| palms within 2 cm of the surface",
         "## 3. Key actions", "| train |", "| test |",

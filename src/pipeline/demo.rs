@@ -1,5 +1,6 @@
 //! `hoi-gpu demo`: the most complete pipeline the project has, end to end on the embedded default
-//! data. Stages, in order: the procedural dataset, its quality check, key-action statistics, the
+//! data. Stages, in order: the compute adapter (first, so a machine without one fails fast), the
+//! procedural dataset, its quality check, key-action statistics, the
 //! Lin baseline with its generation table, a filmstrip and an MCAP of one test sequence. Every
 //! number lands in `OUT/report.md` and `OUT/report.json`.
 //!
@@ -15,6 +16,7 @@ use crate::data::synth::{write_dataset, DEFAULT_SEQUENCES};
 use crate::eval::dataset_eval::{decode_frames, evaluate_motion, Window};
 use crate::eval::metrics::{mean_of, physical_metrics, EvalObject, PhysicalMetrics};
 use crate::geometry::mesh::load_obj;
+use crate::gpu::{list_adapters, Gpu};
 use crate::io::mcap::{write_sequence, RecordingInfo};
 use crate::io::render::{filmstrip, FilmstripOptions};
 use crate::io::view::LoadedSequence;
@@ -60,7 +62,7 @@ impl DemoOptions {
 pub const VIZ_FOLDER: &str = "viz";
 
 /// Names of the stages, in the order they run.
-pub const STAGES: [&str; 5] = ["data", "check", "keyactions", "baseline", "views"];
+pub const STAGES: [&str; 6] = ["gpu", "data", "check", "keyactions", "baseline", "views"];
 
 /// Runs one stage: announces it, times it, and names it in any error.
 struct StageRunner {
@@ -86,6 +88,7 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport> {
     std::fs::create_dir_all(&opts.out).with_context(|| format!("cannot create the demo folder {}", opts.out.display()))?;
     let started = Instant::now();
     let mut stages = StageRunner { timings: Vec::new() };
+    let adapter = stages.run("gpu", || Ok(Gpu::new()?.summary()))?;
     let (ds, data) = stages.run("data", || data_stage(opts))?;
     let quality = stages.run("check", || quality_stage(&ds))?;
     let keyactions = stages.run("keyactions", || keyaction_stage(&ds))?;
@@ -94,6 +97,8 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport> {
     let report = DemoReport {
         version: env!("CARGO_PKG_VERSION"),
         out: opts.out.display().to_string(),
+        adapter,
+        adapters_found: list_adapters(),
         data,
         quality,
         keyactions,

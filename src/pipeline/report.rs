@@ -8,6 +8,7 @@ use crate::data::synth::quality::SequenceQuality;
 use crate::eval::dataset_eval::MotionEvaluation;
 use crate::eval::metrics::PhysicalMetrics;
 use crate::eval::report::generation_table;
+use crate::gpu::AdapterSummary;
 use crate::motion::keyactions::KeyActionSummary;
 use crate::motion::skeleton::JOINT_NAMES;
 use anyhow::Result;
@@ -24,6 +25,9 @@ const FPS: f64 = 30.0;
 pub struct DemoReport {
     pub version: &'static str,
     pub out: String,
+    /// The adapter the GPU engine picks (`hoi-gpu info`) and every adapter found.
+    pub adapter: AdapterSummary,
+    pub adapters_found: Vec<String>,
     pub data: DataSummary,
     pub quality: QualitySummary,
     pub keyactions: Vec<KeyActionRow>,
@@ -132,6 +136,7 @@ impl DemoReport {
     /// The report as markdown: one section per stage.
     pub fn markdown(&self) -> Result<String> {
         let mut s = format!("# hoi-gpu demo report\n\nhoi-gpu {}, folder `{}`, {:.1} s in total.\n\n", self.version, self.out, self.total_seconds);
+        self.adapter_section(&mut s)?;
         self.data_section(&mut s)?;
         self.quality_section(&mut s)?;
         self.keyaction_section(&mut s)?;
@@ -142,6 +147,15 @@ impl DemoReport {
             writeln!(s, "| {} | {:.2} |", t.stage, t.seconds)?;
         }
         Ok(s)
+    }
+
+    fn adapter_section(&self, s: &mut String) -> Result<()> {
+        let a = &self.adapter;
+        writeln!(s, "## 0. Compute adapter (`hoi-gpu info`)\n")?;
+        writeln!(s, "| adapter | type | backend | driver | kernel flavour |\n|---|---|---|---|---|")?;
+        writeln!(s, "| {} | {} | {} | {} {} | {} |\n", a.name, a.device_type, a.backend, a.driver, a.driver_info, a.kernel_flavor)?;
+        writeln!(s, "adapters found: {}\n", self.adapters_found.join("; "))?;
+        Ok(())
     }
 
     fn data_section(&self, s: &mut String) -> Result<()> {
