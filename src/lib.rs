@@ -13,4 +13,5 @@ pub mod gpu;
 pub mod io;
 pub mod motion;
 pub mod nn;
+pub mod pipeline;
 pub mod sim;

@@ -9,6 +9,7 @@ mod gpu;
 mod motion;
 mod omomo;
 mod parity;
+mod pipeline;
 mod sim;
 mod task;
 mod viz;
@@ -33,6 +34,12 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Extract key actions from a dataset's windows and report key counts and reconstruction error.
     Keyactions(motion::KeyActionsArgs),
+    /// Baselines written as prediction folders (`baseline lin`: interpolated GT key actions).
+    #[command(subcommand)]
+    Baseline(pipeline::BaselineCommand),
+    /// The end-to-end pipeline on the default procedural data: dataset, quality check, key
+    /// actions, Lin baseline and its metrics, filmstrip and MCAP; writes OUT/report.md.
+    Demo(pipeline::DemoArgs),
     /// Tracking task: reward/observation/termination config and the observation layout.
     #[command(subcommand)]
     Task(task::TaskCommand),
@@ -64,6 +71,8 @@ pub fn run() -> std::process::ExitCode {
         Command::Eval(a) => eval::eval(a),
         Command::Keyactions(a) => motion::keyactions(a),
         Command::Task(c) => task::run(c),
+        Command::Baseline(c) => pipeline::run(c),
+        Command::Demo(a) => pipeline::demo(a),
         Command::Viz(c) => viz::run(c),
         Command::Info(a) => gpu::info(a),
         Command::Parity(c) => parity::run(c),
