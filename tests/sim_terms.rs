@@ -4,8 +4,8 @@ use glam::{Quat, Vec3};
 use hoi_gpu::motion::kinematics::{BodyState, SimState};
 use hoi_gpu::motion::rotation::mat3_to_6d;
 use hoi_gpu::motion::skeleton::{joint, BodyShape, Skeleton, NUM_JOINTS};
-use hoi_gpu::sim::config::TaskConfig;
-use hoi_gpu::sim::obs::{obs_dim, rotation_angle, rotation_difference, write_obs, Contacts, ObsInput, ObsLayout, RunningNorm};
+use hoi_gpu::sim::config::{ObsConfig, TaskConfig};
+use hoi_gpu::sim::obs::{obs_dim, write_obs, Contacts, ObsInput, ObsLayout, RunningNorm};
 use hoi_gpu::sim::reward::reward;
 use hoi_gpu::sim::termination::{box_corners, keypoint_deviation, Mode, Termination, TerminationState};
 
@@ -83,8 +83,7 @@ mod reward_terms {
 
     #[test]
     fn displaced_body_gives_hand_computed_position_term() {
-        let mut cfg = TaskConfig::default();
-        cfg.key_joints = vec![0, joint::RIGHT_KNEE];
+        let cfg = TaskConfig { key_joints: vec![0, joint::RIGHT_KNEE], ..TaskConfig::default() };
         let reference = scene(2);
         let mut sim = reference.clone();
         sim.bodies[joint::RIGHT_KNEE].pos += Vec3::new(0.03, -0.04, 0.0);
@@ -131,8 +130,7 @@ mod reward_terms {
 
     #[test]
     fn contact_term_is_xnor_of_reference_and_measurement() {
-        let mut cfg = TaskConfig::default();
-        cfg.guided_contacts = vec![0];
+        let cfg = TaskConfig { guided_contacts: vec![0], ..TaskConfig::default() };
         for (expected, touching, xnor) in [(false, false, 1.0), (false, true, 0.0), (true, false, 0.0), (true, true, 1.0)] {
             let mut reference = scene(5);
             reference.contact[0] = f32::from(u8::from(expected));
@@ -165,14 +163,17 @@ mod reward_terms {
     }
 
     #[test]
-    fn rotation_difference_of_a_known_rotation() {
-        let current = Quat::from_rotation_z(0.7);
-        let target = Quat::from_rotation_x(0.4) * current;
-        let d = rotation_difference(target, current);
-        assert!(d.abs_diff_eq(Quat::from_rotation_x(0.4), 1e-6) || d.abs_diff_eq(-Quat::from_rotation_x(0.4), 1e-6));
-        assert!(close(rotation_angle(d), 0.4, 1e-6));
-        assert!(close(rotation_angle(-d), 0.4, 1e-6), "sign of the quaternion must not matter");
-        assert!(close(rotation_angle(Quat::from_rotation_y(3.0)), 3.0, 1e-5));
+    fn rotation_term_uses_the_geodesic_angle_whatever_the_quaternion_sign() {
+        let cfg = TaskConfig::default();
+        let reference = scene(7);
+        let mut sim = reference.clone();
+        sim.bodies[joint::SPINE2].rot = -reference.bodies[joint::SPINE2].rot;
+        let r = reward(&cfg, &sim, &matching_contacts(&reference), &reference);
+        assert!(close(r.body_rot, 0.3, 1e-6), "−q is the same rotation: {}", r.body_rot);
+        sim.bodies[joint::SPINE2].rot = reference.bodies[joint::SPINE2].rot * Quat::from_rotation_y(3.0);
+        let r = reward(&cfg, &sim, &matching_contacts(&reference), &reference);
+        // 3 rad (not 2π − 3): 0.3·exp(−10·9/24)
+        assert!(close(r.body_rot, 0.007_055_3, 1e-5), "{}", r.body_rot);
     }
 }
 
@@ -210,12 +211,12 @@ mod observation {
             at = r.end;
         }
         assert_eq!(at, layout.dim);
-        let mut small = TaskConfig::default();
-        small.key_joints = vec![0, 20, 21];
-        small.guided_contacts.clear();
-        small.obs.body_shape = false;
-        small.obs.future_object_frames = 2;
-        small.obs.geometry_code_dim = 0;
+        let small = TaskConfig {
+            key_joints: vec![0, 20, 21],
+            guided_contacts: Vec::new(),
+            obs: ObsConfig { body_shape: false, future_object_frames: 2, geometry_code_dim: 0, ..ObsConfig::default() },
+            ..TaskConfig::default()
+        };
         assert_eq!(obs_dim(&small), 358 + 3 * 24 + 21 + 9 + 18);
     }
 
@@ -256,9 +257,11 @@ mod observation {
 
     #[test]
     fn known_state_gives_known_entries() {
-        let mut cfg = TaskConfig::default();
-        cfg.key_joints = vec![joint::LEFT_HIP];
-        cfg.obs.future_object_frames = 3;
+        let cfg = TaskConfig {
+            key_joints: vec![joint::LEFT_HIP],
+            obs: ObsConfig { future_object_frames: 3, ..ObsConfig::default() },
+            ..TaskConfig::default()
+        };
         let yaw90 = Quat::from_rotation_z(std::f32::consts::FRAC_PI_2);
         let mut sim = scene(30);
         sim.bodies[0] = BodyState { pos: Vec3::new(1.0, 2.0, 0.9), rot: yaw90, lin_vel: Vec3::new(0.0, 1.0, 0.0), ang_vel: Vec3::ZERO };
@@ -457,8 +460,7 @@ mod termination {
 
     #[test]
     fn missing_contact_fires_on_the_eleventh_frame_and_resets_on_contact() {
-        let mut cfg = TaskConfig::default();
-        cfg.guided_contacts = vec![0];
+        let cfg = TaskConfig { guided_contacts: vec![0], ..TaskConfig::default() };
         let reference = scene(54);
         let mut touching = matching_contacts(&reference);
         touching.object |= 1 << joint::LEFT_PALM;

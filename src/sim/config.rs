@@ -237,12 +237,10 @@ mod tests {
 
     #[test]
     fn validation_names_the_bad_field() {
-        let mut c = TaskConfig::default();
-        c.key_joints = vec![3, 24];
+        let c = TaskConfig { key_joints: vec![3, 24], ..TaskConfig::default() };
         let e = c.validate().expect_err("24 is out of range");
         assert!(format!("{e}").contains("key_joints[1] = 24"), "{e}");
-        let mut c = TaskConfig::default();
-        c.guided_contacts = vec![1, 1];
+        let c = TaskConfig { guided_contacts: vec![1, 1], ..TaskConfig::default() };
         assert!(format!("{}", c.validate().expect_err("duplicate")).contains("twice"));
         let mut c = TaskConfig::default();
         c.reward.alpha = 1.5;

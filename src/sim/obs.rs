@@ -31,10 +31,10 @@
 
 use super::config::TaskConfig;
 use crate::motion::kinematics::{BodyState, SimState};
-use crate::motion::rotation::mat3_to_6d;
+use crate::motion::rotation::quat_to_6d;
 use crate::motion::skeleton::{joint, BodyShape, NUM_JOINTS};
 use anyhow::ensure;
-use glam::{Mat3, Quat, Vec3};
+use glam::{Quat, Vec3};
 use std::ops::Range;
 
 /// Bodies whose measured contact stands for each contact label (DATA.md order): a hand label is
@@ -87,16 +87,6 @@ pub fn expects_contact(reference: &SimState, label: usize) -> bool {
     reference.contact[label] > 0.5
 }
 
-/// World-frame rotation taking `current` to `target`: target·current⁻¹ (the "⊖" of PHYSICS.md).
-pub fn rotation_difference(target: Quat, current: Quat) -> Quat {
-    (target * current.inverse()).normalize()
-}
-
-/// Angle of a rotation in [0, π] (rad), whichever sign the quaternion has.
-pub fn rotation_angle(q: Quat) -> f32 {
-    2.0 * q.xyz().length().atan2(q.w.abs())
-}
-
 /// The heading frame of a simulated root: origin at the root, rotated by its yaw.
 #[derive(Clone, Copy, Debug)]
 pub struct HeadingFrame {
@@ -126,12 +116,13 @@ impl HeadingFrame {
 
     /// A world orientation in heading axes, as 6D.
     pub fn orientation(&self, q: Quat) -> [f32; 6] {
-        mat3_to_6d(Mat3::from_quat(self.inv * q))
+        quat_to_6d(self.inv * q)
     }
 
-    /// A world-frame rotation difference conjugated into heading axes, as 6D.
-    pub fn rotation_change(&self, d: Quat) -> [f32; 6] {
-        mat3_to_6d(Mat3::from_quat(self.inv * d * self.inv.conjugate()))
+    /// The rotation difference `target ⊖ current` (world frame: target·current⁻¹, the convention
+    /// of `motion::rotation::rotation_difference`) conjugated into heading axes, as 6D.
+    pub fn rotation_change(&self, target: Quat, current: Quat) -> [f32; 6] {
+        quat_to_6d(self.inv * target * current.conjugate() * self.inv.conjugate())
     }
 }
 
@@ -331,7 +322,7 @@ fn write_key_joint_targets(cfg: &TaskConfig, layout: &ObsLayout, heading: &Headi
         let (b, r) = (&sim.bodies[j], &target.bodies[j]);
         let at6 = |range: &Range<usize>| range.start + 6 * i..range.start + 6 * i + 6;
         let at3 = |range: &Range<usize>| range.start + 3 * i..range.start + 3 * i + 3;
-        out[at6(&layout.ref_rot_diff)].copy_from_slice(&heading.rotation_change(rotation_difference(r.rot, b.rot)));
+        out[at6(&layout.ref_rot_diff)].copy_from_slice(&heading.rotation_change(r.rot, b.rot));
         out[at3(&layout.ref_pos_diff)].copy_from_slice(&heading.vector(r.pos - b.pos));
         out[at3(&layout.ref_vel_diff)].copy_from_slice(&heading.vector(r.lin_vel - b.lin_vel));
         out[at3(&layout.ref_ang_vel_diff)].copy_from_slice(&heading.vector(r.ang_vel - b.ang_vel));
@@ -344,7 +335,7 @@ fn write_key_joint_targets(cfg: &TaskConfig, layout: &ObsLayout, heading: &Headi
 fn write_object(layout: &ObsLayout, heading: &HeadingFrame, obj: &BodyState, target: &BodyState, out: &mut [f32]) {
     out[layout.obj_pos.clone()].copy_from_slice(&heading.point(obj.pos));
     out[layout.obj_vel.clone()].copy_from_slice(&heading.vector(obj.lin_vel));
-    out[layout.obj_rot_diff.clone()].copy_from_slice(&heading.rotation_change(rotation_difference(target.rot, obj.rot)));
+    out[layout.obj_rot_diff.clone()].copy_from_slice(&heading.rotation_change(target.rot, obj.rot));
     out[layout.obj_pos_diff.clone()].copy_from_slice(&heading.vector(target.pos - obj.pos));
     out[layout.obj_vel_diff.clone()].copy_from_slice(&heading.vector(target.lin_vel - obj.lin_vel));
     out[layout.obj_ang_vel_diff.clone()].copy_from_slice(&heading.vector(target.ang_vel - obj.ang_vel));
@@ -419,7 +410,7 @@ impl RunningNorm {
     /// Adds a batch of rows (`batch.len()` a multiple of `dim`), one Welford update per row.
     pub fn update(&mut self, batch: &[f32]) -> anyhow::Result<()> {
         let dim = self.dim();
-        ensure!(dim > 0 && batch.len() % dim == 0, "batch of {} floats is not a whole number of {dim}-float rows", batch.len());
+        ensure!(dim > 0 && batch.len().is_multiple_of(dim), "batch of {} floats is not a whole number of {dim}-float rows", batch.len());
         for row in batch.chunks_exact(dim) {
             self.count += 1.0;
             for (i, &x) in row.iter().enumerate() {
@@ -452,7 +443,7 @@ impl RunningNorm {
     /// Normalises rows in place (`x.len()` a multiple of `dim`; a partial tail row is an error).
     pub fn normalize(&self, x: &mut [f32]) -> anyhow::Result<()> {
         let dim = self.dim();
-        ensure!(dim > 0 && x.len() % dim == 0, "{} floats is not a whole number of {dim}-float observations", x.len());
+        ensure!(dim > 0 && x.len().is_multiple_of(dim), "{} floats is not a whole number of {dim}-float observations", x.len());
         for row in x.chunks_exact_mut(dim) {
             for ((v, m), s) in row.iter_mut().zip(&self.shift).zip(&self.scale) {
                 *v = ((*v - m) * s).clamp(-self.clip, self.clip);

@@ -16,9 +16,10 @@
 //! episode) earns 0 in every term, so no NaN reaches the returns.
 
 use super::config::{TaskConfig, TermCoefficients, TermWeights};
-use super::obs::{expects_contact, rotation_angle, rotation_difference, Contacts};
+use super::obs::{expects_contact, Contacts};
 use super::termination::state_is_finite;
 use crate::motion::kinematics::{BodyState, SimState};
+use crate::motion::rotation::geodesic_angle;
 
 /// Every weighted term (each between 0 and its weight) and the sums, for logging.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -77,7 +78,7 @@ impl TrackingErrors {
         let mut e = TrackingErrors::default();
         for (s, r) in pairs {
             e.pos += (r.pos - s.pos).length_squared();
-            e.rot += rotation_angle(rotation_difference(r.rot, s.rot)).powi(2);
+            e.rot += geodesic_angle(r.rot, s.rot).powi(2);
             e.vel += (r.lin_vel - s.lin_vel).length_squared();
             e.ang_vel += (r.ang_vel - s.ang_vel).length_squared();
         }
