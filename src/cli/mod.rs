@@ -2,9 +2,13 @@
 
 use clap::{Parser, Subcommand};
 
+mod data;
 mod eval;
+mod gpu;
 mod motion;
+mod omomo;
 mod task;
+mod viz;
 
 #[derive(Parser)]
 #[command(name = "hoi-gpu", version, about = "Physically realistic human-object interaction generation (SimGenHOI)")]
@@ -16,6 +20,10 @@ struct Cli {
 /// Top-level commands: one line per area.
 #[derive(Subcommand)]
 enum Command {
+    /// Interaction datasets: generate (synth), summarise (info), measure quality (check),
+    /// import OMOMO (import-omomo).
+    #[command(subcommand)]
+    Data(data::DataCommand),
     /// Print the skeleton (joint names, parents, rest offsets) of a body shape.
     Skeleton(motion::SkeletonArgs),
     /// Evaluate motions: generation metrics (`eval motion`) or tracking metrics (`eval track`).
@@ -25,16 +33,24 @@ enum Command {
     /// Tracking task: reward/observation/termination config and the observation layout.
     #[command(subcommand)]
     Task(task::TaskCommand),
+    /// Look at a sequence: MCAP for Foxglove, PNG filmstrip.
+    #[command(subcommand)]
+    Viz(viz::VizCommand),
+    /// Show the GPU adapter the engine uses, its limits and features, and run a self-test.
+    Info(gpu::InfoArgs),
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.
 pub fn run() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Data(c) => data::run(c),
         Command::Skeleton(a) => motion::skeleton(a),
         Command::Eval(a) => eval::eval(a),
         Command::Keyactions(a) => motion::keyactions(a),
         Command::Task(c) => task::run(c),
+        Command::Viz(c) => viz::run(c),
+        Command::Info(a) => gpu::info(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
