@@ -137,9 +137,16 @@ impl Default for FilmstripOptions {
 const GAP_PX: u32 = 10;
 const HEADER_PX: u32 = 60;
 const TEXT_SCALE: u32 = 2;
-const BONE_RADIUS_PX: f32 = 2.6;
-const JOINT_RADIUS_PX: f32 = 2.8;
-const CONTACT_RADIUS_PX: f32 = 5.5;
+/// Drawn sizes of bones, joint dots and contact markers: (metres, smallest px, largest px), so a
+/// zoomed-out top view is not buried under markers.
+const BONE_RADIUS: (f32, f32, f32) = (0.022, 1.2, 2.6);
+const JOINT_RADIUS: (f32, f32, f32) = (0.024, 1.4, 2.8);
+const CONTACT_RADIUS: (f32, f32, f32) = (0.05, 3.0, 5.5);
+
+/// A size in pixels for this camera: `metres` scaled, clamped to [min, max] px.
+fn radius_px(cam: &Camera, (metres, min, max): (f32, f32, f32)) -> f32 {
+    (metres * cam.px_per_m).clamp(min, max)
+}
 const GRID_M: f32 = 0.5;
 /// How strongly parts hidden behind the object still show (0 = not at all).
 const XRAY: f32 = 0.3;
@@ -291,14 +298,16 @@ fn draw_panel(canvas: &mut Canvas, seq: &SequenceView, t: usize, cam: &Camera) {
     draw_skeleton(canvas, f, cam);
 }
 
-/// Grid lines every [`GRID_M`] (and in side views a darker floor line at z = 0).
+/// Grid lines every [`GRID_M`] (twice that in zoomed-out top views), and in side views a darker
+/// floor line at z = 0.
 fn draw_grid(canvas: &mut Canvas, cam: &Camera) {
     let clip = cam.clip();
+    let spacing = if cam.kind == ViewKind::Top && cam.px_per_m < 80.0 { 2.0 * GRID_M } else { GRID_M };
     let half = cam.size_px * 0.5 / cam.px_per_m;
     let lines = |lo: f32, hi: f32| {
-        let first = (lo / GRID_M).ceil() as i32;
-        let last = (hi / GRID_M).floor() as i32;
-        (first..=last).map(|k| k as f32 * GRID_M)
+        let first = (lo / spacing).ceil() as i32;
+        let last = (hi / spacing).floor() as i32;
+        (first..=last).map(move |k| k as f32 * spacing)
     };
     let (u0, u1) = (cam.centre_m.x - half.x, cam.centre_m.x + half.x);
     let (v0, v1) = (cam.centre_m.y - half.y, cam.centre_m.y + half.y);
@@ -357,18 +366,19 @@ fn draw_object(canvas: &mut Canvas, seq: &SequenceView, f: &Frame, cam: &Camera)
 fn draw_skeleton(canvas: &mut Canvas, f: &Frame, cam: &Camera) {
     let clip = cam.clip();
     let px: [Vec3; NUM_JOINTS] = std::array::from_fn(|j| cam.project(f.joint_pos[j]));
+    let (bone, dot, contact) = (radius_px(cam, BONE_RADIUS), radius_px(cam, JOINT_RADIUS), radius_px(cam, CONTACT_RADIUS));
     for (p, c) in view::bones() {
-        canvas.segment(clip, px[p], px[c], BONE_RADIUS_PX, view::bone_color(c), Depth::Test);
+        canvas.segment(clip, px[p], px[c], bone, view::bone_color(c), Depth::Test);
     }
     for (j, &c) in px.iter().enumerate() {
         if view::contact_of(f, j).is_none() {
-            canvas.segment(clip, c - Vec3::Z * 0.01, c - Vec3::Z * 0.01, JOINT_RADIUS_PX, palette::JOINT, Depth::Test);
+            canvas.segment(clip, c - Vec3::Z * 0.01, c - Vec3::Z * 0.01, dot, palette::JOINT, Depth::Test);
         }
     }
     for (j, &c) in px.iter().enumerate() {
         if view::contact_of(f, j).is_some() {
-            canvas.segment(clip, c, c, CONTACT_RADIUS_PX + 1.2, palette::JOINT, Depth::Overlay);
-            canvas.segment(clip, c, c, CONTACT_RADIUS_PX, view::joint_color(f, j), Depth::Overlay);
+            canvas.segment(clip, c, c, contact + 1.2, palette::JOINT, Depth::Overlay);
+            canvas.segment(clip, c, c, contact, view::joint_color(f, j), Depth::Overlay);
         }
     }
 }
