@@ -19,6 +19,9 @@ struct Cli {
 /// Top-level commands: one line per area.
 #[derive(Subcommand)]
 enum Command {
+    /// Interaction datasets: generate (synth), summarise (info), measure quality (check).
+    #[command(subcommand)]
+    Data(data::DataCommand),
     /// Print the skeleton (joint names, parents, rest offsets) of a body shape.
     Skeleton(motion::SkeletonArgs),
     /// Evaluate motions: generation metrics (`eval motion`) or tracking metrics (`eval track`).
@@ -28,9 +31,6 @@ enum Command {
     /// Tracking task: reward/observation/termination config and the observation layout.
     #[command(subcommand)]
     Task(task::TaskCommand),
-    /// Dataset commands (import OMOMO).
-    #[command(subcommand)]
-    Data(data::DataCommand),
     /// Look at a sequence: MCAP for Foxglove, PNG filmstrip.
     #[command(subcommand)]
     Viz(viz::VizCommand),
@@ -40,11 +40,11 @@ enum Command {
 pub fn run() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Data(c) => data::run(c),
         Command::Skeleton(a) => motion::skeleton(a),
         Command::Eval(a) => eval::eval(a),
         Command::Keyactions(a) => motion::keyactions(a),
         Command::Task(c) => task::run(c),
-        Command::Data(c) => data::run(c),
         Command::Viz(c) => viz::run(c),
     };
     match result {
