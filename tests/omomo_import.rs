@@ -148,8 +148,8 @@ fn import_builds_a_dataset_with_our_axes_object_pose_contacts_and_split() {
     let fx = fixture();
     let frames: Vec<Frame> = (0..T).map(|t| Frame::from_vector(ds.train.frame(0, t)).expect("frame")).collect();
     for t in [0, 5] {
-        for j in 0..24 {
-            close(frames[t].joint_pos[j], fx.pelvis[t] + rest[j], "upright T-pose");
+        for (p, r) in frames[t].joint_pos.iter().zip(rest) {
+            close(*p, fx.pelvis[t] + r, "upright T-pose");
         }
         assert!(frames[t].joint_rot[joint::SPINE2].abs_diff_eq(Mat3::IDENTITY, 1e-4), "identity = upright facing +x");
     }
@@ -159,9 +159,9 @@ fn import_builds_a_dataset_with_our_axes_object_pose_contacts_and_split() {
     let elbow = frames[4].joint_pos[joint::LEFT_ELBOW];
     close(elbow, fx.pelvis[4] + rest[joint::LEFT_ELBOW], "elbow");
     close(frames[4].joint_pos[joint::LEFT_WRIST], elbow + Mat3::from_rotation_x(FRAC_PI_2) * skel.offsets[joint::LEFT_WRIST], "forearm bent about forward");
-    for t in 0..T {
-        close(frames[t].obj_pos, fx.box_centre[t], "object centroid = s R c + t");
-        assert!(frames[t].obj_rot.abs_diff_eq(turn, 1e-5));
+    for (f, c) in frames.iter().zip(&fx.box_centre) {
+        close(f.obj_pos, *c, "object centroid = s R c + t");
+        assert!(f.obj_rot.abs_diff_eq(turn, 1e-5));
     }
     let contacts: Vec<[f32; 4]> = frames.iter().map(|f| f.contact).collect();
     let expect: Vec<[f32; 4]> = (0..T)
