@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 mod data;
 mod eval;
+mod gpu;
 mod motion;
 mod omomo;
 mod task;
@@ -19,7 +20,8 @@ struct Cli {
 /// Top-level commands: one line per area.
 #[derive(Subcommand)]
 enum Command {
-    /// Interaction datasets: generate (synth), summarise (info), measure quality (check).
+    /// Interaction datasets: generate (synth), summarise (info), measure quality (check),
+    /// import OMOMO (import-omomo).
     #[command(subcommand)]
     Data(data::DataCommand),
     /// Print the skeleton (joint names, parents, rest offsets) of a body shape.
@@ -34,6 +36,8 @@ enum Command {
     /// Look at a sequence: MCAP for Foxglove, PNG filmstrip.
     #[command(subcommand)]
     Viz(viz::VizCommand),
+    /// Show the GPU adapter the engine uses, its limits and features, and run a self-test.
+    Info(gpu::InfoArgs),
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.
@@ -46,6 +50,7 @@ pub fn run() -> std::process::ExitCode {
         Command::Keyactions(a) => motion::keyactions(a),
         Command::Task(c) => task::run(c),
         Command::Viz(c) => viz::run(c),
+        Command::Info(a) => gpu::info(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

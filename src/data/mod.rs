@@ -1,5 +1,5 @@
 //! Interaction data: the dataset folder format, the procedural generator, OMOMO import.
 
 pub mod dataset;
-pub mod omomo;
 pub mod synth;
+pub mod omomo;

@@ -1,0 +1,183 @@
+//! Every op on the GPU against its CPU reference on random inputs (relative error <= 1e-4).
+
+mod gpu_common;
+use gpu_common::{assert_close, gpu, Rng};
+use hoi_gpu::gpu::ops::elementwise::{self as ew, Binary, Unary};
+use hoi_gpu::gpu::ops::matmul::{matmul_cpu, matmul_with};
+use hoi_gpu::gpu::{HostTensor, KernelFlavor};
+
+#[test]
+fn matmul_all_transposes_both_variants_batched_and_shared() {
+    let g = gpu();
+    let mut rng = Rng::new(1);
+    let (m, n, k) = (13, 19, 7);
+    for flavor in [KernelFlavor::Cpu, KernelFlavor::Gpu] {
+        for (ta, tb) in [(false, false), (false, true), (true, false), (true, true)] {
+            let a_mat = if ta { [k, m] } else { [m, k] };
+            let b_mat = if tb { [n, k] } else { [k, n] };
+            let cases: [(Vec<usize>, Vec<usize>); 3] = [
+                (vec![3, a_mat[0], a_mat[1]], vec![3, b_mat[0], b_mat[1]]),
+                (vec![2, a_mat[0], a_mat[1]], b_mat.to_vec()),
+                (a_mat.to_vec(), vec![2, b_mat[0], b_mat[1]]),
+            ];
+            for (sa, sb) in cases {
+                let (a, b) = (rng.host(&sa), rng.host(&sb));
+                let want = matmul_cpu(&a, &b, ta, tb).unwrap();
+                let got = matmul_with(&a.to_gpu(g).unwrap(), &b.to_gpu(g).unwrap(), ta, tb, flavor).unwrap();
+                assert_eq!(got.shape(), &want.shape[..]);
+                assert_close(&format!("{flavor:?} ta={ta} tb={tb} {sa:?}x{sb:?}"), &got.to_vec().unwrap(), &want.data);
+            }
+        }
+    }
+}
+
+#[test]
+fn matmul_larger_than_one_tile() {
+    let g = gpu();
+    let mut rng = Rng::new(2);
+    let (a, b) = (rng.host(&[70, 150]), rng.host(&[150, 133]));
+    let want = matmul_cpu(&a, &b, false, false).unwrap();
+    for flavor in [KernelFlavor::Cpu, KernelFlavor::Gpu] {
+        let got = matmul_with(&a.to_gpu(g).unwrap(), &b.to_gpu(g).unwrap(), false, false, flavor).unwrap();
+        assert_close(&format!("{flavor:?}"), &got.to_vec().unwrap(), &want.data);
+    }
+}
+
+#[test]
+fn unary_ops_and_their_backwards() {
+    let g = gpu();
+    let mut rng = Rng::new(3);
+    let x = rng.host(&[5, 67]).map(|v| v * 6.0);
+    let dy = rng.host(&[5, 67]);
+    let ops = [Unary::Relu, Unary::Gelu, Unary::Silu, Unary::Abs, Unary::Square, Unary::Affine { alpha: -1.5, beta: 0.25 }, Unary::Tanh];
+    let (xg, dyg) = (x.to_gpu(g).unwrap(), dy.to_gpu(g).unwrap());
+    for op in ops {
+        let got = ew::unary(&xg, op).unwrap().to_vec().unwrap();
+        assert_close(&format!("{op:?}"), &got, &ew::unary_cpu(&x, op).data);
+        let got = ew::unary_backward(&xg, &dyg, op).unwrap().to_vec().unwrap();
+        assert_close(&format!("{op:?} backward"), &got, &ew::unary_backward_cpu(&x, &dy, op).data);
+    }
+}
+
+#[test]
+fn gelu_survives_extreme_inputs() {
+    let g = gpu();
+    let x = HostTensor::new(&[4], vec![-1e30, -50.0, 50.0, 1e30]).unwrap();
+    let got = ew::unary(&x.to_gpu(g).unwrap(), Unary::Gelu).unwrap().to_vec().unwrap();
+    assert!(got.iter().all(|v| v.is_finite()), "{got:?}");
+    assert_eq!(got[1], 0.0);
+    assert_eq!(got[2], 50.0);
+}
+
+#[test]
+fn broadcasting_binary_ops() {
+    let g = gpu();
+    let mut rng = Rng::new(4);
+    let shapes: [(&[usize], &[usize]); 4] = [(&[4, 5, 6], &[4, 5, 6]), (&[4, 5, 6], &[6]), (&[4, 1, 6], &[5, 1]), (&[1], &[3, 2])];
+    for (sa, sb) in shapes {
+        let (a, b) = (rng.host(sa), rng.host(sb));
+        for op in [Binary::Add, Binary::Sub, Binary::Mul] {
+            let got = ew::binary(&a.to_gpu(g).unwrap(), &b.to_gpu(g).unwrap(), op).unwrap();
+            let want = ew::binary_cpu(&a, &b, op).unwrap();
+            assert_eq!(got.shape(), &want.shape[..]);
+            assert_close(&format!("{op:?} {sa:?} {sb:?}"), &got.to_vec().unwrap(), &want.data);
+        }
+    }
+    let x = rng.host(&[3, 1, 2]);
+    let got = ew::broadcast_to(&x.to_gpu(g).unwrap(), &[2, 3, 4, 2]).unwrap().to_vec().unwrap();
+    assert_close("broadcast_to", &got, &ew::broadcast_to_cpu(&x, &[2, 3, 4, 2]).unwrap().data);
+    assert!(ew::binary(&a_gpu(&[2, 3]), &a_gpu(&[4]), Binary::Add).is_err(), "incompatible shapes are an error");
+}
+
+fn a_gpu(shape: &[usize]) -> hoi_gpu::gpu::Tensor {
+    hoi_gpu::gpu::Tensor::zeros(gpu(), shape).unwrap()
+}
+
+use hoi_gpu::gpu::ops::{attention, norm, reduce, shape};
+
+#[test]
+fn reductions_match_cpu() {
+    let g = gpu();
+    let mut rng = Rng::new(10);
+    let x = rng.host(&[3, 4, 5]);
+    let xg = x.to_gpu(g).unwrap();
+    for axis in 0..3 {
+        for keepdim in [false, true] {
+            let got = reduce::sum(&xg, axis, keepdim).unwrap();
+            let want = reduce::reduce_axis_cpu(&x, axis, keepdim, false).unwrap();
+            assert_eq!(got.shape(), &want.shape[..]);
+            assert_close(&format!("sum {axis}"), &got.to_vec().unwrap(), &want.data);
+            let got = reduce::mean(&xg, axis, keepdim).unwrap().to_vec().unwrap();
+            assert_close(&format!("mean {axis}"), &got, &reduce::reduce_axis_cpu(&x, axis, keepdim, true).unwrap().data);
+        }
+    }
+    for target in [vec![3, 1, 5], vec![4, 1], vec![5], vec![1, 1, 1]] {
+        let got = reduce::sum_to(&xg, &target).unwrap().to_vec().unwrap();
+        assert_close(&format!("sum_to {target:?}"), &got, &reduce::sum_to_cpu(&x, &target).unwrap().data);
+    }
+    // A full reduction bigger than one workgroup pass, exercising both tree passes.
+    let big = rng.host(&[70_001]);
+    let want: f64 = big.data.iter().map(|&v| v as f64).sum();
+    let got = reduce::sum_all(&big.to_gpu(g).unwrap()).unwrap().to_scalar().unwrap();
+    assert!((got as f64 - want).abs() < 1e-4 * want.abs().max(1.0) * 10.0, "sum_all {got} vs {want}");
+    let got = reduce::mean_all(&big.to_gpu(g).unwrap()).unwrap().to_scalar().unwrap();
+    assert!((got as f64 - want / 70_001.0).abs() < 1e-6, "mean_all");
+}
+
+#[test]
+fn softmax_layer_norm_and_modulate_match_cpu() {
+    let g = gpu();
+    let mut rng = Rng::new(11);
+    let x = rng.host(&[2, 3, 37]).map(|v| v * 4.0);
+    let xg = x.to_gpu(g).unwrap();
+    assert_close("softmax", &norm::softmax(&xg).unwrap().to_vec().unwrap(), &norm::softmax_cpu(&x).unwrap().data);
+    let (gamma, beta) = (rng.host(&[37]), rng.host(&[37]));
+    let ln = norm::layer_norm(&xg, None, 1e-6).unwrap();
+    assert_close("layer norm", &ln.y.to_vec().unwrap(), &norm::layer_norm_cpu(&x, None, 1e-6).unwrap().data);
+    let (gg, bg) = (gamma.to_gpu(g).unwrap(), beta.to_gpu(g).unwrap());
+    let ln = norm::layer_norm(&xg, Some((&gg, &bg)), 1e-5).unwrap();
+    assert_close("affine layer norm", &ln.y.to_vec().unwrap(), &norm::layer_norm_cpu(&x, Some((&gamma, &beta)), 1e-5).unwrap().data);
+    let (scale, shift) = (rng.host(&[2, 37]), rng.host(&[2, 37]));
+    let got = norm::modulate(&xg, &scale.to_gpu(g).unwrap(), &shift.to_gpu(g).unwrap()).unwrap().to_vec().unwrap();
+    assert_close("modulate", &got, &norm::modulate_cpu(&x, &scale, &shift).unwrap().data);
+    assert!(norm::modulate(&xg, &gg, &bg).is_err(), "scale must be [B, D]");
+}
+
+#[test]
+fn attention_with_and_without_mask_matches_cpu() {
+    let g = gpu();
+    let mut rng = Rng::new(12);
+    let (b, t, d, heads) = (2, 5, 12, 3);
+    let qkv = rng.host(&[b, t, 3 * d]).map(|v| v * 2.0);
+    let mask = HostTensor::new(&[b, t], vec![1.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0]).unwrap();
+    let qg = qkv.to_gpu(g).unwrap();
+    let got = attention::attention(&qg, heads, None).unwrap().y.to_vec().unwrap();
+    assert_close("attention", &got, &attention::attention_cpu(&qkv, heads, None).unwrap().data);
+    let mg = mask.to_gpu(g).unwrap();
+    let got = attention::attention(&qg, heads, Some(&mg)).unwrap().y.to_vec().unwrap();
+    assert_close("masked attention", &got, &attention::attention_cpu(&qkv, heads, Some(&mask)).unwrap().data);
+    assert!(attention::attention(&qg, 5, None).is_err(), "12 features do not split into 5 heads");
+}
+
+#[test]
+fn slice_concat_and_gather_match_cpu() {
+    let g = gpu();
+    let mut rng = Rng::new(13);
+    let x = rng.host(&[2, 6, 3]);
+    let xg = x.to_gpu(g).unwrap();
+    for axis in 0..3 {
+        let (start, len) = (1, x.shape[axis] - 1);
+        let got = shape::slice(&xg, axis, start, len).unwrap().to_vec().unwrap();
+        assert_close(&format!("slice {axis}"), &got, &shape::slice_cpu(&x, axis, start, len).unwrap().data);
+    }
+    let y = rng.host(&[2, 2, 3]);
+    let got = shape::concat(&[&xg, &y.to_gpu(g).unwrap(), &xg], 1).unwrap();
+    assert_eq!(got.shape(), &[2, 14, 3]);
+    assert_close("concat", &got.to_vec().unwrap(), &shape::concat_cpu(&[&x, &y, &x], 1).unwrap().data);
+    let table = rng.host(&[5, 4]);
+    let idx = [4, 0, 4, 2];
+    let got = shape::gather_rows(&table.to_gpu(g).unwrap(), &idx).unwrap().to_vec().unwrap();
+    assert_close("gather", &got, &shape::gather_rows_cpu(&table, &idx).unwrap().data);
+    assert!(shape::gather_rows(&table.to_gpu(g).unwrap(), &[5]).is_err(), "index out of range is an error");
+    assert!(shape::slice(&xg, 1, 4, 3).is_err(), "slice past the end is an error");
+}
