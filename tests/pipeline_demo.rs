@@ -29,7 +29,7 @@ fn quick_demo_reports_every_stage_and_resumes() {
     let run = demo(&out, &[]);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "{stderr}");
-    for stage in ["gpu", "data", "check", "keyactions", "baseline", "views"] {
+    for stage in ["gpu", "data", "check", "keyactions", "baseline", "views", "physics"] {
         assert!(stderr.contains(&format!("{stage} done")), "progress names stage {stage}: {stderr}");
     }
 
@@ -42,6 +42,7 @@ fn quick_demo_reports_every_stage_and_resumes() {
         "## 3. Key actions", "| train |", "| test |",
         "## 4. Lin baseline", "| T_s (mm) | T_e (mm) | T_xy (mm) |", "| Lin (GT keys, threshold 0.05 m) |", "| ground truth |",
         "## 5. Views", "_gt.png)", "_lin.png)", ".mcap",
+        "## 6. Physics", "| survived (frames) |", "_sim.png)",
         "## Timings",
     ] {
         assert!(md.contains(needle), "report.md lacks `{needle}`:\n{md}");
@@ -66,6 +67,14 @@ fn quick_demo_reports_every_stage_and_resumes() {
     }
     assert_eq!(&std::fs::read(out.join(views["gt_png"].as_str().expect("path"))).expect("png")[..4], b"\x89PNG");
     assert_eq!(views["mcap_scenes"], views["frames"]);
+    let replays = json["physics"]["replays"]["rows"].as_array().expect("replay rows");
+    assert_eq!(replays.len(), 4, "every test sequence is replayed");
+    for r in replays {
+        let (survived, total) = (r["frames_survived"].as_u64().expect("frames"), r["frames_total"].as_u64().expect("frames"));
+        assert!(survived >= 1 && survived <= total, "{r}");
+        assert_eq!(r["termination"].is_null(), survived == total, "a replay ends early only by a termination rule: {r}");
+    }
+    assert!(out.join(json["physics"]["sim_png"].as_str().expect("path")).is_file());
 
     // Resume: the dataset is reused, not rewritten.
     let data_file = out.join("data/test.safetensors");

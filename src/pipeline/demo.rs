@@ -1,14 +1,16 @@
 //! `hoi-gpu demo`: the most complete pipeline the project has, end to end on the embedded default
 //! data. Stages, in order: the compute adapter (first, so a machine without one fails fast), the
 //! procedural dataset, its quality check, key-action statistics, the
-//! Lin baseline with its generation table, a filmstrip and an MCAP of one test sequence. Every
+//! Lin baseline with its generation table, a filmstrip and an MCAP of one test sequence, and
+//! open-loop PD replay of the test sequences in physics (with the same views of one). Every
 //! number lands in `OUT/report.md` and `OUT/report.json`.
 //!
 //! Re-running with an existing `OUT/data` reuses it (resume) unless `fresh` is set; the other
 //! stages are cheap and always rerun. A failing stage's error names the stage.
 
 use super::baseline::{check_output_folder, split_label, write_lin, LinOptions, CONDITION_FRAMES};
-use super::report::{DataSummary, DemoReport, KeyActionRow, LinRun, QualitySummary, StageTiming, ViewFiles};
+use super::physics::replay_sequences;
+use super::report::{DataSummary, DemoReport, KeyActionRow, LinRun, PhysicsStage, QualitySummary, StageTiming, ViewFiles};
 use crate::data::dataset::{Dataset, Split, SplitName, WINDOW_LEN};
 use crate::data::synth::object::ObjectModel;
 use crate::data::synth::quality::{self, SequenceQuality};
@@ -19,7 +21,7 @@ use crate::geometry::mesh::load_obj;
 use crate::gpu::{list_adapters, Gpu};
 use crate::io::mcap::{write_sequence, RecordingInfo};
 use crate::io::render::{filmstrip, FilmstripOptions};
-use crate::io::view::LoadedSequence;
+use crate::io::view::{waypoints, LoadedSequence, SequenceView};
 use crate::motion::keyactions::{ExtractOptions, KeyActionSummary};
 use anyhow::{ensure, Context, Result};
 use glam::Quat;
@@ -62,7 +64,7 @@ impl DemoOptions {
 pub const VIZ_FOLDER: &str = "viz";
 
 /// Names of the stages, in the order they run.
-pub const STAGES: [&str; 6] = ["gpu", "data", "check", "keyactions", "baseline", "views"];
+pub const STAGES: [&str; 7] = ["gpu", "data", "check", "keyactions", "baseline", "views", "physics"];
 
 /// Runs one stage: announces it, times it, and names it in any error.
 struct StageRunner {
@@ -94,6 +96,7 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport> {
     let keyactions = stages.run("keyactions", || keyaction_stage(&ds))?;
     let baseline = stages.run("baseline", || baseline_stage(&ds, &opts.out))?;
     let views = stages.run("views", || views_stage(&ds, &opts.out))?;
+    let physics = stages.run("physics", || physics_stage(&ds, &opts.out))?;
     let report = DemoReport {
         version: env!("CARGO_PKG_VERSION"),
         out: opts.out.display().to_string(),
@@ -104,6 +107,7 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport> {
         keyactions,
         baseline,
         views,
+        physics,
         timings: stages.timings,
         total_seconds: started.elapsed().as_secs_f64(),
     };
@@ -251,4 +255,26 @@ fn views_stage(ds: &Dataset, out: &Path) -> Result<ViewFiles> {
         mcap_scenes: logged.scenes,
         mcap_bytes: logged.bytes,
     })
+}
+
+/// Open-loop PD replay of every test sequence; filmstrip and MCAP of the first one's simulation.
+fn physics_stage(ds: &Dataset, out: &Path) -> Result<PhysicsStage> {
+    let (replays, simulated) = replay_sequences(&ds.test, ds.test.len())?;
+    let first = replays.rows.first().context("no test sequence to replay")?;
+    let mut shown = LoadedSequence::load(ds, &first.name)?;
+    let reference_waypoints = waypoints(&shown.frames);
+    shown.frames = simulated.into_iter().next().context("the replay returned no simulated motion")?;
+    let view = SequenceView { waypoints: reference_waypoints, ..shown.view() };
+    let viz_rel = Path::new(VIZ_FOLDER);
+    let (png, mcap) = (viz_rel.join(format!("{}_sim.png", first.name)), viz_rel.join(format!("{}_sim.mcap", first.name)));
+    filmstrip(&view, FilmstripOptions::default())?.image.write_png(&out.join(&png))?;
+    let info = RecordingInfo {
+        generator: "hoi-gpu demo: open-loop PD replay (soft PD, evaluation rules)".to_string(),
+        seed: ds.info.seed,
+        sequence: Some(first.name.clone()),
+        object: Some(first.object.clone()),
+        extra: BTreeMap::new(),
+    };
+    write_sequence(&out.join(&mcap), &info, &view)?;
+    Ok(PhysicsStage { sequence: first.name.clone(), sim_png: png.display().to_string(), sim_mcap: mcap.display().to_string(), replays })
 }

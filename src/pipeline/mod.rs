@@ -2,4 +2,5 @@
 
 pub mod baseline;
 pub mod demo;
+pub mod physics;
 pub mod report;

@@ -2,6 +2,7 @@
 //! `report.json` and rendered as `report.md` (markdown tables, units in the headers).
 
 use super::baseline::{key_count_table, KeyCountStats, LinOptions};
+use super::physics::ReplaySummary;
 use crate::atomic_file::write_atomic;
 use crate::data::dataset::Dataset;
 use crate::data::synth::quality::SequenceQuality;
@@ -33,6 +34,7 @@ pub struct DemoReport {
     pub keyactions: Vec<KeyActionRow>,
     pub baseline: Vec<LinRun>,
     pub views: ViewFiles,
+    pub physics: PhysicsStage,
     pub timings: Vec<StageTiming>,
     pub total_seconds: f64,
 }
@@ -119,6 +121,15 @@ pub struct ViewFiles {
     pub mcap_bytes: u64,
 }
 
+/// Open-loop replays and the views of one simulated sequence (paths relative to the demo folder).
+#[derive(Clone, Debug, Serialize)]
+pub struct PhysicsStage {
+    pub replays: ReplaySummary,
+    pub sequence: String,
+    pub sim_png: String,
+    pub sim_mcap: String,
+}
+
 /// Wall-clock time of one stage.
 #[derive(Clone, Debug, Serialize)]
 pub struct StageTiming {
@@ -142,6 +153,7 @@ impl DemoReport {
         self.keyaction_section(&mut s)?;
         self.baseline_section(&mut s)?;
         self.views_section(&mut s)?;
+        self.physics_section(&mut s)?;
         writeln!(s, "## Timings\n\n| stage | seconds |\n|---|---|")?;
         for t in &self.timings {
             writeln!(s, "| {} | {:.2} |", t.stage, t.seconds)?;
@@ -234,6 +246,21 @@ impl DemoReport {
         writeln!(s, "Lin baseline (first 120 frames):\n\n![Lin baseline]({})\n", v.lin_png)?;
         writeln!(s, "MCAP for Foxglove: `{}` ({} scenes on /scene, {:.1} MB); open it in Foxglove (Open local file) and add a 3D panel.\n",
             v.mcap, v.mcap_scenes, v.mcap_bytes as f64 / 1e6)?;
+        Ok(())
+    }
+
+    fn physics_section(&self, s: &mut String) -> Result<()> {
+        let p = &self.physics;
+        let r = &p.replays;
+        writeln!(s, "## 6. Physics: open-loop PD replay ({} sequences, PD `{}`, `{}` termination rules, no policy)\n", r.rows.len(), r.pd, r.rules)?;
+        writeln!(s, "Reference state initialisation at frame 0, then PD toward each frame's local rotations (`hoi-gpu sim replay`); the learned tracking policy must beat this.\n")?;
+        writeln!(s, "| sequence | kind | frames | survived (frames) | survived (s) | survived (fraction) | termination |\n|---|---|---|---|---|---|---|")?;
+        for row in &r.rows {
+            writeln!(s, "| {} | {} | {} | {} | {:.2} | {:.3} | {} |", row.name, row.kind.as_deref().unwrap_or("–"), row.frames_total, row.frames_survived,
+                row.seconds_survived, row.frames_survived as f32 / row.frames_total as f32, row.termination.as_deref().unwrap_or("none (reached the end)"))?;
+        }
+        writeln!(s, "| **mean** | | | | {:.2} | {:.3} | {}/{} reached the end |\n", r.mean_seconds_survived, r.mean_survived_fraction, r.completed, r.rows.len())?;
+        writeln!(s, "Simulated {}:\n\n![simulated]({})\n\nMCAP of the simulation: `{}`\n", p.sequence, p.sim_png, p.sim_mcap)?;
         Ok(())
     }
 }
