@@ -3,9 +3,14 @@
 use clap::{Parser, Subcommand};
 
 mod bench;
+mod data;
+mod eval;
+mod gpu;
 mod motion;
+mod omomo;
 mod sim;
 mod task;
+mod viz;
 
 #[derive(Parser)]
 #[command(name = "hoi-gpu", version, about = "Physically realistic human-object interaction generation (SimGenHOI)")]
@@ -17,8 +22,14 @@ struct Cli {
 /// Top-level commands: one line per area.
 #[derive(Subcommand)]
 enum Command {
+    /// Interaction datasets: generate (synth), summarise (info), measure quality (check),
+    /// import OMOMO (import-omomo).
+    #[command(subcommand)]
+    Data(data::DataCommand),
     /// Print the skeleton (joint names, parents, rest offsets) of a body shape.
     Skeleton(motion::SkeletonArgs),
+    /// Evaluate motions: generation metrics (`eval motion`) or tracking metrics (`eval track`).
+    Eval(eval::EvalArgs),
     /// Extract key actions from a dataset's windows and report key counts and reconstruction error.
     Keyactions(motion::KeyActionsArgs),
     /// Tracking task: reward/observation/termination config and the observation layout.
@@ -33,18 +44,27 @@ enum Command {
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Look at a sequence: MCAP for Foxglove, PNG filmstrip.
+    #[command(subcommand)]
+    Viz(viz::VizCommand),
+    /// Show the GPU adapter the engine uses, its limits and features, and run a self-test.
+    Info(gpu::InfoArgs),
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.
 pub fn run() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Data(c) => data::run(c),
         Command::Skeleton(a) => motion::skeleton(a),
+        Command::Eval(a) => eval::eval(a),
         Command::Keyactions(a) => motion::keyactions(a),
         Command::Task(c) => task::run(c),
         Command::Sim(c) => sim::run_sim(c),
         Command::Export(c) => sim::run_export(c),
         Command::Bench(c) => bench::run(c),
+        Command::Viz(c) => viz::run(c),
+        Command::Info(a) => gpu::info(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
