@@ -1,18 +1,24 @@
 //! PD control of the humanoid's 23 ball joints toward target local rotations.
 //!
 //! Every joint is a rigid spherical impulse joint (the anchor never stretches) plus the PD law,
-//! one of three kinds, all with the same gains (N·m/rad, N·m·s/rad):
+//! one of three kinds, all from the same gains (N·m/rad, N·m·s/rad):
 //! - [`PdMode::SoftLock`] (default): a second joint between the same bodies that locks the three
-//!   angular axes with rapier's constraint softness. A soft locked row is an implicit spring-damper
-//!   of stiffness m·ω² and damping 2ζ·m·ω for the row's projected inertia m, so ω and ζ are chosen
-//!   from kp, kd and the joint's reduced rest inertia ([`soft_lock_spring`]). Solved implicitly with
-//!   the contacts, it holds PHC gains at 120 Hz.
-//! - [`PdMode::Motor`]: rapier's joint motors (`MotorModel::ForceBased`) on the three angular axes.
-//!   Measured: statically ~10× softer than kp at kd = kp/10 (a 1 kg, 0.2 m pendulum at kp 800 sags
-//!   0.025 rad instead of 0.0025), so the standing humanoid folds at the ankles and falls.
-//! - [`PdMode::ExplicitTorque`]: τ = −kp·log(q_local·target⁻¹) − kd·(ω_child − ω_parent) as external
-//!   torques every sub-step (physics dt / `substeps`); unstable on the light hands and toes unless
-//!   the sub-step is tiny (kd·dt/I ≫ 2).
+//!   angular axes with rapier's constraint softness (natural frequency, damping ratio), which the
+//!   solver treats per row as a mass-normalised spring. ω and ζ are chosen from kp, kd and the
+//!   joint's reduced rest inertia ([`soft_lock_spring`]) so that the static stiffness is near kp.
+//!   Solved implicitly with the contacts: no torque limit (locked rows have no force bound).
+//! - [`PdMode::Motor`]: rapier's joint motors (`MotorModel::ForceBased`) on the three angular axes,
+//!   with the per-axis torque limits.
+//! - [`PdMode::ExplicitTorque`]: τ = −kp·log(q_local·target⁻¹) − kd·(ω_child − ω_parent), clamped to
+//!   the torque limits, as external torques every sub-step (physics dt / `substeps`).
+//!
+//! Why SoftLock (measured with rapier 0.36, 120 Hz, 4 solver sub-steps; tests/sim_pd.rs):
+//! - static sag of a pendulum (0.2 m lever, kp 800, kd 80) relative to τ/kp, for link masses
+//!   0.135 / 0.3 / 1 / 3 / 10 / 60 kg: SoftLock 2.6 / 1.2 / 0.55 / 0.7 / 1.2 / 2.4 ×, Motor 70 / 32 /
+//!   10 / 3.9 / 1.7 / 1.0 ×: motors are far too soft on light links (feet, toes, hands), so the
+//!   standing humanoid folds at the ankles and falls within 2 s; with SoftLock it stands 10 s.
+//! - explicit torques need kd·h/I < 2 on the 0.14 kg toes and 0.2 kg hands: the humanoid falls with
+//!   1, 4 and 16 sub-steps and stands only with 64 (7.7 kHz), at ~35× the cost per 120 Hz step.
 //!
 //! In all three the target enters through the parent-side joint frame (`local_frame1 = offset ·
 //! target`), so the law drives `target⁻¹ · q_local` to identity on all three axes at once.
