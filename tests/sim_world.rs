@@ -41,7 +41,7 @@ fn pd_humanoid_stands_upright_for_ten_seconds() {
     }
     assert!(rest - lo < 0.05 && hi - rest < 0.05, "root height in [{lo}, {hi}] m, rest {rest} m");
     let c = w.contacts();
-    assert!(c.floor[7] && c.floor[8] && !c.floor[0], "both feet on the floor: {c:?}");
+    assert!(c.touches_floor(7) && c.touches_floor(8) && !c.touches_floor(0), "both feet on the floor: {c:?}");
 }
 
 #[test]
@@ -66,7 +66,7 @@ fn passive_drop_comes_to_rest_on_the_floor_without_sinking() {
     // The pelvis sphere (radius 0.12 m) is the lowest the root can get without sinking.
     assert!(lowest > 0.11, "root sank to {lowest} m");
     assert!(end.bodies.iter().all(|b| b.pos.z > 0.0), "a body frame below the floor");
-    assert!(w.contacts().floor.iter().any(|&f| f), "lying on the floor");
+    assert_ne!(w.contacts().floor, 0, "lying on the floor");
 }
 
 #[test]
@@ -122,5 +122,7 @@ fn dropped_catalogue_object_rests_on_the_floor() {
     let o = w.state().object;
     assert!((o.pos.z - smallbox.rest_height()).abs() < 0.01, "box centre at {} m, rests at {} m", o.pos.z, smallbox.rest_height());
     assert!(o.lin_vel.length() < 0.05, "box still moving at {}", o.lin_vel);
-    assert!(w.contacts().object.iter().all(|&c| !c), "nobody touches the box");
+    let c = w.contacts();
+    assert_eq!(c.object, 0, "nobody touches the box");
+    assert!(c.object_floor, "the box touches the floor");
 }
