@@ -1,9 +1,9 @@
 //! `hoi-gpu demo`: the most complete pipeline the project has, end to end on the embedded default
 //! data. Stages, in order: the compute adapter (first, so a machine without one fails fast), the
-//! procedural dataset, its quality check, key-action statistics, the
-//! Lin baseline with its generation table, a filmstrip and an MCAP of one test sequence, and
-//! open-loop PD replay of the test sequences in physics (with the same views of one). Every
-//! number lands in `OUT/report.md` and `OUT/report.json`.
+//! procedural dataset, its quality check, key-action statistics, the Lin baseline with its
+//! generation table, a filmstrip and an MCAP of one test sequence, and open-loop PD replay of the
+//! test sequences in physics (with the same views of one). Every number lands in `OUT/report.md`
+//! and `OUT/report.json`.
 //!
 //! Re-running with an existing `OUT/data` reuses it (resume) unless `fresh` is set; the other
 //! stages are cheap and always rerun. A failing stage's error names the stage.
@@ -277,4 +277,21 @@ fn physics_stage(ds: &Dataset, out: &Path) -> Result<PhysicsStage> {
     };
     write_sequence(&out.join(&mcap), &info, &view)?;
     Ok(PhysicsStage { sequence: first.name.clone(), sim_png: png.display().to_string(), sim_mcap: mcap.display().to_string(), replays })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::synth::plan::plan;
+
+    #[test]
+    fn sequence_counts_match_the_generator_plan() {
+        let is_test = |i: usize| plan(i).subject >= 16;
+        assert!((0..MIN_SEQUENCES_WITH_TEST - 1).all(|i| !is_test(i)) && is_test(MIN_SEQUENCES_WITH_TEST - 1));
+        assert_eq!((0..QUICK_SEQUENCES).filter(|&i| is_test(i)).count(), 4, "--quick has 4 test sequences");
+        let opts = DemoOptions { out: PathBuf::from("x"), sequences: None, seed: 0, quick: true, fresh: false };
+        assert_eq!(opts.sequence_count(), QUICK_SEQUENCES);
+        assert_eq!(DemoOptions { quick: false, ..opts.clone() }.sequence_count(), DEFAULT_SEQUENCES);
+        assert_eq!(DemoOptions { sequences: Some(5), ..opts }.sequence_count(), 5);
+    }
 }
