@@ -63,9 +63,14 @@ pub struct DatasetInfo {
     pub seed: Option<u64>,
     /// How sequences were split, e.g. `subjects 1-15 train, 16-17 test`.
     pub split_rule: String,
-    /// Sequence counts per split (filled in by [`Dataset::write`]).
-    #[serde(default)]
+    /// Sequence counts per split (filled in by [`Dataset::write`]); written in key order so the
+    /// same dataset always gives the same `dataset.json` bytes.
+    #[serde(default, serialize_with = "serialize_sorted")]
     pub counts: HashMap<String, usize>,
+}
+
+fn serialize_sorted<S: serde::Serializer>(counts: &HashMap<String, usize>, s: S) -> std::result::Result<S::Ok, S::Error> {
+    s.collect_map(counts.iter().collect::<std::collections::BTreeMap<_, _>>())
 }
 
 /// One split: all frames back to back plus the sequence records.
