@@ -28,6 +28,8 @@ pub enum DataCommand {
     /// Quality report (METRICS.md FS, H_feet, P_hand, C_% averaged over whole sequences; palms on
     /// the surface, object above the floor, joint speeds, stance-foot slide).
     Check(CheckArgs),
+    /// Import OMOMO sequences (npz files from tools/omomo_to_npz.py) into a dataset folder.
+    ImportOmomo(super::omomo::ImportOmomoArgs),
 }
 
 #[derive(clap::Args)]
@@ -79,6 +81,7 @@ pub fn run(command: DataCommand) -> Result<()> {
         DataCommand::Synth(a) => synth(a),
         DataCommand::Info(a) => info(a),
         DataCommand::Check(a) => check(a),
+        DataCommand::ImportOmomo(a) => super::omomo::import_omomo(a),
     }
 }
 
