@@ -88,7 +88,7 @@ mod tests {
 
     #[test]
     fn default_plan_covers_every_pair_for_every_subject() {
-        let pairs: HashSet<(u32, &str, Kind)> = (0..DEFAULT_SEQUENCES).map(|i| plan(i)).map(|p| (p.subject, p.object, p.kind)).collect();
+        let pairs: HashSet<(u32, &str, Kind)> = (0..DEFAULT_SEQUENCES).map(plan).map(|p| (p.subject, p.object, p.kind)).collect();
         assert_eq!(pairs.len(), DEFAULT_SEQUENCES);
         let test_objects: HashSet<&str> = (0..DEFAULT_SEQUENCES).map(plan).filter(|p| p.subject > 15).map(|p| p.object).collect();
         assert_eq!(test_objects.len(), 15, "every object in the test split");
