@@ -276,17 +276,28 @@ fn frames(seconds: f32) -> usize {
     (seconds * FPS).round() as usize
 }
 
+/// Lift (m) of a one-hand object held by a pole, and the least lift of any carried object.
+const MIN_LIFT_M: f32 = 0.08;
+
 /// The carrying pose relative to the base: two-hand objects in front at about hip height with the
-/// near side clear of the torso; one-hand objects lifted 8 cm where they were grasped; never lower
-/// than 8 cm above the floor.
+/// near side clear of the torso; objects held by a top handle hang beside the right leg, turned a
+/// quarter so their long side runs along the walk; pole grips lift where they were grasped; always
+/// at least 8 cm off the floor.
 fn carry_pose(skel: &Skeleton, object: &ObjectModel, grasp: &Grasp, rel0: RigidPose) -> RigidPose {
     let s = skel.shape.height_m / crate::motion::skeleton::NEUTRAL_HEIGHT_M;
-    if grasp.hands[0].is_none() {
-        return RigidPose { pos: rel0.pos + Vec3::Z * 0.08, ..rel0 };
+    if let [None, Some(hand)] = grasp.hands {
+        let top_handle = (hand.wrist_rot * Vec3::Z).z > 0.7;
+        if !top_handle {
+            return RigidPose { pos: rel0.pos + Vec3::Z * MIN_LIFT_M, ..rel0 };
+        }
+        let rot = Quat::from_rotation_z(std::f32::consts::FRAC_PI_2);
+        let palm_rest = rel0.pos + hand.palm;
+        let palm = Vec3::new(0.08 * s, -0.28 * s, (0.80 * s).max(palm_rest.z + MIN_LIFT_M));
+        return RigidPose { rot, pos: palm - rot * hand.palm };
     }
     let palm = grasp.mean_palm();
     let x = (0.30 * s - palm.x).max(0.22 * s - object.min.x);
-    let z = (0.95 * s - palm.z).max(0.08 - object.min.z);
+    let z = (0.95 * s - palm.z).max(MIN_LIFT_M - object.min.z);
     RigidPose { rot: rel0.rot, pos: Vec3::new(x, -palm.y, z) }
 }
 
