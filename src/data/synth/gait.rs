@@ -57,7 +57,7 @@ pub struct FootTrack {
 const SKIP_DISTANCE_M: f32 = 0.015;
 const SKIP_ANGLE_RAD: f32 = 0.05;
 /// Fraction of the swing spent lifting before the foot starts to travel (and, mirrored, landing).
-const LIFT_FRACTION: f32 = 0.08;
+const LIFT_FRACTION: f32 = 0.06;
 
 impl GaitParams {
     /// Where foot `side` (0 left, 1 right) stands for a base pose.

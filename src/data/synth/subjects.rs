@@ -40,7 +40,7 @@ impl Subject {
         Ok(Subject {
             number,
             shape,
-            walk_speed_mps: rng.range(0.70, 0.90) * scale.sqrt(),
+            walk_speed_mps: rng.range(0.65, 0.85) * scale.sqrt(),
             step_length_m: rng.range(0.36, 0.44) * scale * shape.leg,
         })
     }
