@@ -231,6 +231,7 @@ fn check(a: CheckArgs) -> Result<()> {
         "max_joint_speed_mps": total.max_joint_speed_mps,
         "max_joint_jump_m": total.max_joint_jump_m,
         "fastest_joint": JOINT_NAMES[total.fastest_joint],
+        "max_object_jump_m": total.max_object_jump_m,
         "max_stance_slide_m": total.max_stance_slide_m,
         "max_bone_error_m": total.max_bone_error_m,
         "objects": objects,
@@ -251,6 +252,7 @@ fn check(a: CheckArgs) -> Result<()> {
     println!("| min object height above the floor (mm) | {:.2} |", total.min_object_height_m * 1000.0);
     println!("| max joint speed (m/s) | {:.2} ({}) |", total.max_joint_speed_mps, JOINT_NAMES[total.fastest_joint]);
     println!("| max frame-to-frame joint jump (m) | {:.3} |", total.max_joint_jump_m);
+    println!("| max frame-to-frame object move (m) | {:.3} |", total.max_object_jump_m);
     println!("| max stance-foot slide per frame (mm) | {:.4} |", total.max_stance_slide_m * 1000.0);
     println!("| max bone length error (mm) | {:.4} |", total.max_bone_error_m * 1000.0);
     println!("objects ({}): {}", objects.len(), objects.iter().copied().collect::<Vec<_>>().join(", "));

@@ -29,6 +29,8 @@ pub struct SequenceQuality {
     /// Joint and frame of that largest displacement.
     pub fastest_joint: usize,
     pub fastest_frame: usize,
+    /// Largest frame-to-frame move of the object's centroid.
+    pub max_object_jump_m: f32,
     /// Largest frame-to-frame move of an ankle or toe while its foot is labelled in contact.
     pub max_stance_slide_m: f32,
     /// Largest deviation of a bone's length from the skeleton's.
@@ -52,6 +54,7 @@ pub fn measure(frames: &[f32], fps: f32, object: &ObjectModel, skel: &Skeleton) 
             continue;
         }
         let prev = &decoded[t - 1];
+        q.max_object_jump_m = q.max_object_jump_m.max(f.obj_pos.distance(prev.obj_pos));
         for j in 0..NUM_JOINTS {
             let jump = f.joint_pos[j].distance(prev.joint_pos[j]);
             if jump > q.max_joint_jump_m {
@@ -99,6 +102,7 @@ pub fn combine(all: &[SequenceQuality]) -> SequenceQuality {
         if q.max_joint_jump_m > total.max_joint_jump_m {
             (total.max_joint_jump_m, total.fastest_joint, total.fastest_frame) = (q.max_joint_jump_m, q.fastest_joint, q.fastest_frame);
         }
+        total.max_object_jump_m = total.max_object_jump_m.max(q.max_object_jump_m);
         total.max_stance_slide_m = total.max_stance_slide_m.max(q.max_stance_slide_m);
         total.max_bone_error_m = total.max_bone_error_m.max(q.max_bone_error_m);
     }

@@ -40,6 +40,11 @@ impl RigidPose {
         RigidPose { rot: (yaw * self.rot).normalize(), pos: Vec3::new(base.xy.x, base.xy.y, 0.0) + yaw * self.pos }
     }
 
+    fn relative_to(self, base: BasePose) -> RigidPose {
+        let inv = Quat::from_rotation_z(-base.yaw);
+        RigidPose { rot: (inv * self.rot).normalize(), pos: inv * (self.pos - Vec3::new(base.xy.x, base.xy.y, 0.0)) }
+    }
+
     fn lerp(self, other: RigidPose, s: f32) -> RigidPose {
         RigidPose { rot: self.rot.slerp(other.rot, s).normalize(), pos: self.pos.lerp(other.pos, s) }
     }
@@ -201,9 +206,9 @@ fn generate_scaled(subject: &Subject, kind: Kind, object: &ObjectModel, grasp: &
     let one_hand = grasp.hands[0].is_none();
     let ahead = (0.36 * s).max(0.22 * s + palm.x - object.min.x);
     let lateral = if one_hand { -0.2 * s } else { 0.0 };
-    let rel0 = RigidPose { rot: Quat::IDENTITY, pos: Vec3::new(ahead - palm.x, lateral - palm.y, object.rest_height()) };
+    let planned_rel = Vec2::new(ahead - palm.x, lateral - palm.y);
     let yaw_g = d.object_yaw;
-    let stand = BasePose { xy: d.object_xy - glam::Mat2::from_angle(yaw_g) * rel0.pos.truncate(), yaw: yaw_g };
+    let stand = BasePose { xy: d.object_xy - glam::Mat2::from_angle(yaw_g) * planned_rel, yaw: yaw_g };
 
     let mut tl = Timeline::default();
     let free = |posture: Posture| PhaseState { posture, attached: None, reach: 0.0, contact: false };
@@ -215,7 +220,9 @@ fn generate_scaled(subject: &Subject, kind: Kind, object: &ObjectModel, grasp: &
     let walk_speed = subject.walk_speed_mps;
     tl.walk(&path::walk(&[start, mid, lead_in, stand.xy], walk_speed, false), cadence(subject, walk_speed), free(Posture::default()));
 
-    // 2. Reach and grasp with the object resting on the floor.
+    // 2. Reach and grasp with the object resting on the floor, held relative to where the walk
+    // actually ended (heading smoothing may leave it a hair off `stand`).
+    let rel0 = rest_pose.relative_to(tl.last_base());
     let grasp_posture = Posture { bend: 0.0, lean_rad: match kind { Kind::Push => 0.12, Kind::Pull => -0.08, _ => 0.0 } };
     let at_rest = PhaseState { posture: grasp_posture, attached: None, reach: 1.0, contact: false };
     tl.transition(frames(0.9), free(Posture::default()), at_rest);
@@ -225,7 +232,8 @@ fn generate_scaled(subject: &Subject, kind: Kind, object: &ObjectModel, grasp: &
     // 3. Lift to the carrying pose (lifting kinds only).
     let rel1 = if kind.lifts() { carry_pose(&skel, object, grasp, rel0) } else { rel0 };
     let carried = PhaseState { attached: Some(rel1), ..held0 };
-    tl.transition(frames(1.0), held0, carried);
+    let lift_frames = frames(lift_seconds(rel0.pos.distance(rel1.pos)));
+    tl.transition(lift_frames, held0, carried);
 
     // 4. Transport.
     let here = tl.last_base();
@@ -259,7 +267,7 @@ fn generate_scaled(subject: &Subject, kind: Kind, object: &ObjectModel, grasp: &
     };
 
     // 5. Put down, release, step back, stand.
-    tl.transition(frames(1.0), carried, held0);
+    tl.transition(lift_frames, carried, held0);
     tl.transition(frames(0.2), held0, held0);
     tl.transition(frames(0.8), PhaseState { contact: false, attached: None, ..at_rest }, free(Posture::default()));
     let here = tl.last_base();
@@ -269,6 +277,14 @@ fn generate_scaled(subject: &Subject, kind: Kind, object: &ObjectModel, grasp: &
 
     let frames = pose_timeline(&skel, &tl, object, grasp, rest_pose);
     Generated { frames, direction_rad }
+}
+
+/// Peak speed of the object while it is lifted or put down (m/s).
+const LIFT_PEAK_SPEED_MPS: f32 = 1.2;
+
+/// Duration of a lift over `distance_m`: min-jerk peaks at 1.875 times the mean speed.
+fn lift_seconds(distance_m: f32) -> f32 {
+    (1.875 * distance_m / LIFT_PEAK_SPEED_MPS).max(0.8)
 }
 
 /// Seconds to frames.
