@@ -2,11 +2,15 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod data;
 mod eval;
 mod gpu;
 mod motion;
 mod omomo;
+mod parity;
+mod pipeline;
+mod sim;
 mod task;
 mod viz;
 
@@ -30,6 +34,12 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Extract key actions from a dataset's windows and report key counts and reconstruction error.
     Keyactions(motion::KeyActionsArgs),
+    /// Baselines written as prediction folders (`baseline lin`: interpolated GT key actions).
+    #[command(subcommand)]
+    Baseline(pipeline::BaselineCommand),
+    /// The end-to-end pipeline on the default procedural data: dataset, quality check, key
+    /// actions, Lin baseline and its metrics, filmstrip and MCAP; writes OUT/report.md.
+    Demo(pipeline::DemoArgs),
     /// Tracking task: reward/observation/termination config and the observation layout.
     #[command(subcommand)]
     Task(task::TaskCommand),
@@ -38,6 +48,18 @@ enum Command {
     Viz(viz::VizCommand),
     /// Show the GPU adapter the engine uses, its limits and features, and run a self-test.
     Info(gpu::InfoArgs),
+    /// Cross-check a building block against another framework (see benches/peers).
+    #[command(subcommand)]
+    Parity(parity::ParityCommand),
+    /// Physics simulation: PD standing test, open-loop replay of a sequence.
+    #[command(subcommand)]
+    Sim(sim::SimCommand),
+    /// Export models to other tools' formats (MJCF for MuJoCo).
+    #[command(subcommand)]
+    Export(sim::ExportCommand),
+    /// Performance benchmarks: GPU kernels and the DiT (`kernels`), physics (`physics`).
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.
@@ -49,8 +71,14 @@ pub fn run() -> std::process::ExitCode {
         Command::Eval(a) => eval::eval(a),
         Command::Keyactions(a) => motion::keyactions(a),
         Command::Task(c) => task::run(c),
+        Command::Baseline(c) => pipeline::run(c),
+        Command::Demo(a) => pipeline::demo(a),
         Command::Viz(c) => viz::run(c),
         Command::Info(a) => gpu::info(a),
+        Command::Parity(c) => parity::run(c),
+        Command::Sim(c) => sim::run_sim(c),
+        Command::Export(c) => sim::run_export(c),
+        Command::Bench(c) => bench::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -2,6 +2,12 @@
 //! parallel worlds.
 
 pub mod config;
+pub mod humanoid;
+pub mod mjcf;
 pub mod obs;
+pub mod pd;
 pub mod reward;
+pub mod runs;
 pub mod termination;
+pub mod vec_env;
+pub mod world;
