@@ -196,8 +196,7 @@ impl World {
     pub fn state(&self) -> SimState {
         let bodies = std::array::from_fn(|j| read_body(&self.physics.bodies[self.bodies[j]]));
         let object = self.object_body.map_or(BodyState::REST, |h| read_body(&self.physics.bodies[h]));
-        let contacts = self.contacts();
-        SimState { bodies, object, contact: std::array::from_fn(|l| if contacts.label(l) { 1.0 } else { 0.0 }) }
+        SimState { bodies, object, contact: self.contacts().labels() }
     }
 
     /// Root (pelvis) height above the floor (m).
@@ -205,28 +204,30 @@ impl World {
         self.physics.bodies[self.bodies[0]].translation().z
     }
 
-    /// Which bodies touch the object and the floor, from the narrow phase's active contact pairs
-    /// of the last step.
+    /// Which bodies touch the object and the floor, and whether the object touches the floor,
+    /// from the narrow phase's active contact pairs of the last step.
     pub fn contacts(&self) -> Contacts {
-        let mut c = Contacts::NONE;
-        self.touching(self.floor_collider, &mut c.floor);
-        if let Some(o) = self.object_collider {
-            self.touching(o, &mut c.object);
-        }
-        c
+        let (floor, object_floor) = self.touching(self.floor_collider);
+        let object = self.object_collider.map_or(0, |o| self.touching(o).0);
+        Contacts { object, floor, object_floor }
     }
 
-    /// Marks the humanoid bodies in active contact with collider `with`.
-    fn touching(&self, with: ColliderHandle, bodies: &mut u32) {
+    /// Bitmask of the humanoid bodies in active contact with collider `with`, and whether the
+    /// object or the floor (whichever `with` is not) touches it.
+    fn touching(&self, with: ColliderHandle) -> (u32, bool) {
+        let (mut mask, mut other_prop) = (0u32, false);
         for pair in self.physics.narrow_phase.contact_pairs_with(with) {
             if !pair.has_any_active_contact() {
                 continue;
             }
             let other = if pair.collider1 == with { pair.collider2 } else { pair.collider1 };
-            if let Some(j) = self.physics.colliders.get(other).map(|c| c.user_data as usize).filter(|&j| j < NUM_JOINTS) {
-                *bodies |= 1 << j;
+            match self.physics.colliders.get(other).map(|c| c.user_data) {
+                Some(j) if j < NUM_JOINTS as u128 => mask |= 1 << j,
+                Some(FLOOR_TAG | OBJECT_TAG) => other_prop = true,
+                _ => {}
             }
         }
+        (mask, other_prop)
     }
 
     fn build(&mut self) -> Result<()> {
