@@ -4,18 +4,11 @@
 use anyhow::{bail, ensure, Context, Result};
 use hoi_gpu::data::dataset::{Dataset, SequenceMeta, Split};
 use hoi_gpu::data::synth::generate::MAX_SEQUENCES;
-use hoi_gpu::data::synth::object::ObjectModel;
-use hoi_gpu::data::synth::quality::{self, SequenceQuality};
+use hoi_gpu::data::synth::quality::{measure_dataset, DatasetQuality};
 use hoi_gpu::data::synth::{write_dataset, DEFAULT_SEQUENCES};
-use hoi_gpu::eval::metrics::generation::{physical_metrics, PhysicalMetrics};
-use hoi_gpu::eval::metrics::hands::EvalObject;
-use hoi_gpu::geometry::mesh::load_obj;
-use hoi_gpu::motion::features::{Frame, FRAME_DIM};
 use hoi_gpu::motion::skeleton::JOINT_NAMES;
-use glam::Quat;
-use rayon::prelude::*;
 use serde_json::json;
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -189,37 +182,13 @@ fn check(a: CheckArgs) -> Result<()> {
         SplitChoice::Test => vec![&ds.test],
         SplitChoice::All => vec![&ds.train, &ds.test],
     };
-    let sequences: Vec<(&Split, usize)> = splits.iter().flat_map(|s| (0..s.len()).map(move |i| (*s, i))).collect();
-    ensure!(!sequences.is_empty(), "the {:?} split of {} has no sequences", a.split, a.dir.display());
-    let mut models = BTreeMap::new();
-    for (split, i) in &sequences {
-        let object = &split.sequences[*i].object;
-        if !models.contains_key(object) {
-            let mesh = load_obj(&ds.object_path(object))?;
-            let model = ObjectModel::new(object, &mesh.vertices, &mesh.triangles, Quat::IDENTITY)?;
-            models.insert(object.clone(), (model, EvalObject::new(&mesh)));
-        }
-    }
-    let per_sequence: Vec<(SequenceQuality, PhysicalMetrics)> = sequences
-        .par_iter()
-        .map(|(split, i)| {
-            let m = &split.sequences[*i];
-            let (model, eval_object) = &models[&m.object];
-            let raw = split.sequence_frames(*i);
-            let q = quality::measure(raw, m.fps, model, &m.skeleton()).with_context(|| format!("measuring sequence {}", m.name))?;
-            let frames: Vec<Frame> = raw.chunks_exact(FRAME_DIM).map(Frame::from_vector).collect::<Result<_>>()?;
-            Ok((q, physical_metrics(&frames, eval_object, &m.skeleton())))
-        })
-        .collect::<Result<_>>()?;
-    let total = quality::combine(&per_sequence.iter().map(|p| p.0.clone()).collect::<Vec<_>>());
-    let mean = |f: &dyn Fn(&PhysicalMetrics) -> f32| per_sequence.iter().map(|p| f(&p.1)).sum::<f32>() / per_sequence.len() as f32;
-    let (fs_mm, h_feet_mm, p_hand_mm, c_percent) = (mean(&|p| p.fs_mm), mean(&|p| p.h_feet_mm), mean(&|p| p.p_hand_mm), mean(&|p| p.c_percent));
-    let metas = sequences.iter().map(|(s, i)| &s.sequences[*i]);
-    let objects: BTreeSet<&str> = metas.clone().map(|m| m.object.as_str()).collect();
-    let kinds: BTreeSet<&str> = metas.filter_map(|m| m.kind.as_deref()).collect();
+    let n: usize = splits.iter().map(|s| s.len()).sum();
+    ensure!(n > 0, "the {:?} split of {} has no sequences", a.split, a.dir.display());
+    let DatasetQuality { sequences, quality: total, physical, objects, kinds } = measure_dataset(&ds, &splits)?;
+    let (fs_mm, h_feet_mm, p_hand_mm, c_percent) = (physical.fs_mm, physical.h_feet_mm, physical.p_hand_mm, physical.c_percent);
     let report = json!({
         "split": format!("{:?}", a.split).to_lowercase(),
-        "sequences": sequences.len(),
+        "sequences": sequences,
         "fs_mm": fs_mm,
         "h_feet_mm": h_feet_mm,
         "p_hand_mm": p_hand_mm,
@@ -241,7 +210,7 @@ fn check(a: CheckArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
     }
-    println!("quality of {} ({} split, {} sequences)", a.dir.display(), report["split"].as_str().unwrap_or(""), sequences.len());
+    println!("quality of {} ({} split, {} sequences)", a.dir.display(), report["split"].as_str().unwrap_or(""), sequences);
     println!("| measure | value |\n|---|---|");
     println!("| FS, ground truth (mm/frame, height-weighted; OMOMO mocap ~3) | {fs_mm:.3} |");
     println!("| H_feet, floor height from the toes (mm) | {h_feet_mm:.2} |");
@@ -255,7 +224,7 @@ fn check(a: CheckArgs) -> Result<()> {
     println!("| max frame-to-frame object move (m) | {:.3} |", total.max_object_jump_m);
     println!("| max stance-foot slide per frame (mm) | {:.4} |", total.max_stance_slide_m * 1000.0);
     println!("| max bone length error (mm) | {:.4} |", total.max_bone_error_m * 1000.0);
-    println!("objects ({}): {}", objects.len(), objects.iter().copied().collect::<Vec<_>>().join(", "));
-    println!("kinds ({}): {}", kinds.len(), kinds.iter().copied().collect::<Vec<_>>().join(", "));
+    println!("objects ({}): {}", objects.len(), objects.join(", "));
+    println!("kinds ({}): {}", kinds.len(), kinds.join(", "));
     Ok(())
 }

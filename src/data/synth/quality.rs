@@ -3,10 +3,16 @@
 //! floor, joint speeds and jumps, stance-foot slide, and bone lengths against the skeleton.
 
 use super::object::ObjectModel;
+use crate::data::dataset::{Dataset, Split};
+use crate::eval::metrics::{mean_of, physical_metrics, EvalObject, PhysicalMetrics};
+use crate::geometry::mesh::load_obj;
 use crate::motion::features::{Frame, FRAME_DIM};
 use crate::motion::skeleton::{Skeleton, ANKLES, NUM_JOINTS, PALMS, PARENTS, TOES};
-use anyhow::Result;
+use anyhow::{Context, Result};
+use glam::Quat;
+use rayon::prelude::*;
 use serde::Serialize;
+use std::collections::{BTreeMap, BTreeSet};
 
 /// A palm counts as on the surface within this distance (m), DATA.md.
 pub const PALM_SURFACE_TOLERANCE_M: f32 = 0.02;
@@ -114,4 +120,51 @@ impl SequenceQuality {
     pub fn palm_fraction(&self) -> f32 {
         if self.contact_frames == 0 { 1.0 } else { self.palm_on_surface_frames as f32 / self.contact_frames as f32 }
     }
+}
+
+/// The quality report of `data check` over some splits of a dataset.
+#[derive(Clone, Debug, Serialize)]
+pub struct DatasetQuality {
+    pub sequences: usize,
+    /// Counts summed and extremes taken over sequences.
+    pub quality: SequenceQuality,
+    /// METRICS.md physical metrics (FS, H_feet, P_hand, C_%) of whole sequences, mean over sequences.
+    pub physical: PhysicalMetrics,
+    pub objects: Vec<String>,
+    pub kinds: Vec<String>,
+}
+
+/// Measures every sequence of `splits` of `ds` (in parallel) with the dataset's own object meshes.
+pub fn measure_dataset(ds: &Dataset, splits: &[&Split]) -> Result<DatasetQuality> {
+    let sequences: Vec<(&Split, usize)> = splits.iter().flat_map(|s| (0..s.len()).map(move |i| (*s, i))).collect();
+    let mut objects = BTreeMap::new();
+    for (split, i) in &sequences {
+        let name = &split.sequences[*i].object;
+        if !objects.contains_key(name) {
+            let mesh = load_obj(&ds.object_path(name))?;
+            let model = ObjectModel::new(name, &mesh.vertices, &mesh.triangles, Quat::IDENTITY)?;
+            objects.insert(name.clone(), (model, EvalObject::new(&mesh)));
+        }
+    }
+    let measured: Vec<(SequenceQuality, PhysicalMetrics)> = sequences
+        .par_iter()
+        .map(|(split, i)| {
+            let m = &split.sequences[*i];
+            let (model, eval_object) = &objects[&m.object];
+            let raw = split.sequence_frames(*i);
+            let skel = m.skeleton();
+            let q = measure(raw, m.fps, model, &skel).with_context(|| format!("measuring sequence {}", m.name))?;
+            let frames: Vec<Frame> = raw.chunks_exact(FRAME_DIM).map(Frame::from_vector).collect::<Result<_>>()?;
+            Ok((q, physical_metrics(&frames, eval_object, &skel)))
+        })
+        .collect::<Result<_>>()?;
+    let (qualities, physical): (Vec<SequenceQuality>, Vec<PhysicalMetrics>) = measured.into_iter().unzip();
+    let metas = || sequences.iter().map(|(s, i)| &s.sequences[*i]);
+    Ok(DatasetQuality {
+        sequences: sequences.len(),
+        quality: combine(&qualities),
+        physical: mean_of(&physical)?.unwrap_or_default(),
+        objects: metas().map(|m| m.object.clone()).collect::<BTreeSet<_>>().into_iter().collect(),
+        kinds: metas().filter_map(|m| m.kind.clone()).collect::<BTreeSet<_>>().into_iter().collect(),
+    })
 }
