@@ -1,8 +1,9 @@
 // Batched matrix product C[b] = op(A[b]) · op(B[b]), op = identity or transpose (pipeline
 // constants TRANS_A / TRANS_B), all row-major. A batch stride of 0 broadcasts an operand.
 // Two variants: `matmul_blocked` (each invocation computes a 4x8 block in registers, no
-// workgroup memory: fast on CPU adapters such as lavapipe) and `matmul_tiled` (64x64 workgroup
-// tiles staged through workgroup memory: fast on GPUs).
+// workgroup memory: the CPU-adapter fallback for shapes that matmul_vec4.wgsl, the fast CPU
+// kernel, cannot take) and `matmul_tiled` (64x64 workgroup tiles staged through workgroup
+// memory: fast on GPUs).
 
 struct Params {
     m: u32,

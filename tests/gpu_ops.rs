@@ -10,22 +10,25 @@ use hoi_gpu::gpu::{HostTensor, KernelFlavor};
 fn matmul_all_transposes_both_variants_batched_and_shared() {
     let g = gpu();
     let mut rng = Rng::new(1);
-    let (m, n, k) = (13, 19, 7);
-    for flavor in [KernelFlavor::Cpu, KernelFlavor::Gpu] {
-        for (ta, tb) in [(false, false), (false, true), (true, false), (true, true)] {
-            let a_mat = if ta { [k, m] } else { [m, k] };
-            let b_mat = if tb { [n, k] } else { [k, n] };
-            let cases: [(Vec<usize>, Vec<usize>); 3] = [
-                (vec![3, a_mat[0], a_mat[1]], vec![3, b_mat[0], b_mat[1]]),
-                (vec![2, a_mat[0], a_mat[1]], b_mat.to_vec()),
-                (a_mat.to_vec(), vec![2, b_mat[0], b_mat[1]]),
-            ];
-            for (sa, sb) in cases {
-                let (a, b) = (rng.host(&sa), rng.host(&sb));
-                let want = matmul_cpu(&a, &b, ta, tb).unwrap();
-                let got = matmul_with(&a.to_gpu(g).unwrap(), &b.to_gpu(g).unwrap(), ta, tb, flavor).unwrap();
-                assert_eq!(got.shape(), &want.shape[..]);
-                assert_close(&format!("{flavor:?} ta={ta} tb={tb} {sa:?}x{sb:?}"), &got.to_vec().unwrap(), &want.data);
+    // Unaligned sizes take the CPU fallback kernel; multiples of 4 (not of the 16x16 block) the
+    // vec4 kernel.
+    for (m, n, k) in [(13, 19, 7), (20, 36, 12)] {
+        for flavor in [KernelFlavor::Cpu, KernelFlavor::Gpu] {
+            for (ta, tb) in [(false, false), (false, true), (true, false), (true, true)] {
+                let a_mat = if ta { [k, m] } else { [m, k] };
+                let b_mat = if tb { [n, k] } else { [k, n] };
+                let cases: [(Vec<usize>, Vec<usize>); 3] = [
+                    (vec![3, a_mat[0], a_mat[1]], vec![3, b_mat[0], b_mat[1]]),
+                    (vec![2, a_mat[0], a_mat[1]], b_mat.to_vec()),
+                    (a_mat.to_vec(), vec![2, b_mat[0], b_mat[1]]),
+                ];
+                for (sa, sb) in cases {
+                    let (a, b) = (rng.host(&sa), rng.host(&sb));
+                    let want = matmul_cpu(&a, &b, ta, tb).unwrap();
+                    let got = matmul_with(&a.to_gpu(g).unwrap(), &b.to_gpu(g).unwrap(), ta, tb, flavor).unwrap();
+                    assert_eq!(got.shape(), &want.shape[..]);
+                    assert_close(&format!("{flavor:?} ta={ta} tb={tb} {sa:?}x{sb:?}"), &got.to_vec().unwrap(), &want.data);
+                }
             }
         }
     }

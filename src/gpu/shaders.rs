@@ -23,6 +23,7 @@ macro_rules! shader {
 }
 
 shader!(MATMUL, "matmul.wgsl");
+shader!(MATMUL_VEC4, "matmul_vec4.wgsl");
 shader!(ELEMENTWISE, "elementwise.wgsl");
 shader!(REDUCE, "reduce.wgsl");
 shader!(NORM, "norm.wgsl");
@@ -33,7 +34,7 @@ shader!(OPTIM, "optim.wgsl");
 
 /// Every shader file, for validation.
 #[cfg(test)]
-pub(crate) const ALL: &[&Shader] = &[&MATMUL, &ELEMENTWISE, &REDUCE, &NORM, &SHAPE, &ATTENTION, &RNG, &OPTIM];
+pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &REDUCE, &NORM, &SHAPE, &ATTENTION, &RNG, &OPTIM];
 
 /// A compute entry point with its binding counts and pipeline-overridable constants.
 pub(crate) struct Kernel {

@@ -5,7 +5,7 @@
 
 use crate::gpu::device::KernelFlavor;
 use crate::gpu::host::HostTensor;
-use crate::gpu::shaders::{Kernel, MATMUL};
+use crate::gpu::shaders::{Kernel, MATMUL, MATMUL_VEC4};
 use crate::gpu::tensor::{numel, Tensor};
 use anyhow::{bail, ensure};
 
@@ -55,20 +55,21 @@ pub fn matmul_shape(a: &[usize], b: &[usize], trans_a: bool, trans_b: bool) -> a
     Ok(MatmulShape { batch, m, n, k: ka, a_batched: ba == batch && batch > 1, b_batched: bb == batch && batch > 1, out_shape })
 }
 
-const BLOCKED: [Kernel; 4] = kernels("matmul_blocked");
-const TILED: [Kernel; 4] = kernels("matmul_tiled");
+const VEC4: [Kernel; 4] = kernels(&MATMUL_VEC4, "matmul_vec4");
+const BLOCKED: [Kernel; 4] = kernels(&MATMUL, "matmul_blocked");
+const TILED: [Kernel; 4] = kernels(&MATMUL, "matmul_tiled");
 
 /// The four transpose specialisations of one entry point (index: 2·trans_a + trans_b).
-const fn kernels(entry: &'static str) -> [Kernel; 4] {
+const fn kernels(shader: &'static crate::gpu::shaders::Shader, entry: &'static str) -> [Kernel; 4] {
     const FF: &[(&str, f64)] = &[("TRANS_A", 0.0), ("TRANS_B", 0.0)];
     const FT: &[(&str, f64)] = &[("TRANS_A", 0.0), ("TRANS_B", 1.0)];
     const TF: &[(&str, f64)] = &[("TRANS_A", 1.0), ("TRANS_B", 0.0)];
     const TT: &[(&str, f64)] = &[("TRANS_A", 1.0), ("TRANS_B", 1.0)];
     [
-        Kernel { shader: &MATMUL, entry, reads: 2, writes: 1, constants: FF },
-        Kernel { shader: &MATMUL, entry, reads: 2, writes: 1, constants: FT },
-        Kernel { shader: &MATMUL, entry, reads: 2, writes: 1, constants: TF },
-        Kernel { shader: &MATMUL, entry, reads: 2, writes: 1, constants: TT },
+        Kernel { shader, entry, reads: 2, writes: 1, constants: FF },
+        Kernel { shader, entry, reads: 2, writes: 1, constants: FT },
+        Kernel { shader, entry, reads: 2, writes: 1, constants: TF },
+        Kernel { shader, entry, reads: 2, writes: 1, constants: TT },
     ]
 }
 
@@ -95,7 +96,10 @@ pub fn matmul_with(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, flavor:
         _pad: 0,
     };
     let which = 2 * trans_a as usize + trans_b as usize;
+    // The vec4 kernel loads 4 consecutive values along each operand's contiguous axis.
+    let vec4_aligned = s.k % 4 == 0 && (!trans_a || m % 4 == 0) && (trans_b || s.n % 4 == 0);
     let (kernel, groups) = match flavor {
+        KernelFlavor::Cpu if vec4_aligned => (&VEC4[which], [s.n.div_ceil(16 * 16) as u32, m.div_ceil(16 * 2) as u32, batch as u32]),
         KernelFlavor::Cpu => (&BLOCKED[which], [s.n.div_ceil(8 * 16) as u32, m.div_ceil(4 * 4) as u32, batch as u32]),
         KernelFlavor::Gpu => (&TILED[which], [s.n.div_ceil(64) as u32, m.div_ceil(64) as u32, batch as u32]),
     };

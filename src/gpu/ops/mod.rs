@@ -3,6 +3,8 @@
 
 pub mod elementwise;
 pub mod matmul;
+#[cfg(test)]
+mod matmul_codegen;
 pub mod reduce;
 pub mod norm;
 pub mod shape;
