@@ -3,13 +3,14 @@
 // [B, T] (1 = attend, 0 = padding). The forward saves the attention probabilities P [B, H, T, T]
 // for the backward. One invocation per (batch, head, token) row: index ((b * H) + h) * T + i.
 // Short sequences (tens of tokens) keep each row's loops small; probabilities go through global
-// memory so any T works.
+// memory so any T works. Features move as vec4 (Dh % 4 == 0): on CPU adapters each load is a
+// per-lane gather, and vec4 loads cut their number.
 
 struct Params {
     batch: u32,
     tokens: u32,
     heads: u32,
-    head_dim: u32,
+    head_dim: u32,  // in vec4 units
     scale: f32,     // softmax scale, 1 / sqrt(head_dim)
     has_mask: u32,
     _pad0: u32,
@@ -17,24 +18,25 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> qkv: array<f32>;
+@group(0) @binding(1) var<storage, read> qkv: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> in1: array<f32>;  // forward: mask; backward: P
-@group(0) @binding(3) var<storage, read> in2: array<f32>;  // backward: dO [B, T, D]
+@group(0) @binding(3) var<storage, read> in2: array<vec4<f32>>;  // backward: dO [B, T, D]
 @group(0) @binding(4) var<storage, read> in3: array<f32>;  // backward (k, v): dS [B, H, T, T]
-@group(0) @binding(8) var<storage, read_write> out0: array<f32>; // forward: O; backward: dqkv
+@group(0) @binding(8) var<storage, read_write> out0: array<vec4<f32>>; // forward: O; backward: dqkv
 @group(0) @binding(9) var<storage, read_write> out1: array<f32>; // forward: P; backward (q): dS
 
 fn row_index(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
     return gid.x + gid.y * groups.x * 64u;
 }
 
-// Offset of feature 0 of head h of part (0 = q, 1 = k, 2 = v) of token t in batch item b.
+// Offset (vec4 units) of feature 0 of head h of part (0 = q, 1 = k, 2 = v) of token t in batch
+// item b.
 fn qkv_offset(b: u32, t: u32, part: u32, h: u32) -> u32 {
     let d = p.heads * p.head_dim;
     return (b * p.tokens + t) * 3u * d + part * d + h * p.head_dim;
 }
 
-// Offset of head h of token t in an [B, T, D] tensor.
+// Offset (vec4 units) of head h of token t in an [B, T, D] tensor.
 fn out_offset(b: u32, t: u32, h: u32) -> u32 {
     return (b * p.tokens + t) * p.heads * p.head_dim + h * p.head_dim;
 }
@@ -55,11 +57,11 @@ fn attention_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
         var s = -3.4e38;
         if p.has_mask == 0u || in1[b * p.tokens + j] > 0.5 {
             let k = qkv_offset(b, j, 1u, h);
-            var dot = 0.0;
+            var acc = vec4<f32>(0.0);
             for (var d = 0u; d < p.head_dim; d++) {
-                dot += qkv[q + d] * qkv[k + d];
+                acc = fma(qkv[q + d], qkv[k + d], acc);
             }
-            s = dot * p.scale;
+            s = (acc.x + acc.y + acc.z + acc.w) * p.scale;
             mx = max(mx, s);
         }
         out1[prow + j] = s;
@@ -79,9 +81,9 @@ fn attention_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
     }
     let o = out_offset(b, i, h);
     for (var d = 0u; d < p.head_dim; d++) {
-        var acc = 0.0;
+        var acc = vec4<f32>(0.0);
         for (var j = 0u; j < p.tokens; j++) {
-            acc += out1[prow + j] * qkv[qkv_offset(b, j, 2u, h) + d];
+            acc = fma(vec4<f32>(out1[prow + j]), qkv[qkv_offset(b, j, 2u, h) + d], acc);
         }
         out0[o + d] = acc;
     }
@@ -103,10 +105,11 @@ fn attention_backward_q(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(
     var weighted = 0.0;
     for (var j = 0u; j < p.tokens; j++) {
         let v = qkv_offset(b, j, 2u, h);
-        var dp = 0.0;
+        var acc = vec4<f32>(0.0);
         for (var d = 0u; d < p.head_dim; d++) {
-            dp += in2[go + d] * qkv[v + d];
+            acc = fma(in2[go + d], qkv[v + d], acc);
         }
+        let dp = acc.x + acc.y + acc.z + acc.w;
         out1[prow + j] = dp;
         weighted += in1[prow + j] * dp;
     }
@@ -115,9 +118,9 @@ fn attention_backward_q(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(
     }
     let dq = qkv_offset(b, i, 0u, h);
     for (var d = 0u; d < p.head_dim; d++) {
-        var acc = 0.0;
+        var acc = vec4<f32>(0.0);
         for (var j = 0u; j < p.tokens; j++) {
-            acc += out1[prow + j] * qkv[qkv_offset(b, j, 1u, h) + d];
+            acc = fma(vec4<f32>(out1[prow + j]), qkv[qkv_offset(b, j, 1u, h) + d], acc);
         }
         out0[dq + d] = acc * p.scale;
     }
@@ -138,12 +141,12 @@ fn attention_backward_kv(@builtin(global_invocation_id) gid: vec3<u32>, @builtin
     let dk = qkv_offset(b, j, 1u, h);
     let dv = qkv_offset(b, j, 2u, h);
     for (var d = 0u; d < p.head_dim; d++) {
-        var acc_k = 0.0;
-        var acc_v = 0.0;
+        var acc_k = vec4<f32>(0.0);
+        var acc_v = vec4<f32>(0.0);
         for (var i = 0u; i < p.tokens; i++) {
             let pij = (head_rows + i) * p.tokens + j;
-            acc_k += in3[pij] * qkv[qkv_offset(b, i, 0u, h) + d];
-            acc_v += in1[pij] * in2[out_offset(b, i, h) + d];
+            acc_k = fma(vec4<f32>(in3[pij]), qkv[qkv_offset(b, i, 0u, h) + d], acc_k);
+            acc_v = fma(vec4<f32>(in1[pij]), in2[out_offset(b, i, h) + d], acc_v);
         }
         out0[dk + d] = acc_k * p.scale;
         out0[dv + d] = acc_v;

@@ -160,6 +160,7 @@ fn attention_with_and_without_mask_matches_cpu() {
     let got = attention::attention(&qg, heads, Some(&mg)).unwrap().y.to_vec().unwrap();
     assert_close("masked attention", &got, &attention::attention_cpu(&qkv, heads, Some(&mask)).unwrap().data);
     assert!(attention::attention(&qg, 5, None).is_err(), "12 features do not split into 5 heads");
+    assert!(attention::attention(&qg, 2, None).is_err(), "heads of 6 features are not a multiple of 4");
 }
 
 #[test]

@@ -73,3 +73,22 @@ fn pipeline_creation_seconds() {
         println!("vec4 matmul pipeline ta={ta} tb={tb}: {:.2} s", t0.elapsed().as_secs_f64());
     }
 }
+
+#[test]
+#[ignore]
+fn attention_seconds_at_dit_shapes() {
+    use hoi_gpu::gpu::ops::attention::{attention, attention_backward};
+    let g = gpu();
+    let mut rng = Rng::new(41);
+    for &(b, t, d, heads) in &[(32, 25, 512, 8), (1, 25, 512, 8), (32, 25, 256, 4)] {
+        let qkv = rng.host(&[b, t, 3 * d]).to_gpu(g).unwrap();
+        let dy = rng.host(&[b, t, d]).to_gpu(g).unwrap();
+        let (fw, fc) = time_best(4, || attention(&qkv, heads, None).unwrap().y);
+        let probs = attention(&qkv, heads, None).unwrap().probs;
+        let (bw, bc) = time_best(4, || attention_backward(&qkv, &probs, &dy, heads).unwrap());
+        println!(
+            "{{\"bench\":\"attention\",\"batch\":{b},\"tokens\":{t},\"d_model\":{d},\"heads\":{heads},\"forward_ms\":{:.3},\"forward_cpu_ms\":{:.3},\"backward_ms\":{:.3},\"backward_cpu_ms\":{:.3}}}",
+            fw * 1e3, fc * 1e3, bw * 1e3, bc * 1e3
+        );
+    }
+}

@@ -187,12 +187,12 @@ fn softmax_layer_norm_and_modulate_backward() {
 #[test]
 fn attention_backward_with_and_without_mask() {
     let mut rng = Rng::new(15);
-    let qkv = rng.host(&[2, 4, 18]);
+    let qkv = rng.host(&[2, 4, 24]);
     check_grads("attention", &[qkv.clone()], |t, v| t.attention(&v[0], 2, None).unwrap(), |h| attention::attention_cpu(&h[0], 2, None).unwrap());
     let mask = HostTensor::new(&[2, 4], vec![1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0]).unwrap();
     let mg = mask.to_gpu(gpu()).unwrap();
-    check_grads("masked attention", &[qkv], |t, v| t.attention(&v[0], 3, Some(&mg)).unwrap(), |h| {
-        attention::attention_cpu(&h[0], 3, Some(&mask)).unwrap()
+    check_grads("masked attention", &[qkv], |t, v| t.attention(&v[0], 1, Some(&mg)).unwrap(), |h| {
+        attention::attention_cpu(&h[0], 1, Some(&mask)).unwrap()
     });
 }
 

@@ -1,7 +1,8 @@
 //! Fused multi-head self-attention on a packed `qkv` tensor `[B, T, 3D]` (`[q | k | v]`, each
 //! split into heads of `D / heads` consecutive features, as in the DiT reference), with an
 //! optional key-padding mask `[B, T]` (1 = attend, 0 = padding). Output `[B, T, D]`, heads
-//! concatenated. Softmax scale `1 / sqrt(D / heads)`.
+//! concatenated. Softmax scale `1 / sqrt(D / heads)`. The head size must be a multiple of 4
+//! (the kernels move features as vec4).
 
 use crate::gpu::host::HostTensor;
 use crate::gpu::shaders::{Kernel, ATTENTION};
@@ -35,6 +36,7 @@ fn dims(qkv: &[usize], heads: usize, mask: Option<&[usize]>) -> anyhow::Result<(
     ensure!(qkv.len() == 3 && qkv[2] % 3 == 0, "attention expects qkv as [batch, tokens, 3·dim], got {qkv:?}");
     let (b, t, d) = (qkv[0], qkv[1], qkv[2] / 3);
     ensure!(heads > 0 && d % heads == 0, "attention: model dim {d} is not divisible into {heads} heads");
+    ensure!((d / heads) % 4 == 0, "attention: head size {} (dim {d} / {heads} heads) must be a multiple of 4", d / heads);
     if let Some(m) = mask {
         ensure!(m == [b, t], "attention key-padding mask must be [{b}, {t}], got {m:?}");
     }
@@ -47,7 +49,7 @@ fn params(b: usize, t: usize, d: usize, heads: usize, has_mask: bool) -> Params 
         batch: b as u32,
         tokens: t as u32,
         heads: heads as u32,
-        head_dim: head_dim as u32,
+        head_dim: (head_dim / 4) as u32,
         scale: 1.0 / (head_dim as f32).sqrt(),
         has_mask: has_mask as u32,
         _pad: [0; 2],
