@@ -1,6 +1,7 @@
 // Element-wise kernels: unary activations and their backwards (op code in the parameters, so all
 // unary ops share one pipeline), and broadcasting binary ops over up to 8 dimensions.
-// Invocation index = gid.x + gid.y * num_workgroups.x * 256 (dispatches split in 2D when large).
+// Each invocation handles 4 consecutive elements (fewer invocations: cheaper on CPU adapters);
+// invocation index = gid.x + gid.y * num_workgroups.x * 256 (dispatches split in 2D when large).
 
 const UNARY_RELU: u32 = 0u;
 const UNARY_GELU: u32 = 1u;
@@ -91,8 +92,8 @@ fn unary_derivative(op: u32, x: f32) -> f32 {
 // out0 = op(in0).
 @compute @workgroup_size(256)
 fn unary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let i = linear_index(gid, groups);
-    if i < p.n {
+    let first = 4u * linear_index(gid, groups);
+    for (var i = first; i < min(first + 4u, p.n); i++) {
         out0[i] = unary_forward(p.op, in0[i]);
     }
 }
@@ -100,40 +101,67 @@ fn unary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
 // out0 = dx = dy * op'(x), with x = in0 and dy = in1.
 @compute @workgroup_size(256)
 fn unary_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let i = linear_index(gid, groups);
-    if i < p.n {
+    let first = 4u * linear_index(gid, groups);
+    for (var i = first; i < min(first + 4u, p.n); i++) {
         out0[i] = in1[i] * unary_derivative(p.op, in0[i]);
     }
 }
 
-// out0 = in0 (op) in1 with numpy broadcasting, expressed by per-dimension strides.
-@compute @workgroup_size(256)
-fn binary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let i = linear_index(gid, groups);
-    if i >= p.n {
-        return;
+// Flat indices into a and b of output element i.
+fn source_indices(i: u32) -> vec2<u32> {
+    var ia = 0u;
+    var ib = 0u;
+    var rest = i;
+    for (var d = i32(p.rank) - 1; d >= 0; d--) {
+        let q = u32(d) / 4u;
+        let r = u32(d) % 4u;
+        let extent = p.shape[q][r];
+        let coord = rest % extent;
+        rest = rest / extent;
+        ia += coord * p.a_strides[q][r];
+        ib += coord * p.b_strides[q][r];
     }
-    var ia = i;
-    var ib = i;
-    if p.same == 0u {
-        ia = 0u;
-        ib = 0u;
-        var rest = i;
-        for (var d = i32(p.rank) - 1; d >= 0; d--) {
-            let q = u32(d) / 4u;
-            let r = u32(d) % 4u;
-            let extent = p.shape[q][r];
-            let coord = rest % extent;
-            rest = rest / extent;
-            ia += coord * p.a_strides[q][r];
-            ib += coord * p.b_strides[q][r];
-        }
-    }
+    return vec2<u32>(ia, ib);
+}
+
+fn apply_binary(i: u32, ia: u32, ib: u32) {
     let va = in0[ia];
     switch p.op {
         case BINARY_ADD: { out0[i] = va + in1[ib]; }
         case BINARY_SUB: { out0[i] = va - in1[ib]; }
         case BINARY_MUL: { out0[i] = va * in1[ib]; }
         default: { out0[i] = va; }
+    }
+}
+
+// out0 = in0 (op) in1 with numpy broadcasting, expressed by per-dimension strides. When the
+// last dimension is a multiple of 4, the 4 elements of an invocation share one row, so the index
+// arithmetic runs once and steps by the last strides.
+@compute @workgroup_size(256)
+fn binary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let first = 4u * linear_index(gid, groups);
+    if first >= p.n {
+        return;
+    }
+    let end = min(first + 4u, p.n);
+    if p.same == 1u {
+        for (var i = first; i < end; i++) {
+            apply_binary(i, i, i);
+        }
+        return;
+    }
+    let last = u32(max(i32(p.rank) - 1, 0));
+    let q = last / 4u;
+    let r = last % 4u;
+    if p.rank > 0u && p.shape[q][r] % 4u == 0u {
+        let base = source_indices(first);
+        for (var k = 0u; k < end - first; k++) {
+            apply_binary(first + k, base.x + k * p.a_strides[q][r], base.y + k * p.b_strides[q][r]);
+        }
+        return;
+    }
+    for (var i = first; i < end; i++) {
+        let src = source_indices(i);
+        apply_binary(i, src.x, src.y);
     }
 }

@@ -8,6 +8,10 @@ struct Params {
     rank: u32,     // merged dimensions (<= 8)
     n_reduced: u32,
     scale: f32,
+    red_stride: u32,  // input stride of the one reduced dimension, 0 when several are reduced
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
     out_shape: array<vec4<u32>, 2>,   // extent of each kept dimension (1 where reduced)
     in_strides: array<vec4<u32>, 2>,  // input element stride of each dimension
     red_shape: array<vec4<u32>, 2>,   // extent of each reduced dimension (1 where kept)
@@ -35,6 +39,14 @@ fn sum_to(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
         rest /= e;
     }
     var acc = 0.0;
+    if p.red_stride != 0u {
+        // One reduced dimension (the common case, e.g. a bias gradient): no index arithmetic.
+        for (var j = 0u; j < p.n_reduced; j++) {
+            acc += x[base + j * p.red_stride];
+        }
+        y[o] = acc * p.scale;
+        return;
+    }
     for (var j = 0u; j < p.n_reduced; j++) {
         var off = 0u;
         var r = j;

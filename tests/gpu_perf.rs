@@ -92,3 +92,29 @@ fn attention_seconds_at_dit_shapes() {
         );
     }
 }
+
+#[test]
+#[ignore]
+fn row_and_elementwise_ops_ms_at_dit_shapes() {
+    use hoi_gpu::gpu::ops::{elementwise as ew, norm, reduce};
+    let g = gpu();
+    let mut rng = Rng::new(42);
+    let x = rng.host(&[32, 25, 2048]).to_gpu(g).unwrap();
+    let x512 = rng.host(&[32, 25, 512]).to_gpu(g).unwrap();
+    let bias = rng.host(&[2048]).to_gpu(g).unwrap();
+    let cond = rng.host(&[32, 512]).to_gpu(g).unwrap();
+    let cases: Vec<(&str, Box<dyn FnMut() -> Tensor>)> = vec![
+        ("gelu [32,25,2048]", Box::new(|| ew::unary(&x, ew::Unary::Gelu).unwrap())),
+        ("gelu backward [32,25,2048]", Box::new(|| ew::unary_backward(&x, &x, ew::Unary::Gelu).unwrap())),
+        ("bias add [32,25,2048]+[2048]", Box::new(|| ew::add(&x, &bias).unwrap())),
+        ("same-shape mul [32,25,2048]", Box::new(|| ew::mul(&x, &x).unwrap())),
+        ("bias grad sum_to [32,25,2048]->[2048]", Box::new(|| reduce::sum_to(&x, &[2048]).unwrap())),
+        ("layer norm [800,512]", Box::new(|| norm::layer_norm(&x512, None, 1e-6).unwrap().y)),
+        ("modulate [32,25,512]", Box::new(|| norm::modulate(&x512, &cond, &cond).unwrap())),
+        ("mean_all [32,25,2048]", Box::new(|| reduce::mean_all(&x).unwrap())),
+    ];
+    for (name, mut f) in cases {
+        let (wall, cpu) = time_best(4, &mut *f);
+        println!("{{\"bench\":\"op\",\"op\":\"{name}\",\"ms\":{:.3},\"cpu_ms\":{:.3}}}", wall * 1e3, cpu * 1e3);
+    }
+}

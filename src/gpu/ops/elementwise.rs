@@ -141,7 +141,7 @@ fn unary_params(n: usize, op: Unary) -> Params {
 pub fn unary(x: &Tensor, op: Unary) -> anyhow::Result<Tensor> {
     let out = Tensor::uninit(x.gpu(), x.shape())?;
     let gpu = x.gpu();
-    gpu.launch(&UNARY, &unary_params(x.numel(), op), &[x.buffer()], &[out.buffer()], gpu.groups_1d(x.numel(), 256));
+    gpu.launch(&UNARY, &unary_params(x.numel(), op), &[x.buffer()], &[out.buffer()], gpu.groups_1d(x.numel().div_ceil(4), 256));
     Ok(out)
 }
 
@@ -150,7 +150,7 @@ pub fn unary_backward(x: &Tensor, dy: &Tensor, op: Unary) -> anyhow::Result<Tens
     ensure!(x.shape() == dy.shape(), "unary backward: x {:?} and dy {:?} differ in shape", x.shape(), dy.shape());
     let out = Tensor::uninit(x.gpu(), x.shape())?;
     let gpu = x.gpu();
-    gpu.launch(&UNARY_BACKWARD, &unary_params(x.numel(), op), &[x.buffer(), dy.buffer()], &[out.buffer()], gpu.groups_1d(x.numel(), 256));
+    gpu.launch(&UNARY_BACKWARD, &unary_params(x.numel(), op), &[x.buffer(), dy.buffer()], &[out.buffer()], gpu.groups_1d(x.numel().div_ceil(4), 256));
     Ok(out)
 }
 
@@ -204,7 +204,7 @@ pub fn binary(a: &Tensor, b: &Tensor, op: Binary) -> anyhow::Result<Tensor> {
     let params = binary_params(a.shape(), b.shape(), &shape, op as u32)?;
     let out = Tensor::uninit(a.gpu(), &shape)?;
     let gpu = a.gpu();
-    gpu.launch(&BINARY, &params, &[a.buffer(), b.buffer()], &[out.buffer()], gpu.groups_1d(numel(&shape), 256));
+    gpu.launch(&BINARY, &params, &[a.buffer(), b.buffer()], &[out.buffer()], gpu.groups_1d(numel(&shape).div_ceil(4), 256));
     Ok(out)
 }
 
@@ -227,7 +227,7 @@ pub fn broadcast_to(x: &Tensor, shape: &[usize]) -> anyhow::Result<Tensor> {
     let params = binary_params(x.shape(), x.shape(), shape, COPY_A)?;
     let out = Tensor::uninit(x.gpu(), shape)?;
     let gpu = x.gpu();
-    gpu.launch(&BINARY, &Params { same: 0, ..params }, &[x.buffer(), x.buffer()], &[out.buffer()], gpu.groups_1d(numel(shape), 256));
+    gpu.launch(&BINARY, &Params { same: 0, ..params }, &[x.buffer(), x.buffer()], &[out.buffer()], gpu.groups_1d(numel(shape).div_ceil(4), 256));
     Ok(out)
 }
 

@@ -14,6 +14,8 @@ struct Params {
     rank: u32,
     n_reduced: u32,
     scale: f32,
+    red_stride: u32,
+    _pad: [u32; 3],
     out_shape: [u32; MAX_RANK],
     in_strides: [u32; MAX_RANK],
     red_shape: [u32; MAX_RANK],
@@ -68,6 +70,10 @@ fn sum_to_scaled(x: &Tensor, target: &[usize], scale: f32) -> anyhow::Result<Ten
         p.out_shape[i] = kept as u32;
         p.red_shape[i] = red as u32;
         p.in_strides[i] = stride as u32;
+    }
+    let reduced: Vec<_> = dims.iter().filter(|d| d.1 > 1).collect();
+    if let [only] = reduced[..] {
+        p.red_stride = only.2 as u32;
     }
     let out = Tensor::uninit(gpu, target)?;
     gpu.launch(&SUM_TO, &p, &[x.buffer()], &[out.buffer()], gpu.groups_1d(numel(target), 256));
