@@ -103,7 +103,8 @@ fn row_and_elementwise_ops_ms_at_dit_shapes() {
     let x512 = rng.host(&[32, 25, 512]).to_gpu(g).unwrap();
     let bias = rng.host(&[2048]).to_gpu(g).unwrap();
     let cond = rng.host(&[32, 512]).to_gpu(g).unwrap();
-    let cases: Vec<(&str, Box<dyn FnMut() -> Tensor>)> = vec![
+    type Case<'a> = (&'static str, Box<dyn FnMut() -> Tensor + 'a>);
+    let cases: Vec<Case> = vec![
         ("gelu [32,25,2048]", Box::new(|| ew::unary(&x, ew::Unary::Gelu).unwrap())),
         ("gelu backward [32,25,2048]", Box::new(|| ew::unary_backward(&x, &x, ew::Unary::Gelu).unwrap())),
         ("bias add [32,25,2048]+[2048]", Box::new(|| ew::add(&x, &bias).unwrap())),

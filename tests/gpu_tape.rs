@@ -86,7 +86,7 @@ fn unary_backward_matches_finite_differences() {
     // Keep inputs away from the kinks of relu and abs, where finite differences are meaningless.
     let x = rng.host(&[3, 7]).map(|v| if v.abs() < 0.05 { v + 0.1 } else { v } * 2.5);
     for op in [Unary::Relu, Unary::Gelu, Unary::Silu, Unary::Abs, Unary::Square, Unary::Affine { alpha: 0.7, beta: -2.0 }, Unary::Tanh] {
-        check_grads(&format!("{op:?}"), &[x.clone()], |t, v| t.unary(&v[0], op).unwrap(), |h| ew::unary_cpu(&h[0], op));
+        check_grads(&format!("{op:?}"), std::slice::from_ref(&x), |t, v| t.unary(&v[0], op).unwrap(), |h| ew::unary_cpu(&h[0], op));
     }
 }
 
@@ -96,20 +96,20 @@ fn reductions_and_shape_ops_backward() {
     let x = rng.host(&[2, 3, 4]);
     for axis in 0..3 {
         for keepdim in [false, true] {
-            check_grads(&format!("sum axis {axis} keepdim {keepdim}"), &[x.clone()], |t, v| t.sum(&v[0], axis, keepdim).unwrap(), |h| {
+            check_grads(&format!("sum axis {axis} keepdim {keepdim}"), std::slice::from_ref(&x), |t, v| t.sum(&v[0], axis, keepdim).unwrap(), |h| {
                 reduce::reduce_axis_cpu(&h[0], axis, keepdim, false).unwrap()
             });
-            check_grads(&format!("mean axis {axis} keepdim {keepdim}"), &[x.clone()], |t, v| t.mean(&v[0], axis, keepdim).unwrap(), |h| {
+            check_grads(&format!("mean axis {axis} keepdim {keepdim}"), std::slice::from_ref(&x), |t, v| t.mean(&v[0], axis, keepdim).unwrap(), |h| {
                 reduce::reduce_axis_cpu(&h[0], axis, keepdim, true).unwrap()
             });
         }
     }
-    check_grads("sum_to [3,1]", &[x.clone()], |t, v| t.sum_to(&v[0], &[3, 1]).unwrap(), |h| reduce::sum_to_cpu(&h[0], &[3, 1]).unwrap());
-    check_grads("sum_all", &[x.clone()], |t, v| t.sum_all(&v[0]).unwrap(), |h| reduce::sum_to_cpu(&h[0], &[1]).unwrap());
+    check_grads("sum_to [3,1]", std::slice::from_ref(&x), |t, v| t.sum_to(&v[0], &[3, 1]).unwrap(), |h| reduce::sum_to_cpu(&h[0], &[3, 1]).unwrap());
+    check_grads("sum_all", std::slice::from_ref(&x), |t, v| t.sum_all(&v[0]).unwrap(), |h| reduce::sum_to_cpu(&h[0], &[1]).unwrap());
     check_grads("broadcast_to", &[rng.host(&[3, 1])], |t, v| t.broadcast_to(&v[0], &[2, 3, 5]).unwrap(), |h| {
         ew::broadcast_to_cpu(&h[0], &[2, 3, 5]).unwrap()
     });
-    check_grads("reshape", &[x.clone()], |t, v| t.reshape(&v[0], &[4, 6]).unwrap(), |h| h[0].reshape(&[4, 6]).unwrap());
+    check_grads("reshape", std::slice::from_ref(&x), |t, v| t.reshape(&v[0], &[4, 6]).unwrap(), |h| h[0].reshape(&[4, 6]).unwrap());
 }
 
 #[test]
@@ -168,8 +168,8 @@ use hoi_gpu::gpu::ops::{attention, norm, shape};
 fn softmax_layer_norm_and_modulate_backward() {
     let mut rng = Rng::new(14);
     let x = rng.host(&[2, 3, 6]).map(|v| v * 2.0);
-    check_grads("softmax", &[x.clone()], |t, v| t.softmax(&v[0]).unwrap(), |h| norm::softmax_cpu(&h[0]).unwrap());
-    check_grads("layer norm", &[x.clone()], |t, v| t.layer_norm(&v[0], None, 1e-5).unwrap(), |h| norm::layer_norm_cpu(&h[0], None, 1e-5).unwrap());
+    check_grads("softmax", std::slice::from_ref(&x), |t, v| t.softmax(&v[0]).unwrap(), |h| norm::softmax_cpu(&h[0]).unwrap());
+    check_grads("layer norm", std::slice::from_ref(&x), |t, v| t.layer_norm(&v[0], None, 1e-5).unwrap(), |h| norm::layer_norm_cpu(&h[0], None, 1e-5).unwrap());
     check_grads(
         "affine layer norm",
         &[x.clone(), rng.host(&[6]), rng.host(&[6])],
@@ -188,7 +188,7 @@ fn softmax_layer_norm_and_modulate_backward() {
 fn attention_backward_with_and_without_mask() {
     let mut rng = Rng::new(15);
     let qkv = rng.host(&[2, 4, 24]);
-    check_grads("attention", &[qkv.clone()], |t, v| t.attention(&v[0], 2, None).unwrap(), |h| attention::attention_cpu(&h[0], 2, None).unwrap());
+    check_grads("attention", std::slice::from_ref(&qkv), |t, v| t.attention(&v[0], 2, None).unwrap(), |h| attention::attention_cpu(&h[0], 2, None).unwrap());
     let mask = HostTensor::new(&[2, 4], vec![1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0]).unwrap();
     let mg = mask.to_gpu(gpu()).unwrap();
     check_grads("masked attention", &[qkv], |t, v| t.attention(&v[0], 1, Some(&mg)).unwrap(), |h| {
@@ -200,10 +200,10 @@ fn attention_backward_with_and_without_mask() {
 fn slice_split_concat_and_gather_backward() {
     let mut rng = Rng::new(16);
     let x = rng.host(&[2, 6, 3]);
-    check_grads("slice", &[x.clone()], |t, v| t.slice(&v[0], 1, 2, 3).unwrap(), |h| shape::slice_cpu(&h[0], 1, 2, 3).unwrap());
+    check_grads("slice", std::slice::from_ref(&x), |t, v| t.slice(&v[0], 1, 2, 3).unwrap(), |h| shape::slice_cpu(&h[0], 1, 2, 3).unwrap());
     check_grads(
         "split then concat reversed",
-        &[x.clone()],
+        std::slice::from_ref(&x),
         |t, v| {
             let parts = t.split(&v[0], 1, 3).unwrap();
             t.concat(&[&parts[2], &parts[0]], 1).unwrap()

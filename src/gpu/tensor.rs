@@ -43,7 +43,7 @@ impl Tensor {
     /// A tensor with unspecified contents (an op output that the op fully overwrites).
     pub(crate) fn uninit(gpu: &Gpu, shape: &[usize]) -> anyhow::Result<Tensor> {
         let bytes = (numel(shape) as u64) * 4;
-        let max = gpu.inner.limits.max_storage_buffer_binding_size as u64;
+        let max = gpu.inner.limits.max_storage_buffer_binding_size;
         ensure!(
             bytes <= max,
             "tensor of shape {shape:?} needs {bytes} bytes, more than this adapter's largest storage binding ({max} bytes); use a smaller batch"
@@ -65,7 +65,7 @@ impl Tensor {
     pub fn from_slice(gpu: &Gpu, shape: &[usize], data: &[f32]) -> anyhow::Result<Tensor> {
         ensure!(data.len() == numel(shape), "{} values given for a tensor of shape {shape:?} ({} values)", data.len(), numel(shape));
         let bytes = (data.len() as u64) * 4;
-        let max = gpu.inner.limits.max_storage_buffer_binding_size as u64;
+        let max = gpu.inner.limits.max_storage_buffer_binding_size;
         ensure!(bytes <= max, "tensor of shape {shape:?} ({bytes} bytes) exceeds the adapter's storage binding limit ({max} bytes)");
         // A fresh mapped buffer, never a pooled one: a pooled buffer may still be read by pending
         // commands, and write_buffer would land before them.

@@ -33,10 +33,10 @@ pub struct AttentionOut {
 
 /// (batch, tokens, model dim) checked against heads and mask.
 fn dims(qkv: &[usize], heads: usize, mask: Option<&[usize]>) -> anyhow::Result<(usize, usize, usize)> {
-    ensure!(qkv.len() == 3 && qkv[2] % 3 == 0, "attention expects qkv as [batch, tokens, 3·dim], got {qkv:?}");
+    ensure!(qkv.len() == 3 && qkv[2].is_multiple_of(3), "attention expects qkv as [batch, tokens, 3·dim], got {qkv:?}");
     let (b, t, d) = (qkv[0], qkv[1], qkv[2] / 3);
     ensure!(heads > 0 && d % heads == 0, "attention: model dim {d} is not divisible into {heads} heads");
-    ensure!((d / heads) % 4 == 0, "attention: head size {} (dim {d} / {heads} heads) must be a multiple of 4", d / heads);
+    ensure!((d / heads).is_multiple_of(4), "attention: head size {} (dim {d} / {heads} heads) must be a multiple of 4", d / heads);
     if let Some(m) = mask {
         ensure!(m == [b, t], "attention key-padding mask must be [{b}, {t}], got {m:?}");
     }
