@@ -6,7 +6,7 @@ use gpu_common::{assert_close, gpu, Rng};
 use hoi_gpu::gpu::ops::elementwise::{binary_cpu, unary_backward_cpu, unary_cpu, Binary, Unary};
 use hoi_gpu::gpu::ops::matmul::matmul_cpu;
 use hoi_gpu::gpu::ops::reduce::sum_to_cpu;
-use hoi_gpu::gpu::optim::{adamw_step_cpu, ema_update, grad_norm_clip, grad_norm_clip_cpu, HostAdamState};
+use hoi_gpu::gpu::optim::{adamw_step_cpu, ema_update, grad_norm_clip, grad_norm_clip_cpu};
 use hoi_gpu::gpu::{AdamW, AdamWConfig, HostTensor, Tape, Tensor};
 
 #[test]
@@ -29,8 +29,10 @@ fn adamw_steps_with_clipping_match_the_cpu_reference() {
     let g = gpu();
     let mut rng = Rng::new(20);
     let cfg = AdamWConfig { lr: 0.05, weight_decay: 0.1, ..AdamWConfig::default() };
-    let mut host = [HostAdamState::new(rng.host(&[3, 5])), HostAdamState::new(rng.host(&[7]))];
-    let params: Vec<Tensor> = host.iter().map(|h| h.param.to_gpu(g).unwrap()).collect();
+    let mut hp = [rng.host(&[3, 5]), rng.host(&[7])];
+    let mut hm = [HostTensor::zeros(&[3, 5]), HostTensor::zeros(&[7])];
+    let mut hv = hm.clone();
+    let params: Vec<Tensor> = hp.iter().map(|h| h.to_gpu(g).unwrap()).collect();
     let mut opt = AdamW::new(cfg, &[&params[0], &params[1]]).unwrap();
     opt.exclude_from_weight_decay(1);
     for step in 1..=4 {
@@ -39,12 +41,12 @@ fn adamw_steps_with_clipping_match_the_cpu_reference() {
         let stats = opt.step(&[&params[0], &params[1]], &[&gg[0], &gg[1]], Some(1.0)).unwrap().unwrap().to_vec().unwrap();
         let (norm, factor) = grad_norm_clip_cpu(&[&grads[0], &grads[1]], 1.0);
         assert!((stats[0] - norm).abs() < 1e-4 * norm && (stats[1] - factor).abs() < 1e-5, "{stats:?} vs {norm} {factor}");
-        for (i, (state, grad)) in host.iter_mut().zip(&grads).enumerate() {
-            adamw_step_cpu(&cfg, step, state, grad, factor, i == 0);
+        for i in 0..2 {
+            adamw_step_cpu(&cfg, step, &mut hp[i], &grads[i], &mut hm[i], &mut hv[i], factor, i == 0);
         }
     }
-    for (i, (p, state)) in params.iter().zip(&host).enumerate() {
-        assert_close(&format!("param {i}"), &p.to_vec().unwrap(), &state.param.data);
+    for i in 0..2 {
+        assert_close(&format!("param {i}"), &params[i].to_vec().unwrap(), &hp[i].data);
     }
 }
 
@@ -109,7 +111,7 @@ fn three_layer_mlp_trains_to_the_same_losses_on_gpu_and_cpu() {
     let g = gpu();
     let mut rng = Rng::new(21);
     let dims = [6, 16, 16, 3];
-    let mlp = Mlp { layers: (0..3).map(|i| (rng.host(&[dims[i + 1], dims[i]]).map(|v| v * 0.5), rng.host(&[dims[i + 1]]).map(|v| v * 0.1))).collect() };
+    let mut mlp = Mlp { layers: (0..3).map(|i| (rng.host(&[dims[i + 1], dims[i]]).map(|v| v * 0.5), rng.host(&[dims[i + 1]]).map(|v| v * 0.1))).collect() };
     let (x, y) = (rng.host(&[10, 6]), rng.host(&[10, 3]));
     let cfg = AdamWConfig { lr: 1e-2, ..AdamWConfig::default() };
 
@@ -137,14 +139,15 @@ fn three_layer_mlp_trains_to_the_same_losses_on_gpu_and_cpu() {
         gpu_losses.push(loss.value().to_scalar().unwrap());
     }
 
-    let mut states: Vec<HostAdamState> = mlp.layers.iter().flat_map(|(w, b)| [HostAdamState::new(w.clone()), HostAdamState::new(b.clone())]).collect();
+    let mut moments: Vec<(HostTensor, HostTensor)> = refs.iter().map(|p| (HostTensor::zeros(p.shape()), HostTensor::zeros(p.shape()))).collect();
     let mut cpu_losses = Vec::new();
     for step in 1..=5 {
-        let mlp = Mlp { layers: states.chunks(2).map(|wb| (wb[0].param.clone(), wb[1].param.clone())).collect() };
         let (loss, grads) = cpu_loss_and_grads(&mlp, &x, &y);
         let (_, factor) = grad_norm_clip_cpu(&grads.iter().collect::<Vec<_>>(), 1.0);
-        for (state, grad) in states.iter_mut().zip(&grads) {
-            adamw_step_cpu(&cfg, step, state, grad, factor, true);
+        for (k, g) in grads.iter().enumerate() {
+            let (m, v) = &mut moments[k];
+            let p = if k % 2 == 0 { &mut mlp.layers[k / 2].0 } else { &mut mlp.layers[k / 2].1 };
+            adamw_step_cpu(&cfg, step, p, g, m, v, factor, true);
         }
         cpu_losses.push(loss);
     }

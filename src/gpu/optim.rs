@@ -156,26 +156,10 @@ pub fn ema_update(ema: &[&Tensor], params: &[&Tensor], decay: f32) -> anyhow::Re
     Ok(())
 }
 
-/// One parameter and its AdamW moments in host memory (for the CPU reference).
-#[derive(Clone, Debug)]
-pub struct HostAdamState {
-    pub param: HostTensor,
-    pub m: HostTensor,
-    pub v: HostTensor,
-}
-
-impl HostAdamState {
-    /// A parameter with zero moments.
-    pub fn new(param: HostTensor) -> HostAdamState {
-        let zeros = HostTensor::zeros(&param.shape);
-        HostAdamState { param, m: zeros.clone(), v: zeros }
-    }
-}
-
-/// CPU reference of AdamW step number `step` (from 1) on one tensor (f64 inside); the gradient
-/// is first multiplied by `clip`, the clip factor.
-pub fn adamw_step_cpu(c: &AdamWConfig, step: u64, s: &mut HostAdamState, g: &HostTensor, clip: f32, decays: bool) {
-    let HostAdamState { param: p, m, v } = s;
+/// CPU reference of one AdamW step on one tensor (f64 inside), `clip` = gradient scale factor.
+/// (Public API used by other test suites: its argument list is kept as is.)
+#[allow(clippy::too_many_arguments)]
+pub fn adamw_step_cpu(c: &AdamWConfig, step: u64, p: &mut HostTensor, g: &HostTensor, m: &mut HostTensor, v: &mut HostTensor, clip: f32, decays: bool) {
     let t = step as i32;
     let (b1, b2) = (c.beta1 as f64, c.beta2 as f64);
     let (bc1, bc2) = (1.0 - b1.powi(t), 1.0 - b2.powi(t));
