@@ -21,14 +21,36 @@ pub const SAMPLE_STEPS: usize = 200;
 /// Windows per training step.
 pub const TRAIN_BATCH: usize = 32;
 
-/// How long the benchmarks run.
-#[derive(Clone, Copy, Debug)]
+/// The benchmark names, in run order.
+pub const BENCH_NAMES: [&str; 4] = ["matmul", "attention", "dit_train", "dit_sample"];
+
+/// How long and which benchmarks run.
+#[derive(Clone, Debug, Default)]
 pub struct KernelBenchOptions {
-    /// Fewer repetitions and steps (a smoke run of every figure in well under a minute).
+    /// Fewer repetitions and steps (a smoke run of every figure).
     pub quick: bool,
+    /// Run only these benchmarks (names from [`BENCH_NAMES`]); empty: all.
+    pub only: Vec<String>,
+    /// Run only these DiT configs (`d512`, `d256`); empty: both.
+    pub configs: Vec<String>,
 }
 
 impl KernelBenchOptions {
+    fn wants(&self, bench: &str) -> bool {
+        self.only.is_empty() || self.only.iter().any(|o| o == bench)
+    }
+    fn wants_config(&self, name: &str) -> bool {
+        self.configs.is_empty() || self.configs.iter().any(|c| c == name)
+    }
+    fn validate(&self) -> Result<()> {
+        if let Some(bad) = self.only.iter().find(|o| !BENCH_NAMES.contains(&o.as_str())) {
+            anyhow::bail!("unknown benchmark {bad:?}: choose from {BENCH_NAMES:?}");
+        }
+        for c in &self.configs {
+            DitConfig::by_name(c)?;
+        }
+        Ok(())
+    }
     /// Floating-point work per matmul figure.
     fn matmul_flops(&self) -> f64 {
         if self.quick { 1.0e9 } else { 6.0e9 }
@@ -58,28 +80,38 @@ pub fn dit_matmul_shapes(name: &str, cfg: &DitConfig) -> Vec<(usize, usize, usiz
 }
 
 /// Runs every benchmark, calling `emit` with each result line as it is measured.
-pub fn run(gpu: &Gpu, opts: KernelBenchOptions, emit: &mut dyn FnMut(Value)) -> Result<()> {
+pub fn run(gpu: &Gpu, opts: &KernelBenchOptions, emit: &mut dyn FnMut(Value)) -> Result<()> {
+    opts.validate()?;
     let adapter = gpu.adapter_info().name.clone();
     let mut out = |mut v: Value| {
         v["adapter"] = json!(adapter);
         emit(v)
     };
-    for n in [256, 512, 1024] {
-        out(bench_matmul(gpu, n, n, n, false, "square", opts)?);
-    }
-    let configs = [("d512", DitConfig::D512), ("d256", DitConfig::D256)];
-    for (name, cfg) in &configs {
-        for (m, n, k, label) in dit_matmul_shapes(name, cfg) {
-            out(bench_matmul(gpu, m, n, k, true, &label, opts)?);
+    let configs: Vec<(&str, DitConfig)> =
+        [("d512", DitConfig::D512), ("d256", DitConfig::D256)].into_iter().filter(|(n, _)| opts.wants_config(n)).collect();
+    if opts.wants("matmul") {
+        for n in [256, 512, 1024] {
+            out(bench_matmul(gpu, n, n, n, false, "square", opts)?);
+        }
+        for (name, cfg) in &configs {
+            for (m, n, k, label) in dit_matmul_shapes(name, cfg) {
+                out(bench_matmul(gpu, m, n, k, true, &label, opts)?);
+            }
         }
     }
     for (name, cfg) in &configs {
-        out(bench_attention(gpu, name, cfg, opts)?);
+        if opts.wants("attention") {
+            out(bench_attention(gpu, name, cfg, opts)?);
+        }
     }
     for (name, cfg) in &configs {
-        out(bench_dit_train(gpu, name, *cfg, opts)?);
-        for batch in [1, TRAIN_BATCH] {
-            out(bench_dit_sample(gpu, name, *cfg, batch, opts)?);
+        if opts.wants("dit_train") {
+            out(bench_dit_train(gpu, name, *cfg, opts)?);
+        }
+        if opts.wants("dit_sample") {
+            for batch in [1, TRAIN_BATCH] {
+                out(bench_dit_sample(gpu, name, *cfg, batch, opts)?);
+            }
         }
     }
     Ok(())
@@ -90,7 +122,7 @@ fn random_tensor(gpu: &Gpu, rng: &mut InitRng, shape: &[usize]) -> Result<Tensor
 }
 
 /// GFLOPS of `reps` matmuls A [m, k] · B (B [k, n], or [n, k] with `trans_b`) in one submit.
-pub fn bench_matmul(gpu: &Gpu, m: usize, n: usize, k: usize, trans_b: bool, label: &str, opts: KernelBenchOptions) -> Result<Value> {
+pub fn bench_matmul(gpu: &Gpu, m: usize, n: usize, k: usize, trans_b: bool, label: &str, opts: &KernelBenchOptions) -> Result<Value> {
     let mut rng = InitRng::new(1);
     let a = random_tensor(gpu, &mut rng, &[m, k])?;
     let b = random_tensor(gpu, &mut rng, &if trans_b { [n, k] } else { [k, n] })?;
@@ -109,7 +141,7 @@ pub fn bench_matmul(gpu: &Gpu, m: usize, n: usize, k: usize, trans_b: bool, labe
 }
 
 /// Fused attention at the training batch: forward and forward + backward, ms per call.
-pub fn bench_attention(gpu: &Gpu, name: &str, cfg: &DitConfig, opts: KernelBenchOptions) -> Result<Value> {
+pub fn bench_attention(gpu: &Gpu, name: &str, cfg: &DitConfig, opts: &KernelBenchOptions) -> Result<Value> {
     let mut rng = InitRng::new(2);
     let shape = [TRAIN_BATCH, cfg.tokens, 3 * cfg.d_model];
     let qkv = random_tensor(gpu, &mut rng, &shape)?;
@@ -141,7 +173,7 @@ pub fn bench_attention(gpu: &Gpu, name: &str, cfg: &DitConfig, opts: KernelBench
 
 /// Training windows per second: noising, DiT forward, L1 loss, backward and AdamW, one submit
 /// per step, the loss read back only at the end.
-pub fn bench_dit_train(gpu: &Gpu, name: &str, cfg: DitConfig, opts: KernelBenchOptions) -> Result<Value> {
+pub fn bench_dit_train(gpu: &Gpu, name: &str, cfg: DitConfig, opts: &KernelBenchOptions) -> Result<Value> {
     let model = DitModel::new(gpu, cfg, 7)?;
     let schedule = NoiseSchedule::new(BetaKind::Cosine, SAMPLE_STEPS)?;
     let mut trainer = ddpm::Trainer::new(&model, schedule, ddpm::TrainOptions::default())?;
@@ -150,6 +182,7 @@ pub fn bench_dit_train(gpu: &Gpu, name: &str, cfg: DitConfig, opts: KernelBenchO
     trainer.step(&model, &x0)?;
     gpu.sync()?;
     let steps = opts.train_steps();
+    let (dispatches_before, submits_before) = gpu.counters();
     let (loss, secs) = time_s(|| {
         let mut loss = None;
         for _ in 0..steps {
@@ -157,14 +190,16 @@ pub fn bench_dit_train(gpu: &Gpu, name: &str, cfg: DitConfig, opts: KernelBenchO
         }
         loss.expect("at least one step").to_scalar()
     })?;
+    let (dispatches, submits) = per_step(gpu, (dispatches_before, submits_before), steps);
     Ok(json!({"bench": "dit_train", "config": name, "batch": TRAIN_BATCH, "timed_steps": steps,
               "s_per_step": secs / steps as f64, "windows_per_s": (TRAIN_BATCH * steps) as f64 / secs,
-              "params": model.params.numel(), "last_loss": loss}))
+              "params": model.params.numel(), "last_loss": loss,
+              "dispatches_per_step": dispatches, "submits_per_step": submits}))
 }
 
 /// Seconds per window of a SAMPLE_STEPS-step ancestral sampling loop at `batch`, all timed steps
 /// in one submit.
-pub fn bench_dit_sample(gpu: &Gpu, name: &str, cfg: DitConfig, batch: usize, opts: KernelBenchOptions) -> Result<Value> {
+pub fn bench_dit_sample(gpu: &Gpu, name: &str, cfg: DitConfig, batch: usize, opts: &KernelBenchOptions) -> Result<Value> {
     let model = DitModel::new(gpu, cfg, 7)?;
     let schedule = NoiseSchedule::new(BetaKind::Cosine, SAMPLE_STEPS)?;
     let timed = opts.sample_steps(batch);
@@ -173,12 +208,21 @@ pub fn bench_dit_sample(gpu: &Gpu, name: &str, cfg: DitConfig, batch: usize, opt
         x.to_vec().map(|_| ())
     };
     run(1)?;
+    let before = gpu.counters();
     let (_, secs) = time_s(|| run(timed))?;
+    let (dispatches, submits) = per_step(gpu, before, timed);
     let loop_s = secs * SAMPLE_STEPS as f64 / timed as f64;
     let mut line = json!({"bench": "dit_sample", "config": name, "batch": batch, "steps": SAMPLE_STEPS,
-                          "timed_steps": timed, "s_per_loop": loop_s, "s_per_window": loop_s / batch as f64});
+                          "timed_steps": timed, "s_per_loop": loop_s, "s_per_window": loop_s / batch as f64,
+                          "dispatches_per_step": dispatches, "submits_per_step": submits});
     if timed < SAMPLE_STEPS {
         line["note"] = json!(format!("timed {timed} steps, scaled to {SAMPLE_STEPS}"));
     }
     Ok(line)
+}
+
+/// (dispatches, submits) per step since `before`.
+fn per_step(gpu: &Gpu, before: (u64, u64), steps: usize) -> (f64, f64) {
+    let (d, s) = gpu.counters();
+    ((d - before.0) as f64 / steps as f64, (s - before.1) as f64 / steps as f64)
 }

@@ -21,6 +21,12 @@ pub struct KernelsArgs {
     /// Fewer repetitions and steps: a smoke run of every figure.
     #[arg(long)]
     quick: bool,
+    /// Run only this benchmark (repeatable): matmul, attention, dit_train, dit_sample.
+    #[arg(long)]
+    only: Vec<String>,
+    /// Run only this DiT config (repeatable): d512, d256.
+    #[arg(long)]
+    config: Vec<String>,
 }
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
@@ -30,7 +36,8 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             if !a.json {
                 println!("adapter: {}", gpu.adapter_info().name);
             }
-            kernels::run(&gpu, KernelBenchOptions { quick: a.quick }, &mut |line| {
+            let opts = KernelBenchOptions { quick: a.quick, only: a.only, configs: a.config };
+            kernels::run(&gpu, &opts, &mut |line| {
                 if a.json {
                     println!("{line}");
                 } else {
