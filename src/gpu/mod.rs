@@ -30,6 +30,7 @@
 //! # Ok(()) }
 //! ```
 
+pub mod checkpoint;
 mod device;
 pub mod host;
 pub mod ops;
@@ -41,7 +42,8 @@ mod shaders;
 pub mod tape;
 mod tensor;
 
-pub use device::{AdapterSummary, Gpu, KernelFlavor, ADAPTER_ENV};
+pub use checkpoint::Checkpoint;
+pub use device::{list_adapters, AdapterSummary, Gpu, KernelFlavor, ADAPTER_ENV};
 pub use host::{max_rel_err, HostTensor};
 pub use optim::{AdamW, AdamWConfig};
 pub use rng::RngStream;
