@@ -53,18 +53,18 @@ impl KernelBenchOptions {
     }
     /// Floating-point work per matmul figure.
     fn matmul_flops(&self) -> f64 {
-        if self.quick { 1.0e9 } else { 6.0e9 }
+        if self.quick { 1.0e9 } else { 4.0e9 }
     }
     fn train_steps(&self) -> usize {
-        if self.quick { 1 } else { 3 }
+        if self.quick { 1 } else { 2 }
     }
     /// Timed sampling steps at `batch` (scaled to SAMPLE_STEPS).
     fn sample_steps(&self, batch: usize) -> usize {
         match (self.quick, batch) {
             (true, 1) => 10,
             (true, _) => 1,
-            (false, 1) => 40,
-            (false, _) => 4,
+            (false, 1) => 20,
+            (false, _) => 2,
         }
     }
 }

@@ -16,9 +16,6 @@ use safetensors::{tensor::TensorView, Dtype, SafeTensors};
 use std::collections::HashMap;
 use std::path::Path;
 
-/// The block's linear layers, in the order of the file format.
-pub const LINEAR_NAMES: [&str; 5] = ["qkv", "proj", "fc1", "fc2", "ada"];
-
 /// Everything a parity run needs, validated.
 #[derive(Clone, Debug)]
 pub struct DitBlockParityInput {
@@ -84,11 +81,6 @@ impl DitBlockParityInput {
         let c = tensors.remove("c").expect("validated above");
         let gy = tensors.remove("gy").expect("validated above");
         Ok(Self { batch, tokens, d_model, n_heads, mlp_hidden, x, c, gy, weights: tensors })
-    }
-
-    /// The weight named `name` (e.g. `fc1.bias`); every name of the format is present once parsed.
-    pub fn weight(&self, name: &str) -> &HostTensor {
-        self.weights.get(name).unwrap_or_else(|| panic!("parity input lacks validated weight {name}"))
     }
 }
 
