@@ -157,6 +157,8 @@ pub fn ema_update(ema: &[&Tensor], params: &[&Tensor], decay: f32) -> anyhow::Re
 }
 
 /// CPU reference of one AdamW step on one tensor (f64 inside), `clip` = gradient scale factor.
+/// (Public API used by other test suites: its argument list is kept as is.)
+#[allow(clippy::too_many_arguments)]
 pub fn adamw_step_cpu(c: &AdamWConfig, step: u64, p: &mut HostTensor, g: &HostTensor, m: &mut HostTensor, v: &mut HostTensor, clip: f32, decays: bool) {
     let t = step as i32;
     let (b1, b2) = (c.beta1 as f64, c.beta2 as f64);
