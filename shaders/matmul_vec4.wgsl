@@ -4,7 +4,8 @@
 // Register-blocked batched matmul for CPU adapters (lavapipe): C[b] = op(A[b]) . op(B[b]) with
 // op = identity or transpose (pipeline constants TRANS_A / TRANS_B), row-major, batch stride 0
 // broadcasting an operand. Each invocation computes a 16x16 block of C held in 64 named vec4
-// registers; each step over 4 values of k loads 16 vec4 of A and 16 vec4 of B along whichever
+// registers (`matmul_vec4_rows4`: a 4x16 block, for matrices of few rows); each step over 4
+// values of k loads 16 (4) vec4 of A and 16 vec4 of B along whichever
 // axis is contiguous, so it needs K % 4 == 0, M % 4 == 0 when A is transposed and N % 4 == 0 when
 // B is not (the caller falls back to matmul.wgsl otherwise). Out-of-range rows and columns are
 // clamped for loading (their results are never stored), so the inner loop has no branches.
@@ -432,4 +433,181 @@ fn matmul_vec4(@builtin(global_invocation_id) gid: vec3<u32>) {
     store(c_base, row0 + 15u, col0 + 4u, c15_1);
     store(c_base, row0 + 15u, col0 + 8u, c15_2);
     store(c_base, row0 + 15u, col0 + 12u, c15_3);
+}
+
+@compute @workgroup_size(16, 2, 1)
+fn matmul_vec4_rows4(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let row0 = gid.y * 4u;
+    let col0 = gid.x * 16u;
+    if row0 >= p.m || col0 >= p.n || gid.z >= p.batch {
+        return;
+    }
+    // Operands in vec4 units.
+    let a_base = gid.z * p.a_batch_stride / 4u;
+    let b_base = gid.z * p.b_batch_stride / 4u;
+    let m4 = p.m / 4u;
+    let n4 = p.n / 4u;
+    let k4 = p.k / 4u;
+    // Load offsets: A rows (along k) or row groups (along m); B column groups (along n) or
+    // columns (along k). Clamped to the matrix; clamped lanes are never stored.
+    var ra0 = min(row0 + 0u, p.m - 1u) * k4;
+    var ra1 = min(row0 + 1u, p.m - 1u) * k4;
+    var ra2 = min(row0 + 2u, p.m - 1u) * k4;
+    var ra3 = min(row0 + 3u, p.m - 1u) * k4;
+    if TRANS_A {
+        ra0 = min(row0 / 4u + 0u, m4 - 1u);
+    }
+    var cb0 = min(col0 + 0u, p.n - 1u) * k4;
+    var cb1 = min(col0 + 1u, p.n - 1u) * k4;
+    var cb2 = min(col0 + 2u, p.n - 1u) * k4;
+    var cb3 = min(col0 + 3u, p.n - 1u) * k4;
+    var cb4 = min(col0 + 4u, p.n - 1u) * k4;
+    var cb5 = min(col0 + 5u, p.n - 1u) * k4;
+    var cb6 = min(col0 + 6u, p.n - 1u) * k4;
+    var cb7 = min(col0 + 7u, p.n - 1u) * k4;
+    var cb8 = min(col0 + 8u, p.n - 1u) * k4;
+    var cb9 = min(col0 + 9u, p.n - 1u) * k4;
+    var cb10 = min(col0 + 10u, p.n - 1u) * k4;
+    var cb11 = min(col0 + 11u, p.n - 1u) * k4;
+    var cb12 = min(col0 + 12u, p.n - 1u) * k4;
+    var cb13 = min(col0 + 13u, p.n - 1u) * k4;
+    var cb14 = min(col0 + 14u, p.n - 1u) * k4;
+    var cb15 = min(col0 + 15u, p.n - 1u) * k4;
+    if !TRANS_B {
+        cb0 = min(col0 / 4u + 0u, n4 - 1u);
+        cb1 = min(col0 / 4u + 1u, n4 - 1u);
+        cb2 = min(col0 / 4u + 2u, n4 - 1u);
+        cb3 = min(col0 / 4u + 3u, n4 - 1u);
+    }
+    var c0_0 = vec4<f32>(0.0); var c0_1 = vec4<f32>(0.0); var c0_2 = vec4<f32>(0.0); var c0_3 = vec4<f32>(0.0);
+    var c1_0 = vec4<f32>(0.0); var c1_1 = vec4<f32>(0.0); var c1_2 = vec4<f32>(0.0); var c1_3 = vec4<f32>(0.0);
+    var c2_0 = vec4<f32>(0.0); var c2_1 = vec4<f32>(0.0); var c2_2 = vec4<f32>(0.0); var c2_3 = vec4<f32>(0.0);
+    var c3_0 = vec4<f32>(0.0); var c3_1 = vec4<f32>(0.0); var c3_2 = vec4<f32>(0.0); var c3_3 = vec4<f32>(0.0);
+    for (var kq = 0u; kq < k4; kq++) {
+        // x{i}_{t} = op(A)[row0 + i, 4 kq + t]
+        var x0_0: f32; var x0_1: f32; var x0_2: f32; var x0_3: f32;
+        var x1_0: f32; var x1_1: f32; var x1_2: f32; var x1_3: f32;
+        var x2_0: f32; var x2_1: f32; var x2_2: f32; var x2_3: f32;
+        var x3_0: f32; var x3_1: f32; var x3_2: f32; var x3_3: f32;
+        if TRANS_A {
+            let at0_0 = a[a_base + (kq * 4u + 0u) * m4 + ra0];
+            x0_0 = at0_0.x;
+            x1_0 = at0_0.y;
+            x2_0 = at0_0.z;
+            x3_0 = at0_0.w;
+            let at1_0 = a[a_base + (kq * 4u + 1u) * m4 + ra0];
+            x0_1 = at1_0.x;
+            x1_1 = at1_0.y;
+            x2_1 = at1_0.z;
+            x3_1 = at1_0.w;
+            let at2_0 = a[a_base + (kq * 4u + 2u) * m4 + ra0];
+            x0_2 = at2_0.x;
+            x1_2 = at2_0.y;
+            x2_2 = at2_0.z;
+            x3_2 = at2_0.w;
+            let at3_0 = a[a_base + (kq * 4u + 3u) * m4 + ra0];
+            x0_3 = at3_0.x;
+            x1_3 = at3_0.y;
+            x2_3 = at3_0.z;
+            x3_3 = at3_0.w;
+        } else {
+            let ar0 = a[a_base + ra0 + kq];
+            x0_0 = ar0.x; x0_1 = ar0.y; x0_2 = ar0.z; x0_3 = ar0.w;
+            let ar1 = a[a_base + ra1 + kq];
+            x1_0 = ar1.x; x1_1 = ar1.y; x1_2 = ar1.z; x1_3 = ar1.w;
+            let ar2 = a[a_base + ra2 + kq];
+            x2_0 = ar2.x; x2_1 = ar2.y; x2_2 = ar2.z; x2_3 = ar2.w;
+            let ar3 = a[a_base + ra3 + kq];
+            x3_0 = ar3.x; x3_1 = ar3.y; x3_2 = ar3.z; x3_3 = ar3.w;
+        }
+        // y{t}_{j} = op(B)[4 kq + t, col0 + 4 j .. col0 + 4 j + 4]
+        var y0_0: vec4<f32>; var y0_1: vec4<f32>; var y0_2: vec4<f32>; var y0_3: vec4<f32>;
+        var y1_0: vec4<f32>; var y1_1: vec4<f32>; var y1_2: vec4<f32>; var y1_3: vec4<f32>;
+        var y2_0: vec4<f32>; var y2_1: vec4<f32>; var y2_2: vec4<f32>; var y2_3: vec4<f32>;
+        var y3_0: vec4<f32>; var y3_1: vec4<f32>; var y3_2: vec4<f32>; var y3_3: vec4<f32>;
+        if TRANS_B {
+            let bc0 = b[b_base + cb0 + kq];
+            let bc1 = b[b_base + cb1 + kq];
+            let bc2 = b[b_base + cb2 + kq];
+            let bc3 = b[b_base + cb3 + kq];
+            let bc4 = b[b_base + cb4 + kq];
+            let bc5 = b[b_base + cb5 + kq];
+            let bc6 = b[b_base + cb6 + kq];
+            let bc7 = b[b_base + cb7 + kq];
+            let bc8 = b[b_base + cb8 + kq];
+            let bc9 = b[b_base + cb9 + kq];
+            let bc10 = b[b_base + cb10 + kq];
+            let bc11 = b[b_base + cb11 + kq];
+            let bc12 = b[b_base + cb12 + kq];
+            let bc13 = b[b_base + cb13 + kq];
+            let bc14 = b[b_base + cb14 + kq];
+            let bc15 = b[b_base + cb15 + kq];
+            y0_0 = vec4<f32>(bc0.x, bc1.x, bc2.x, bc3.x);
+            y0_1 = vec4<f32>(bc4.x, bc5.x, bc6.x, bc7.x);
+            y0_2 = vec4<f32>(bc8.x, bc9.x, bc10.x, bc11.x);
+            y0_3 = vec4<f32>(bc12.x, bc13.x, bc14.x, bc15.x);
+            y1_0 = vec4<f32>(bc0.y, bc1.y, bc2.y, bc3.y);
+            y1_1 = vec4<f32>(bc4.y, bc5.y, bc6.y, bc7.y);
+            y1_2 = vec4<f32>(bc8.y, bc9.y, bc10.y, bc11.y);
+            y1_3 = vec4<f32>(bc12.y, bc13.y, bc14.y, bc15.y);
+            y2_0 = vec4<f32>(bc0.z, bc1.z, bc2.z, bc3.z);
+            y2_1 = vec4<f32>(bc4.z, bc5.z, bc6.z, bc7.z);
+            y2_2 = vec4<f32>(bc8.z, bc9.z, bc10.z, bc11.z);
+            y2_3 = vec4<f32>(bc12.z, bc13.z, bc14.z, bc15.z);
+            y3_0 = vec4<f32>(bc0.w, bc1.w, bc2.w, bc3.w);
+            y3_1 = vec4<f32>(bc4.w, bc5.w, bc6.w, bc7.w);
+            y3_2 = vec4<f32>(bc8.w, bc9.w, bc10.w, bc11.w);
+            y3_3 = vec4<f32>(bc12.w, bc13.w, bc14.w, bc15.w);
+        } else {
+            y0_0 = b[b_base + (kq * 4u + 0u) * n4 + cb0];
+            y0_1 = b[b_base + (kq * 4u + 0u) * n4 + cb1];
+            y0_2 = b[b_base + (kq * 4u + 0u) * n4 + cb2];
+            y0_3 = b[b_base + (kq * 4u + 0u) * n4 + cb3];
+            y1_0 = b[b_base + (kq * 4u + 1u) * n4 + cb0];
+            y1_1 = b[b_base + (kq * 4u + 1u) * n4 + cb1];
+            y1_2 = b[b_base + (kq * 4u + 1u) * n4 + cb2];
+            y1_3 = b[b_base + (kq * 4u + 1u) * n4 + cb3];
+            y2_0 = b[b_base + (kq * 4u + 2u) * n4 + cb0];
+            y2_1 = b[b_base + (kq * 4u + 2u) * n4 + cb1];
+            y2_2 = b[b_base + (kq * 4u + 2u) * n4 + cb2];
+            y2_3 = b[b_base + (kq * 4u + 2u) * n4 + cb3];
+            y3_0 = b[b_base + (kq * 4u + 3u) * n4 + cb0];
+            y3_1 = b[b_base + (kq * 4u + 3u) * n4 + cb1];
+            y3_2 = b[b_base + (kq * 4u + 3u) * n4 + cb2];
+            y3_3 = b[b_base + (kq * 4u + 3u) * n4 + cb3];
+        }
+        c0_0 = fma(vec4<f32>(x0_0), y0_0, c0_0); c0_1 = fma(vec4<f32>(x0_0), y0_1, c0_1); c0_2 = fma(vec4<f32>(x0_0), y0_2, c0_2); c0_3 = fma(vec4<f32>(x0_0), y0_3, c0_3);
+        c1_0 = fma(vec4<f32>(x1_0), y0_0, c1_0); c1_1 = fma(vec4<f32>(x1_0), y0_1, c1_1); c1_2 = fma(vec4<f32>(x1_0), y0_2, c1_2); c1_3 = fma(vec4<f32>(x1_0), y0_3, c1_3);
+        c2_0 = fma(vec4<f32>(x2_0), y0_0, c2_0); c2_1 = fma(vec4<f32>(x2_0), y0_1, c2_1); c2_2 = fma(vec4<f32>(x2_0), y0_2, c2_2); c2_3 = fma(vec4<f32>(x2_0), y0_3, c2_3);
+        c3_0 = fma(vec4<f32>(x3_0), y0_0, c3_0); c3_1 = fma(vec4<f32>(x3_0), y0_1, c3_1); c3_2 = fma(vec4<f32>(x3_0), y0_2, c3_2); c3_3 = fma(vec4<f32>(x3_0), y0_3, c3_3);
+        c0_0 = fma(vec4<f32>(x0_1), y1_0, c0_0); c0_1 = fma(vec4<f32>(x0_1), y1_1, c0_1); c0_2 = fma(vec4<f32>(x0_1), y1_2, c0_2); c0_3 = fma(vec4<f32>(x0_1), y1_3, c0_3);
+        c1_0 = fma(vec4<f32>(x1_1), y1_0, c1_0); c1_1 = fma(vec4<f32>(x1_1), y1_1, c1_1); c1_2 = fma(vec4<f32>(x1_1), y1_2, c1_2); c1_3 = fma(vec4<f32>(x1_1), y1_3, c1_3);
+        c2_0 = fma(vec4<f32>(x2_1), y1_0, c2_0); c2_1 = fma(vec4<f32>(x2_1), y1_1, c2_1); c2_2 = fma(vec4<f32>(x2_1), y1_2, c2_2); c2_3 = fma(vec4<f32>(x2_1), y1_3, c2_3);
+        c3_0 = fma(vec4<f32>(x3_1), y1_0, c3_0); c3_1 = fma(vec4<f32>(x3_1), y1_1, c3_1); c3_2 = fma(vec4<f32>(x3_1), y1_2, c3_2); c3_3 = fma(vec4<f32>(x3_1), y1_3, c3_3);
+        c0_0 = fma(vec4<f32>(x0_2), y2_0, c0_0); c0_1 = fma(vec4<f32>(x0_2), y2_1, c0_1); c0_2 = fma(vec4<f32>(x0_2), y2_2, c0_2); c0_3 = fma(vec4<f32>(x0_2), y2_3, c0_3);
+        c1_0 = fma(vec4<f32>(x1_2), y2_0, c1_0); c1_1 = fma(vec4<f32>(x1_2), y2_1, c1_1); c1_2 = fma(vec4<f32>(x1_2), y2_2, c1_2); c1_3 = fma(vec4<f32>(x1_2), y2_3, c1_3);
+        c2_0 = fma(vec4<f32>(x2_2), y2_0, c2_0); c2_1 = fma(vec4<f32>(x2_2), y2_1, c2_1); c2_2 = fma(vec4<f32>(x2_2), y2_2, c2_2); c2_3 = fma(vec4<f32>(x2_2), y2_3, c2_3);
+        c3_0 = fma(vec4<f32>(x3_2), y2_0, c3_0); c3_1 = fma(vec4<f32>(x3_2), y2_1, c3_1); c3_2 = fma(vec4<f32>(x3_2), y2_2, c3_2); c3_3 = fma(vec4<f32>(x3_2), y2_3, c3_3);
+        c0_0 = fma(vec4<f32>(x0_3), y3_0, c0_0); c0_1 = fma(vec4<f32>(x0_3), y3_1, c0_1); c0_2 = fma(vec4<f32>(x0_3), y3_2, c0_2); c0_3 = fma(vec4<f32>(x0_3), y3_3, c0_3);
+        c1_0 = fma(vec4<f32>(x1_3), y3_0, c1_0); c1_1 = fma(vec4<f32>(x1_3), y3_1, c1_1); c1_2 = fma(vec4<f32>(x1_3), y3_2, c1_2); c1_3 = fma(vec4<f32>(x1_3), y3_3, c1_3);
+        c2_0 = fma(vec4<f32>(x2_3), y3_0, c2_0); c2_1 = fma(vec4<f32>(x2_3), y3_1, c2_1); c2_2 = fma(vec4<f32>(x2_3), y3_2, c2_2); c2_3 = fma(vec4<f32>(x2_3), y3_3, c2_3);
+        c3_0 = fma(vec4<f32>(x3_3), y3_0, c3_0); c3_1 = fma(vec4<f32>(x3_3), y3_1, c3_1); c3_2 = fma(vec4<f32>(x3_3), y3_2, c3_2); c3_3 = fma(vec4<f32>(x3_3), y3_3, c3_3);
+    }
+    let c_base = gid.z * p.c_batch_stride;
+    store(c_base, row0 + 0u, col0 + 0u, c0_0);
+    store(c_base, row0 + 0u, col0 + 4u, c0_1);
+    store(c_base, row0 + 0u, col0 + 8u, c0_2);
+    store(c_base, row0 + 0u, col0 + 12u, c0_3);
+    store(c_base, row0 + 1u, col0 + 0u, c1_0);
+    store(c_base, row0 + 1u, col0 + 4u, c1_1);
+    store(c_base, row0 + 1u, col0 + 8u, c1_2);
+    store(c_base, row0 + 1u, col0 + 12u, c1_3);
+    store(c_base, row0 + 2u, col0 + 0u, c2_0);
+    store(c_base, row0 + 2u, col0 + 4u, c2_1);
+    store(c_base, row0 + 2u, col0 + 8u, c2_2);
+    store(c_base, row0 + 2u, col0 + 12u, c2_3);
+    store(c_base, row0 + 3u, col0 + 0u, c3_0);
+    store(c_base, row0 + 3u, col0 + 4u, c3_1);
+    store(c_base, row0 + 3u, col0 + 8u, c3_2);
+    store(c_base, row0 + 3u, col0 + 12u, c3_3);
 }

@@ -11,8 +11,8 @@ fn matmul_all_transposes_both_variants_batched_and_shared() {
     let g = gpu();
     let mut rng = Rng::new(1);
     // Unaligned sizes take the CPU fallback kernel; multiples of 4 (not of the 16x16 block) the
-    // vec4 kernel.
-    for (m, n, k) in [(13, 19, 7), (20, 36, 12)] {
+    // vec4 kernel, with 4-row blocks for M <= 8.
+    for (m, n, k) in [(13, 19, 7), (20, 36, 12), (4, 20, 8)] {
         for flavor in [KernelFlavor::Cpu, KernelFlavor::Gpu] {
             for (ta, tb) in [(false, false), (false, true), (true, false), (true, true)] {
                 let a_mat = if ta { [k, m] } else { [m, k] };

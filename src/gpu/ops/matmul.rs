@@ -56,6 +56,7 @@ pub fn matmul_shape(a: &[usize], b: &[usize], trans_a: bool, trans_b: bool) -> a
 }
 
 const VEC4: [Kernel; 4] = kernels(&MATMUL_VEC4, "matmul_vec4");
+const VEC4_ROWS4: [Kernel; 4] = kernels(&MATMUL_VEC4, "matmul_vec4_rows4");
 const BLOCKED: [Kernel; 4] = kernels(&MATMUL, "matmul_blocked");
 const TILED: [Kernel; 4] = kernels(&MATMUL, "matmul_tiled");
 
@@ -99,6 +100,8 @@ pub fn matmul_with(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, flavor:
     // The vec4 kernel loads 4 consecutive values along each operand's contiguous axis.
     let vec4_aligned = s.k % 4 == 0 && (!trans_a || m % 4 == 0) && (trans_b || s.n % 4 == 0);
     let (kernel, groups) = match flavor {
+        // Few rows (one window's conditioning vector): 4-row blocks waste less.
+        KernelFlavor::Cpu if vec4_aligned && m <= 8 => (&VEC4_ROWS4[which], [s.n.div_ceil(16 * 16) as u32, m.div_ceil(4 * 2) as u32, batch as u32]),
         KernelFlavor::Cpu if vec4_aligned => (&VEC4[which], [s.n.div_ceil(16 * 16) as u32, m.div_ceil(16 * 2) as u32, batch as u32]),
         KernelFlavor::Cpu => (&BLOCKED[which], [s.n.div_ceil(8 * 16) as u32, m.div_ceil(4 * 4) as u32, batch as u32]),
         KernelFlavor::Gpu => (&TILED[which], [s.n.div_ceil(64) as u32, m.div_ceil(64) as u32, batch as u32]),

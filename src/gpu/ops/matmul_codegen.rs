@@ -7,8 +7,9 @@
 //! That means fully unrolled code, which this generator writes; a test keeps the file in sync
 //! (`HOI_REGENERATE_SHADERS=1 cargo test --lib matmul_codegen` rewrites it).
 
-/// Rows of C per invocation.
-const ROWS: usize = 16;
+/// (entry point, rows of C per invocation): 16 rows for throughput, 4 rows for short matrices
+/// (M ≤ 8, e.g. the conditioning vector of one window), where 16 would mostly compute padding.
+const VARIANTS: [(&str, usize); 2] = [("matmul_vec4", 16), ("matmul_vec4_rows4", 4)];
 /// vec4 column groups of C per invocation (16 columns).
 const COL4: usize = 4;
 
@@ -19,7 +20,8 @@ const HEADER: &str = "\
 // Register-blocked batched matmul for CPU adapters (lavapipe): C[b] = op(A[b]) . op(B[b]) with
 // op = identity or transpose (pipeline constants TRANS_A / TRANS_B), row-major, batch stride 0
 // broadcasting an operand. Each invocation computes a 16x16 block of C held in 64 named vec4
-// registers; each step over 4 values of k loads 16 vec4 of A and 16 vec4 of B along whichever
+// registers (`matmul_vec4_rows4`: a 4x16 block, for matrices of few rows); each step over 4
+// values of k loads 16 (4) vec4 of A and 16 vec4 of B along whichever
 // axis is contiguous, so it needs K % 4 == 0, M % 4 == 0 when A is transposed and N % 4 == 0 when
 // B is not (the caller falls back to matmul.wgsl otherwise). Out-of-range rows and columns are
 // clamped for loading (their results are never stored), so the inner loop has no branches.
@@ -54,18 +56,26 @@ fn store(base: u32, row: u32, col: u32, v: vec4<f32>) {
 }
 ";
 
+fn line(w: &mut String, text: String) {
+    w.push_str(&text);
+    w.push('\n');
+}
+
 /// The complete text of shaders/matmul_vec4.wgsl.
 pub(crate) fn matmul_vec4_wgsl() -> String {
     let mut s = String::from(HEADER);
-    let w = &mut s;
-    let line = |w: &mut String, text: String| {
-        w.push_str(&text);
-        w.push('\n');
-    };
+    for (entry, rows) in VARIANTS {
+        entry_point(&mut s, entry, rows);
+    }
+    s
+}
+
+/// One entry point computing blocks of `rows` x 16 values of C per invocation.
+fn entry_point(w: &mut String, entry: &str, rows: usize) {
     line(w, String::new());
     line(w, "@compute @workgroup_size(16, 2, 1)".into());
-    line(w, "fn matmul_vec4(@builtin(global_invocation_id) gid: vec3<u32>) {".into());
-    line(w, format!("    let row0 = gid.y * {ROWS}u;"));
+    line(w, format!("fn {entry}(@builtin(global_invocation_id) gid: vec3<u32>) {{"));
+    line(w, format!("    let row0 = gid.y * {rows}u;"));
     line(w, format!("    let col0 = gid.x * {}u;", 4 * COL4));
     line(w, "    if row0 >= p.m || col0 >= p.n || gid.z >= p.batch {\n        return;\n    }".into());
     line(w, "    // Operands in vec4 units.".into());
@@ -74,11 +84,11 @@ pub(crate) fn matmul_vec4_wgsl() -> String {
     line(w, "    let m4 = p.m / 4u;\n    let n4 = p.n / 4u;\n    let k4 = p.k / 4u;".into());
     line(w, "    // Load offsets: A rows (along k) or row groups (along m); B column groups (along n) or".into());
     line(w, "    // columns (along k). Clamped to the matrix; clamped lanes are never stored.".into());
-    for i in 0..ROWS {
+    for i in 0..rows {
         line(w, format!("    var ra{i} = min(row0 + {i}u, p.m - 1u) * k4;"));
     }
     line(w, "    if TRANS_A {".into());
-    for g in 0..ROWS / 4 {
+    for g in 0..rows / 4 {
         line(w, format!("        ra{g} = min(row0 / 4u + {g}u, m4 - 1u);"));
     }
     line(w, "    }".into());
@@ -90,18 +100,18 @@ pub(crate) fn matmul_vec4_wgsl() -> String {
         line(w, format!("        cb{j} = min(col0 / 4u + {j}u, n4 - 1u);"));
     }
     line(w, "    }".into());
-    for i in 0..ROWS {
+    for i in 0..rows {
         let vars: Vec<String> = (0..COL4).map(|j| format!("var c{i}_{j} = vec4<f32>(0.0);")).collect();
         line(w, format!("    {}", vars.join(" ")));
     }
     line(w, "    for (var kq = 0u; kq < k4; kq++) {".into());
     line(w, "        // x{i}_{t} = op(A)[row0 + i, 4 kq + t]".into());
-    for i in 0..ROWS {
+    for i in 0..rows {
         line(w, format!("        var x{i}_0: f32; var x{i}_1: f32; var x{i}_2: f32; var x{i}_3: f32;"));
     }
     line(w, "        if TRANS_A {".into());
     for t in 0..4 {
-        for g in 0..ROWS / 4 {
+        for g in 0..rows / 4 {
             line(w, format!("            let at{t}_{g} = a[a_base + (kq * 4u + {t}u) * m4 + ra{g}];"));
             for (r, comp) in "xyzw".chars().enumerate() {
                 line(w, format!("            x{}_{t} = at{t}_{g}.{comp};", 4 * g + r));
@@ -109,7 +119,7 @@ pub(crate) fn matmul_vec4_wgsl() -> String {
         }
     }
     line(w, "        } else {".into());
-    for i in 0..ROWS {
+    for i in 0..rows {
         line(w, format!("            let ar{i} = a[a_base + ra{i} + kq];"));
         line(w, format!("            x{i}_0 = ar{i}.x; x{i}_1 = ar{i}.y; x{i}_2 = ar{i}.z; x{i}_3 = ar{i}.w;"));
     }
@@ -137,20 +147,19 @@ pub(crate) fn matmul_vec4_wgsl() -> String {
     }
     line(w, "        }".into());
     for t in 0..4 {
-        for i in 0..ROWS {
+        for i in 0..rows {
             let fmas: Vec<String> = (0..COL4).map(|j| format!("c{i}_{j} = fma(vec4<f32>(x{i}_{t}), y{t}_{j}, c{i}_{j});")).collect();
             line(w, format!("        {}", fmas.join(" ")));
         }
     }
     line(w, "    }".into());
     line(w, "    let c_base = gid.z * p.c_batch_stride;".into());
-    for i in 0..ROWS {
+    for i in 0..rows {
         for j in 0..COL4 {
             line(w, format!("    store(c_base, row0 + {i}u, col0 + {}u, c{i}_{j});", 4 * j));
         }
     }
     line(w, "}".into());
-    s
 }
 
 #[cfg(test)]
