@@ -14,4 +14,5 @@ pub mod io;
 pub mod motion;
 pub mod nn;
 pub mod pipeline;
+pub mod rng;
 pub mod sim;

@@ -7,6 +7,7 @@
 
 use super::mesh::TriMesh;
 use super::query::MeshQuery;
+use crate::rng::Rng;
 use glam::Vec3;
 use std::sync::OnceLock;
 
@@ -19,33 +20,16 @@ pub const BPS_SEED: u64 = 0x5EED_0B95_2024_0001;
 /// Floats in a flattened feature (`BPS_POINTS` × 3).
 pub const BPS_DIM: usize = BPS_POINTS * 3;
 
-/// SplitMix64: a tiny, fully specified generator (Steele, Lea, Flood 2014).
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [-1, 1) with 53 random bits, computed in f64 so the result is exact on any platform.
-    fn next_signed(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-    }
-}
-
 /// The 1024 basis points (m), uniform in the ball by rejection sampling from the cube.
 pub fn basis_points() -> &'static [Vec3; BPS_POINTS] {
     static POINTS: OnceLock<[Vec3; BPS_POINTS]> = OnceLock::new();
     POINTS.get_or_init(|| {
-        let mut rng = SplitMix64(BPS_SEED);
+        let mut rng = Rng::new(BPS_SEED);
         let mut out = [Vec3::ZERO; BPS_POINTS];
         let mut n = 0;
         while n < BPS_POINTS {
-            let p = [rng.next_signed(), rng.next_signed(), rng.next_signed()];
+            let mut signed = || 2.0 * rng.unit_f64() - 1.0;
+            let p = [signed(), signed(), signed()];
             if p[0] * p[0] + p[1] * p[1] + p[2] * p[2] <= 1.0 {
                 out[n] = Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32) * BPS_RADIUS_M;
                 n += 1;

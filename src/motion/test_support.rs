@@ -1,4 +1,4 @@
-//! Test-only helpers shared by the motion modules' unit tests: a seeded PRNG (no extra crate),
+//! Test-only helpers shared by the motion modules' unit tests: the seeded PRNG,
 //! random rotations, and smooth random motions built from forward kinematics.
 
 use super::features::{Frame, FRAME_DIM};
@@ -6,64 +6,8 @@ use super::fk::forward;
 use super::skeleton::{BodyShape, Skeleton, NUM_ROT_JOINTS};
 use glam::{Mat3, Quat, Vec3};
 
-/// SplitMix64: tiny, seedable, good enough for test inputs.
-pub struct Rng(u64);
-
-impl Rng {
-    pub fn new(seed: u64) -> Rng {
-        Rng(seed)
-    }
-
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    pub fn unit(&mut self) -> f32 {
-        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
-    }
-
-    /// Uniform in [lo, hi).
-    pub fn range(&mut self, lo: f32, hi: f32) -> f32 {
-        lo + (hi - lo) * self.unit()
-    }
-
-    /// Standard normal (Box-Muller).
-    pub fn normal(&mut self) -> f32 {
-        let u1 = self.unit().max(1e-7);
-        let u2 = self.unit();
-        (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
-    }
-
-    pub fn vec3(&mut self, scale: f32) -> Vec3 {
-        Vec3::new(self.range(-scale, scale), self.range(-scale, scale), self.range(-scale, scale))
-    }
-
-    /// Uniformly distributed rotation (normalised 4D Gaussian).
-    pub fn rotation(&mut self) -> Quat {
-        loop {
-            let q = Quat::from_xyzw(self.normal(), self.normal(), self.normal(), self.normal());
-            if q.length() > 1e-3 {
-                return q.normalize();
-            }
-        }
-    }
-
-    /// Rotation about a random axis by an angle up to `max_rad`.
-    pub fn small_rotation(&mut self, max_rad: f32) -> Quat {
-        let axis = loop {
-            let v = self.vec3(1.0);
-            if v.length() > 1e-2 && v.length() <= 1.0 {
-                break v.normalize();
-            }
-        };
-        Quat::from_axis_angle(axis, self.range(0.0, max_rad))
-    }
-}
+/// The project's seeded generator, re-exported for the motion tests.
+pub use crate::rng::Rng;
 
 /// A sum of three sinusoids per axis: smooth, bounded by `3 · amplitude` per axis.
 struct SmoothCurve {

@@ -18,6 +18,7 @@ use super::termination::{box_corners, Mode, Termination, TerminationState};
 use super::world::{ObjectDesc, StepOutcome, World};
 use crate::motion::kinematics::SimState;
 use crate::motion::skeleton::{BodyShape, NUM_JOINTS};
+use crate::rng::Rng;
 use anyhow::{ensure, Context, Result};
 use glam::{Quat, Vec3};
 use rayon::prelude::*;
@@ -77,7 +78,7 @@ struct Env {
     rules: TerminationState,
     contacts: Contacts,
     keypoints: Vec<Vec3>,
-    rng: SplitMix64,
+    rng: Rng,
     last_end: Option<EpisodeEnd>,
 }
 
@@ -123,7 +124,7 @@ impl VecEnv {
                 rules: TerminationState::new(),
                 contacts: Contacts::NONE,
                 keypoints: Vec::new(),
-                rng: SplitMix64::new(cfg.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)),
+                rng: Rng::new(cfg.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)),
                 last_end: None,
             })
             .collect();
@@ -301,22 +302,3 @@ fn opt_ptr_eq<T>(a: &Option<Arc<T>>, b: &Option<Arc<T>>) -> bool {
     }
 }
 
-/// SplitMix64: a small, fast, well-mixed generator; one stream per environment.
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn new(seed: u64) -> SplitMix64 {
-        SplitMix64(seed)
-    }
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in 0..n (n > 0).
-    fn below(&mut self, n: usize) -> usize {
-        (self.next_u64() % n as u64) as usize
-    }
-}

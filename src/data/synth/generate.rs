@@ -6,7 +6,7 @@ use super::library::ObjectLibrary;
 use super::path::FPS;
 use super::plan::{plan, SequencePlan};
 use super::prompts::prompt;
-use super::rng::Rng;
+use crate::rng::Rng;
 use super::sequence::generate;
 use super::subjects::Subject;
 use crate::data::dataset::{Dataset, DatasetInfo, SequenceMeta, Split};

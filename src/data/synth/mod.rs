@@ -15,7 +15,6 @@ pub mod path;
 pub mod plan;
 pub mod prompts;
 pub mod quality;
-pub mod rng;
 pub mod sequence;
 pub mod subjects;
 

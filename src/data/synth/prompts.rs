@@ -1,7 +1,7 @@
 //! Text prompts from templates that name the action, the object and where it goes.
 
 use super::plan::Kind;
-use super::rng::Rng;
+use crate::rng::Rng;
 
 /// Readable object name ("smallbox" -> "small box").
 pub fn object_phrase(object: &str) -> &str {

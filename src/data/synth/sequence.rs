@@ -11,7 +11,7 @@ use super::ik::Limb;
 use super::object::ObjectModel;
 use super::path::{self, dir, heading, min_jerk, wrap_angle, BasePose, FPS};
 use super::plan::Kind;
-use super::rng::Rng;
+use crate::rng::Rng;
 use super::subjects::Subject;
 use crate::motion::features::Frame;
 use crate::motion::skeleton::{joint as J, Skeleton};

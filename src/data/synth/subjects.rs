@@ -2,7 +2,7 @@
 //! training split, 16-17 the test split (as in OMOMO). Shapes are fixed per subject (derived from
 //! the subject number, not from the dataset seed) so a subject is the same person in every dataset.
 
-use super::rng::Rng;
+use crate::rng::Rng;
 use crate::motion::skeleton::{BodyShape, Skeleton};
 
 /// Number of subjects.
