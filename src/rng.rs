@@ -70,6 +70,7 @@ impl Rng {
     pub fn sign(&mut self) -> f32 {
         if self.next_u64() & 1 == 0 { 1.0 } else { -1.0 }
     }
+
     /// Uniform in the cube [-scale, scale)³.
     pub fn vec3(&mut self, scale: f32) -> glam::Vec3 {
         glam::Vec3::new(self.range(-scale, scale), self.range(-scale, scale), self.range(-scale, scale))
@@ -96,7 +97,6 @@ impl Rng {
         glam::Quat::from_axis_angle(axis, self.range(0.0, max_rad))
     }
 }
-
 
 #[cfg(test)]
 mod tests {
