@@ -2,7 +2,7 @@
 //! training split, 16-17 the test split (as in OMOMO). Shapes are fixed per subject (derived from
 //! the subject number, not from the dataset seed) so a subject is the same person in every dataset.
 
-use super::rng::Rng;
+use crate::rng::Rng;
 use crate::motion::skeleton::{BodyShape, Skeleton};
 
 /// Number of subjects.
@@ -40,7 +40,7 @@ impl Subject {
         Ok(Subject {
             number,
             shape,
-            walk_speed_mps: rng.range(0.70, 0.90) * scale.sqrt(),
+            walk_speed_mps: rng.range(0.65, 0.85) * scale.sqrt(),
             step_length_m: rng.range(0.36, 0.44) * scale * shape.leg,
         })
     }
