@@ -1,12 +1,13 @@
 //! `hoi-gpu data`: generate a synthetic interaction dataset, summarise a dataset folder, and
 //! measure its quality.
 
-use anyhow::{bail, ensure, Context, Result};
+use anyhow::{ensure, Context, Result};
 use hoi_gpu::data::dataset::{Dataset, SequenceMeta, Split};
 use hoi_gpu::data::synth::generate::MAX_SEQUENCES;
 use hoi_gpu::data::synth::quality::{measure_dataset, DatasetQuality};
 use hoi_gpu::data::synth::{write_dataset, DEFAULT_SEQUENCES};
 use hoi_gpu::motion::skeleton::JOINT_NAMES;
+use hoi_gpu::pipeline::baseline::check_dataset_output_folder;
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -81,7 +82,7 @@ pub fn run(command: DataCommand) -> Result<()> {
 fn synth(a: SynthArgs) -> Result<()> {
     ensure!(a.sequences >= 1, "--sequences must be at least 1 (the default dataset has {DEFAULT_SEQUENCES})");
     ensure!(a.sequences <= MAX_SEQUENCES, "--sequences {} is more than the limit of {MAX_SEQUENCES}", a.sequences);
-    check_output_folder(&a.out, a.force)?;
+    check_dataset_output_folder(&a.out, a.force)?;
     let bar = indicatif::ProgressBar::new(a.sequences as u64);
     bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} sequences, {elapsed} elapsed, eta {eta}")
         .context("progress bar template")?);
@@ -91,23 +92,6 @@ fn synth(a: SynthArgs) -> Result<()> {
     let frames = ds.train.total_frames() + ds.test.total_frames();
     println!("wrote {} ({} train + {} test sequences, {frames} frames, {:.2} h, {:.1} MB) in {:.1} s",
         a.out.display(), ds.train.len(), ds.test.len(), hours(frames), folder_bytes(&a.out)? as f64 / 1e6, started.elapsed().as_secs_f64());
-    Ok(())
-}
-
-/// The output must be absent, an empty folder, or (with `force`) an existing dataset folder.
-fn check_output_folder(out: &Path, force: bool) -> Result<()> {
-    if !out.exists() {
-        return Ok(());
-    }
-    ensure!(out.is_dir(), "--out {} exists and is not a folder", out.display());
-    let empty = std::fs::read_dir(out).with_context(|| format!("cannot read {}", out.display()))?.next().is_none();
-    if empty {
-        return Ok(());
-    }
-    if !out.join("dataset.json").is_file() {
-        bail!("--out {} is a non-empty folder that is not a dataset; choose a new or empty folder", out.display());
-    }
-    ensure!(force, "--out {} already holds a dataset; pass --force to overwrite it", out.display());
     Ok(())
 }
 

@@ -2,11 +2,10 @@
 
 use anyhow::{anyhow, Context, Result};
 use hoi_gpu::data::dataset::Dataset;
+use hoi_gpu::eval::dataset_eval::decode_frames;
 use hoi_gpu::geometry::objects;
 use hoi_gpu::io::mcap::{write_sequence, RecordingInfo};
 use hoi_gpu::io::view::{MeshRef, SequenceView};
-use hoi_gpu::motion::features::{Frame, FRAME_DIM};
-use hoi_gpu::motion::kinematics::frames_to_states;
 use hoi_gpu::motion::skeleton::{BodyShape, Skeleton};
 use hoi_gpu::sim::config::TaskConfig;
 use hoi_gpu::sim::humanoid::HumanoidDesc;
@@ -14,8 +13,6 @@ use hoi_gpu::sim::mjcf;
 use hoi_gpu::sim::pd::PdMode;
 use hoi_gpu::sim::runs;
 use hoi_gpu::sim::termination::Mode;
-use hoi_gpu::sim::vec_env::Reference;
-use hoi_gpu::sim::world::ObjectDesc;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -186,25 +183,12 @@ fn replay(a: ReplayArgs) -> Result<()> {
     let (split, i) = ds.find(&a.sequence)?;
     let split = ds.split(split);
     let meta = &split.sequences[i];
-    let frames = split
-        .sequence_frames(i)
-        .chunks(FRAME_DIM)
-        .map(Frame::from_vector)
-        .collect::<Result<Vec<_>>>()
-        .with_context(|| format!("decoding sequence {}", meta.name))?;
-    let catalogue = objects::object(&meta.object).with_context(|| format!("object of sequence {}", meta.name))?;
+    let frames = decode_frames(split.sequence_frames(i)).with_context(|| format!("decoding sequence {}", meta.name))?;
     let task = TaskConfig::default();
-    let skel = meta.skeleton();
-    let reference = Reference {
-        name: meta.name.clone(),
-        states: frames_to_states(&frames, meta.fps),
-        humanoid: Arc::new(HumanoidDesc::from_skeleton(&skel)),
-        body_shape: skel.shape,
-        object: Some(Arc::new(ObjectDesc::from(&catalogue))),
-        geometry_code: vec![0.0; task.obs.geometry_code_dim],
-    };
+    let reference = runs::reference_from_sequence(meta, &frames, &task)?;
     let r = runs::replay(&reference, pd, &task, mode)?;
     if let Some(out) = &a.out {
+        let catalogue = objects::object(&meta.object)?;
         let view = SequenceView {
             name: &meta.name,
             text: &meta.text,

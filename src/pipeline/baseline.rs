@@ -199,18 +199,24 @@ fn object_files(gt: &Dataset, prediction: &Split) -> Result<Vec<(String, String)
         .collect()
 }
 
-/// An output dataset folder must not be the ground-truth folder `gt_dir`, and must be absent,
-/// empty, or (with `overwrite`) an existing dataset folder, so nothing else is ever overwritten.
+/// An output dataset folder must not be the ground-truth folder `gt_dir`, and must pass
+/// [`check_dataset_output_folder`].
 pub fn check_output_folder(out: &Path, gt_dir: &Path, overwrite: bool) -> Result<()> {
-    if !out.exists() {
-        return Ok(());
-    }
-    ensure!(out.is_dir(), "--out {} exists and is not a folder", out.display());
     let same = match (out.canonicalize(), gt_dir.canonicalize()) {
         (Ok(a), Ok(b)) => a == b,
         _ => false,
     };
     ensure!(!same, "--out {} is the ground-truth folder itself; choose another folder for the prediction", out.display());
+    check_dataset_output_folder(out, overwrite)
+}
+
+/// A folder a dataset is about to be written to must be absent, empty, or (with `overwrite`) an
+/// existing dataset folder, so nothing else is ever overwritten.
+pub fn check_dataset_output_folder(out: &Path, overwrite: bool) -> Result<()> {
+    if !out.exists() {
+        return Ok(());
+    }
+    ensure!(out.is_dir(), "--out {} exists and is not a folder", out.display());
     let empty = std::fs::read_dir(out).with_context(|| format!("cannot read {}", out.display()))?.next().is_none();
     if empty {
         return Ok(());

@@ -12,21 +12,17 @@ use super::baseline::{check_output_folder, split_label, write_lin, LinOptions, C
 use super::physics::replay_sequences;
 use super::report::{DataSummary, DemoReport, KeyActionRow, LinRun, PhysicsStage, QualitySummary, StageTiming, ViewFiles};
 use crate::data::dataset::{Dataset, Split, SplitName, WINDOW_LEN};
-use crate::data::synth::object::ObjectModel;
-use crate::data::synth::quality::{self, SequenceQuality};
+use crate::data::synth::quality::measure_dataset;
 use crate::data::synth::{write_dataset, DEFAULT_SEQUENCES};
-use crate::eval::dataset_eval::{decode_frames, evaluate_motion, Window};
-use crate::eval::metrics::{mean_of, physical_metrics, EvalObject, PhysicalMetrics};
-use crate::geometry::mesh::load_obj;
+use crate::eval::dataset_eval::{evaluate_motion, Window};
 use crate::gpu::{list_adapters, Gpu};
 use crate::io::mcap::{write_sequence, RecordingInfo};
 use crate::io::render::{filmstrip, FilmstripOptions};
 use crate::io::view::{waypoints, LoadedSequence, SequenceView};
 use crate::motion::keyactions::{ExtractOptions, KeyActionSummary};
 use anyhow::{ensure, Context, Result};
-use glam::Quat;
 use rayon::prelude::*;
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -151,38 +147,11 @@ fn generate(dir: &Path, seed: u64, sequences: usize) -> Result<Dataset> {
     ds
 }
 
-/// The ground-truth quality of the test split, like `hoi-gpu data check`: palms on the surface,
-/// object above the floor, joint speeds, stance slide, bone lengths, and the physical metrics.
+/// The ground-truth quality of the test split, measured by `hoi-gpu data check`'s own code:
+/// palms on the surface, object above the floor, joint speeds, stance slide, bone lengths, and the
+/// physical metrics.
 fn quality_stage(ds: &Dataset) -> Result<QualitySummary> {
-    let split = &ds.test;
-    let mut objects = BTreeMap::new();
-    for m in &split.sequences {
-        if !objects.contains_key(&m.object) {
-            let mesh = load_obj(&ds.object_path(&m.object))?;
-            let model = ObjectModel::new(&m.object, &mesh.vertices, &mesh.triangles, Quat::IDENTITY)?;
-            objects.insert(m.object.clone(), (model, EvalObject::new(&mesh)));
-        }
-    }
-    let measured: Vec<(SequenceQuality, PhysicalMetrics)> = (0..split.len())
-        .into_par_iter()
-        .map(|i| {
-            let m = &split.sequences[i];
-            let (model, eval_object) = &objects[&m.object];
-            let skel = m.skeleton();
-            let raw = split.sequence_frames(i);
-            let q = quality::measure(raw, m.fps, model, &skel).with_context(|| format!("sequence {}", m.name))?;
-            Ok((q, physical_metrics(&decode_frames(raw)?, eval_object, &skel)))
-        })
-        .collect::<Result<_>>()?;
-    let (qualities, physical): (Vec<SequenceQuality>, Vec<PhysicalMetrics>) = measured.into_iter().unzip();
-    Ok(QualitySummary {
-        split: "test",
-        sequences: split.len(),
-        quality: quality::combine(&qualities),
-        physical: mean_of(&physical)?.unwrap_or_default(),
-        objects: split.sequences.iter().map(|m| m.object.clone()).collect::<BTreeSet<_>>().into_iter().collect(),
-        kinds: split.sequences.iter().filter_map(|m| m.kind.clone()).collect::<BTreeSet<_>>().into_iter().collect(),
-    })
+    Ok(QualitySummary { split: "test", measured: measure_dataset(ds, &[&ds.test])? })
 }
 
 /// Key actions of every consecutive 120-frame window of each split at the default threshold, no

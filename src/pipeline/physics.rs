@@ -3,22 +3,16 @@
 //! until the evaluation termination rules fire. How long that survives is the baseline a learned
 //! tracking policy must beat.
 
-use crate::data::dataset::{SequenceMeta, Split};
+use crate::data::dataset::Split;
 use crate::eval::dataset_eval::decode_frames;
-use crate::geometry::objects::object;
 use crate::motion::features::Frame;
-use crate::motion::kinematics::frames_to_states;
 use crate::sim::config::TaskConfig;
-use crate::sim::humanoid::HumanoidDesc;
 use crate::sim::pd::PdMode;
-use crate::sim::runs::replay;
+use crate::sim::runs::{reference_from_sequence, replay};
 use crate::sim::termination::Mode;
-use crate::sim::vec_env::Reference;
-use crate::sim::world::ObjectDesc;
 use anyhow::{Context, Result};
 use rayon::prelude::*;
 use serde::Serialize;
-use std::sync::Arc;
 
 /// How one sequence fared.
 #[derive(Clone, Debug, Serialize)]
@@ -48,20 +42,6 @@ pub struct ReplaySummary {
     pub completed: usize,
 }
 
-/// The simulator's view of a sequence: R2G states, the subject's humanoid, the catalogue object.
-pub fn reference_of(meta: &SequenceMeta, frames: &[Frame], task: &TaskConfig) -> Result<Reference> {
-    let catalogue = object(&meta.object).with_context(|| format!("object of sequence {} (physics needs a catalogue object)", meta.name))?;
-    let skel = meta.skeleton();
-    Ok(Reference {
-        name: meta.name.clone(),
-        states: frames_to_states(frames, meta.fps),
-        humanoid: Arc::new(HumanoidDesc::from_skeleton(&skel)),
-        body_shape: skel.shape,
-        object: Some(Arc::new(ObjectDesc::from(&catalogue))),
-        geometry_code: vec![0.0; task.obs.geometry_code_dim],
-    })
-}
-
 /// Replays the first `count` sequences of `split` in parallel (soft-lock PD, evaluation rules);
 /// returns the summary and the simulated motion of each, in order.
 pub fn replay_sequences(split: &Split, count: usize) -> Result<(ReplaySummary, Vec<Vec<Frame>>)> {
@@ -70,7 +50,7 @@ pub fn replay_sequences(split: &Split, count: usize) -> Result<(ReplaySummary, V
         .into_par_iter()
         .map(|i| {
             let meta = &split.sequences[i];
-            let reference = reference_of(meta, &decode_frames(split.sequence_frames(i))?, &task)?;
+            let reference = reference_from_sequence(meta, &decode_frames(split.sequence_frames(i))?, &task)?;
             let r = replay(&reference, PdMode::SoftLock, &task, Mode::Evaluation).with_context(|| format!("replaying sequence {}", meta.name))?;
             let row = ReplayRow {
                 name: meta.name.clone(),

@@ -5,9 +5,8 @@ use super::baseline::{key_count_table, KeyCountStats, LinOptions};
 use super::physics::ReplaySummary;
 use crate::atomic_file::write_atomic;
 use crate::data::dataset::Dataset;
-use crate::data::synth::quality::SequenceQuality;
+use crate::data::synth::quality::DatasetQuality;
 use crate::eval::dataset_eval::MotionEvaluation;
-use crate::eval::metrics::PhysicalMetrics;
 use crate::eval::report::generation_table;
 use crate::gpu::AdapterSummary;
 use crate::motion::keyactions::KeyActionSummary;
@@ -77,16 +76,12 @@ impl DataSummary {
     }
 }
 
-/// Ground-truth quality of one split (the `hoi-gpu data check` measures).
+/// Ground-truth quality of one split: the `hoi-gpu data check` report, its fields inline in JSON.
 #[derive(Clone, Debug, Serialize)]
 pub struct QualitySummary {
     pub split: &'static str,
-    pub sequences: usize,
-    pub quality: SequenceQuality,
-    /// Means over sequences of the whole sequences' physical metrics.
-    pub physical: PhysicalMetrics,
-    pub objects: Vec<String>,
-    pub kinds: Vec<String>,
+    #[serde(flatten)]
+    pub measured: DatasetQuality,
 }
 
 /// Key-action statistics of one split.
@@ -184,8 +179,9 @@ impl DemoReport {
     }
 
     fn quality_section(&self, s: &mut String) -> Result<()> {
-        let (q, p) = (&self.quality.quality, &self.quality.physical);
-        writeln!(s, "## 2. Ground-truth quality ({} split, {} sequences, whole sequences)\n", self.quality.split, self.quality.sequences)?;
+        let m = &self.quality.measured;
+        let (q, p) = (&m.quality, &m.physical);
+        writeln!(s, "## 2. Ground-truth quality ({} split, {} sequences, whole sequences)\n", self.quality.split, m.sequences)?;
         writeln!(s, "| measure | value |\n|---|---|")?;
         writeln!(s, "| FS, foot sliding (mm/frame, height-weighted; OMOMO mocap ~3) | {:.3} |", p.fs_mm)?;
         writeln!(s, "| H_feet, floor height from the toes (mm) | {:.2} |", p.h_feet_mm)?;
@@ -197,8 +193,8 @@ impl DemoReport {
         writeln!(s, "| max joint speed (m/s) | {:.2} ({}) |", q.max_joint_speed_mps, JOINT_NAMES.get(q.fastest_joint).unwrap_or(&"?"))?;
         writeln!(s, "| max stance-foot slide per frame (mm) | {:.4} |", q.max_stance_slide_m * 1000.0)?;
         writeln!(s, "| max bone length error (mm) | {:.4} |\n", q.max_bone_error_m * 1000.0)?;
-        writeln!(s, "objects ({}): {}\n", self.quality.objects.len(), self.quality.objects.join(", "))?;
-        writeln!(s, "kinds ({}): {}\n", self.quality.kinds.len(), self.quality.kinds.join(", "))?;
+        writeln!(s, "objects ({}): {}\n", m.objects.len(), m.objects.join(", "))?;
+        writeln!(s, "kinds ({}): {}\n", m.kinds.len(), m.kinds.join(", "))?;
         Ok(())
     }
 

@@ -8,13 +8,14 @@ use super::pd::PdMode;
 use super::termination::{box_corners, Mode, TerminationState};
 use super::vec_env::{Reference, VecEnv, VecEnvConfig, ACTION_DIM, PHYSICS_STEPS_PER_POLICY_STEP};
 use super::world::{ObjectDesc, StepOutcome, World};
-use crate::geometry::objects::CatalogueObject;
+use crate::data::dataset::SequenceMeta;
+use crate::geometry::objects::{object, CatalogueObject};
 use crate::motion::features::Frame;
 use crate::motion::fk::forward;
 use crate::motion::kinematics::{frames_to_states, states_to_frames, SimState};
 use crate::motion::skeleton::{Skeleton, NUM_ROT_JOINTS};
 use crate::sim::mjcf::TIMESTEP_S;
-use anyhow::{ensure, Result};
+use anyhow::{ensure, Context, Result};
 use glam::{Mat3, Quat, Vec3};
 use std::sync::Arc;
 use std::time::Instant;
@@ -135,6 +136,21 @@ fn with_object(mut s: SimState, reference: &Reference, t: usize) -> SimState {
         s.object = reference.states[t].object;
     }
     s
+}
+
+/// The simulator's view of a dataset sequence (`frames` decoded from it): R2G states, the
+/// subject's humanoid, and the catalogue object of the same name (physics needs one).
+pub fn reference_from_sequence(meta: &SequenceMeta, frames: &[Frame], task: &TaskConfig) -> Result<Reference> {
+    let catalogue = object(&meta.object).with_context(|| format!("object of sequence {} (physics needs a catalogue object)", meta.name))?;
+    let skel = meta.skeleton();
+    Ok(Reference {
+        name: meta.name.clone(),
+        states: frames_to_states(frames, meta.fps),
+        humanoid: Arc::new(HumanoidDesc::from_skeleton(&skel)),
+        body_shape: skel.shape,
+        object: Some(Arc::new(ObjectDesc::from(&catalogue))),
+        geometry_code: vec![0.0; task.obs.geometry_code_dim],
+    })
 }
 
 /// A reference standing still in the rest pose for `frames` frames, with the object (if any)
