@@ -5,7 +5,8 @@ use hoi_gpu::diffusion::ddpm::{self, SampleOptions, TrainOptions, Trainer};
 use hoi_gpu::diffusion::schedule::{BetaKind, NoiseSchedule};
 use hoi_gpu::gpu::{AdamWConfig, Gpu, RngStream, Tensor};
 use hoi_gpu::nn::dit::{DitBlock, DitConfig, DitModel};
-use hoi_gpu::nn::init::{Init, InitRng};
+use hoi_gpu::nn::init::{init_values, Init};
+use hoi_gpu::rng::Rng;
 use hoi_gpu::nn::params::{Builder, Graph};
 use std::sync::OnceLock;
 
@@ -19,9 +20,9 @@ const TINY: DitConfig = DitConfig { features: 5, tokens: 4, d_model: 8, depth: 2
 /// A tiny model with every parameter random (ada layers included, so c(t) matters).
 fn random_model(seed: u64) -> DitModel {
     let model = DitModel::new(gpu(), TINY, seed).unwrap();
-    let mut rng = InitRng::new(seed + 1);
+    let mut rng = Rng::new(seed + 1);
     for (name, t) in model.params.named() {
-        let values = rng.values(t.shape(), Init::Normal { std: 0.3 });
+        let values = init_values(&mut rng, t.shape(), Init::Normal { std: 0.3 });
         model.params.set(name, &values).unwrap();
     }
     model

@@ -12,7 +12,8 @@ use crate::diffusion::schedule::{BetaKind, NoiseSchedule};
 use crate::gpu::ops::{attention, matmul};
 use crate::gpu::{Gpu, Tensor};
 use crate::nn::dit::{DitConfig, DitModel};
-use crate::nn::init::{Init, InitRng};
+use crate::nn::init::{init_tensor, Init};
+use crate::rng::Rng;
 use anyhow::Result;
 use serde_json::{json, Value};
 
@@ -117,13 +118,13 @@ pub fn run(gpu: &Gpu, opts: &KernelBenchOptions, emit: &mut dyn FnMut(Value)) ->
     Ok(())
 }
 
-fn random_tensor(gpu: &Gpu, rng: &mut InitRng, shape: &[usize]) -> Result<Tensor> {
-    rng.tensor(gpu, shape, Init::Normal { std: 1.0 })
+fn random_tensor(gpu: &Gpu, rng: &mut Rng, shape: &[usize]) -> Result<Tensor> {
+    init_tensor(rng, gpu, shape, Init::Normal { std: 1.0 })
 }
 
 /// GFLOPS of `reps` matmuls A [m, k] · B (B [k, n], or [n, k] with `trans_b`) in one submit.
 pub fn bench_matmul(gpu: &Gpu, m: usize, n: usize, k: usize, trans_b: bool, label: &str, opts: &KernelBenchOptions) -> Result<Value> {
-    let mut rng = InitRng::new(1);
+    let mut rng = Rng::new(1);
     let a = random_tensor(gpu, &mut rng, &[m, k])?;
     let b = random_tensor(gpu, &mut rng, &if trans_b { [n, k] } else { [k, n] })?;
     let flops = 2.0 * (m * n * k) as f64;
@@ -142,7 +143,7 @@ pub fn bench_matmul(gpu: &Gpu, m: usize, n: usize, k: usize, trans_b: bool, labe
 
 /// Fused attention at the training batch: forward and forward + backward, ms per call.
 pub fn bench_attention(gpu: &Gpu, name: &str, cfg: &DitConfig, opts: &KernelBenchOptions) -> Result<Value> {
-    let mut rng = InitRng::new(2);
+    let mut rng = Rng::new(2);
     let shape = [TRAIN_BATCH, cfg.tokens, 3 * cfg.d_model];
     let qkv = random_tensor(gpu, &mut rng, &shape)?;
     let dy = random_tensor(gpu, &mut rng, &[TRAIN_BATCH, cfg.tokens, cfg.d_model])?;
@@ -177,7 +178,7 @@ pub fn bench_dit_train(gpu: &Gpu, name: &str, cfg: DitConfig, opts: &KernelBench
     let model = DitModel::new(gpu, cfg, 7)?;
     let schedule = NoiseSchedule::new(BetaKind::Cosine, SAMPLE_STEPS)?;
     let mut trainer = ddpm::Trainer::new(&model, schedule, ddpm::TrainOptions::default())?;
-    let mut rng = InitRng::new(3);
+    let mut rng = Rng::new(3);
     let x0 = random_tensor(gpu, &mut rng, &[TRAIN_BATCH, cfg.tokens, cfg.features])?;
     trainer.step(&model, &x0)?;
     gpu.sync()?;

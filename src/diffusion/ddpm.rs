@@ -6,9 +6,9 @@ use super::schedule::NoiseSchedule;
 use crate::gpu::ops::elementwise as ew;
 use crate::gpu::optim::{AdamW, AdamWConfig};
 use crate::gpu::{Gpu, RngStream, Tensor, Var};
-use crate::nn::init::InitRng;
 use crate::nn::dit::DitModel;
 use crate::nn::params::Graph;
+use crate::rng::Rng;
 use anyhow::{ensure, Context, Result};
 
 /// q(x_t | x_0) for one timestep per window: √ᾱ_t · x0 + √(1 − ᾱ_t) · ε, x0 and ε [B, T, F].
@@ -72,7 +72,7 @@ pub struct Trainer {
     pub schedule: NoiseSchedule,
     pub optimizer: AdamW,
     pub options: TrainOptions,
-    timestep_rng: InitRng,
+    timestep_rng: Rng,
     noise: RngStream,
 }
 
@@ -80,7 +80,7 @@ impl Trainer {
     pub fn new(model: &DitModel, schedule: NoiseSchedule, options: TrainOptions) -> Result<Trainer> {
         let params: Vec<&Tensor> = model.params.tensors().iter().collect();
         let optimizer = AdamW::new(options.adamw, &params)?;
-        Ok(Trainer { schedule, optimizer, options, timestep_rng: InitRng::new(options.seed), noise: RngStream::new(options.seed) })
+        Ok(Trainer { schedule, optimizer, options, timestep_rng: Rng::new(options.seed), noise: RngStream::new(options.seed) })
     }
 
     /// One step on the windows x0 [B, T, F]: uniform timesteps, fresh noise, L1 loss, backward,
@@ -90,7 +90,7 @@ impl Trainer {
         let gpu = x0.gpu();
         let batch = x0.shape().first().copied().unwrap_or(0);
         let steps = self.schedule.steps();
-        let timesteps: Vec<usize> = (0..batch).map(|_| ((self.timestep_rng.uniform() * steps as f64) as usize).min(steps - 1)).collect();
+        let timesteps: Vec<usize> = (0..batch).map(|_| ((self.timestep_rng.unit_f64() * steps as f64) as usize).min(steps - 1)).collect();
         let noise = self.noise.normal(gpu, x0.shape())?;
         let mut g = Graph::training(&model.params);
         let loss = training_loss(&mut g, model, &self.schedule, x0, &noise, &timesteps)?;

@@ -5,7 +5,8 @@
 //! iterate them. A [`Graph`] binds each parameter to the tape at most once per forward pass, so a
 //! parameter used twice gets the sum of its gradients.
 
-use super::init::{Init, InitRng};
+use super::init::{init_tensor, Init};
+use crate::rng::Rng;
 use crate::gpu::{Gpu, Grads, Tape, Tensor, Var};
 use anyhow::{bail, Context, Result};
 
@@ -150,17 +151,17 @@ fn collect(bound: &[Option<Var>], grads: &Grads) -> ParamGrads {
 pub struct Builder {
     pub gpu: Gpu,
     pub store: ParamStore,
-    pub rng: InitRng,
+    pub rng: Rng,
 }
 
 impl Builder {
     pub fn new(gpu: &Gpu, seed: u64) -> Builder {
-        Builder { gpu: gpu.clone(), store: ParamStore::new(), rng: InitRng::new(seed) }
+        Builder { gpu: gpu.clone(), store: ParamStore::new(), rng: Rng::new(seed) }
     }
 
     /// Registers parameter `name` of `shape` drawn by `init`.
     pub fn param(&mut self, name: &str, shape: &[usize], init: Init) -> Result<ParamId> {
-        let t = self.rng.tensor(&self.gpu, shape, init)?;
+        let t = init_tensor(&mut self.rng, &self.gpu, shape, init)?;
         self.store.add(name, t)
     }
 }
