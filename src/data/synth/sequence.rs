@@ -99,15 +99,22 @@ impl Timeline {
     /// Walks along `poses` (the first may repeat the last base pose), then stands while the
     /// closing steps finish.
     fn walk(&mut self, poses: &[BasePose], cadence: Cadence, state: PhaseState) {
+        self.walk_with(poses, cadence, |_| state);
+    }
+
+    /// Like [`Timeline::walk`], with the state of each frame given by `state(frames after the
+    /// base stops)` (negative while it still moves).
+    fn walk_with(&mut self, poses: &[BasePose], cadence: Cadence, state: impl Fn(isize) -> PhaseState) {
         let start = self.base.len().saturating_sub(1);
+        let moving_end = start + poses.len() - 1;
+        let since_stop = |frame: usize| frame as isize - moving_end as isize;
         for p in poses.iter().skip(usize::from(!self.base.is_empty())) {
-            self.push(*p, state, 1.0);
+            self.push(*p, state(since_stop(self.base.len())), 1.0);
         }
-        let moving_end = self.base.len() - 1;
         let end = start + cadence.window_frames(moving_end - start);
         let last = self.last_base();
         while self.base.len() <= end {
-            self.push(last, state, 1.0);
+            self.push(last, state(since_stop(self.base.len())), 1.0);
         }
         self.windows.push(StepWindow { start, moving_end, cadence });
     }
@@ -128,7 +135,6 @@ struct Draws {
     object_yaw: f32,
     approach_m: f32,
     approach_angle: f32,
-    approach_bend_m: f32,
     transport_m: f32,
     transport_angle: f32,
     transport_bend: f32,
@@ -141,9 +147,8 @@ impl Draws {
         Draws {
             object_xy: Vec2::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)),
             object_yaw: rng.range(-std::f32::consts::PI, std::f32::consts::PI),
-            approach_m: rng.range(0.8, 2.0),
-            approach_angle: rng.range(-1.0, 1.0),
-            approach_bend_m: rng.range(-0.4, 0.4),
+            approach_m: rng.range(APPROACH_MIN_M, 1.0),
+            approach_angle: rng.range(-0.6, 0.6),
             transport_m: rng.range(1.0, 2.2),
             transport_angle: rng.sign() * rng.range(0.0, 1.6),
             transport_bend: rng.range(-0.3, 0.3),
@@ -212,27 +217,40 @@ fn generate_scaled(subject: &Subject, kind: Kind, object: &ObjectModel, grasp: &
 
     let mut tl = Timeline::default();
     let free = |posture: Posture| PhaseState { posture, attached: None, reach: 0.0, contact: false };
-    // 1. Walk to the object, arriving along its heading.
+    // 1. A step or two to the object, arriving along its heading (OMOMO's takes start next to the
+    // object), reaching for it while the body slows down.
     let start_dir = dir(yaw_g + d.approach_angle);
-    let start = stand.xy - start_dir * (d.approach_m * scale).max(0.8);
-    let lead_in = stand.xy - dir(yaw_g) * 0.7;
-    let mid = start.lerp(lead_in, 0.5) + Vec2::new(-start_dir.y, start_dir.x) * d.approach_bend_m * scale;
+    let approach_m = (d.approach_m * scale).max(APPROACH_MIN_M);
+    let start = stand.xy - start_dir * approach_m;
+    let lead_in = stand.xy - dir(yaw_g) * (0.4 * approach_m);
     let walk_speed = subject.walk_speed_mps;
-    tl.walk(&path::walk(&[start, mid, lead_in, stand.xy], walk_speed, false), cadence(subject, walk_speed), free(Posture::default()));
-
-    // 2. Reach and grasp with the object resting on the floor, held relative to where the walk
-    // actually ended (heading smoothing may leave it a hair off `stand`).
-    let rel0 = rest_pose.relative_to(tl.last_base());
+    let approach = path::walk(&[start, lead_in, stand.xy], walk_speed, false);
+    // The object rests on the floor; it is held relative to where the walk actually ends (heading
+    // smoothing may leave it a hair off `stand`).
+    let rel0 = rest_pose.relative_to(*approach.last().expect("a walk has frames"));
     let grasp_posture = Posture { bend: 0.0, lean_rad: match kind { Kind::Push => 0.12, Kind::Pull => -0.08, _ => 0.0 } };
     let at_rest = PhaseState { posture: grasp_posture, attached: None, reach: 1.0, contact: false };
-    tl.transition(frames(0.9), free(Posture::default()), at_rest);
     let held0 = PhaseState { attached: Some(rel0), contact: true, ..at_rest };
-    tl.transition(frames(0.2), held0, held0);
+    let reach_frames = frames(REACH_SECONDS) as isize;
+    tl.walk_with(&approach, cadence(subject, walk_speed), |since_stop| {
+        // The reach is centred on the moment the base stops; the closing steps (at least one
+        // step and a swing, > 30 frames) outlast its second half, so the palms land while standing
+        // and the grip settles before the closing steps end.
+        let k = since_stop + reach_frames / 2;
+        match k {
+            k if k <= 0 => free(Posture::default()),
+            k if k >= reach_frames => held0,
+            k => {
+                let s = min_jerk(k as f32 / reach_frames as f32);
+                PhaseState { posture: Posture::default().lerp(grasp_posture, s), reach: s, ..free(Posture::default()) }
+            }
+        }
+    });
 
     // 3. Lift to the carrying pose (lifting kinds only).
     let rel1 = if kind.lifts() { carry_pose(&skel, object, grasp, rel0) } else { rel0 };
     let carried = PhaseState { attached: Some(rel1), ..held0 };
-    let lift_frames = frames(lift_seconds(rel0.pos.distance(rel1.pos)));
+    let lift_frames = if kind.lifts() { frames(lift_seconds(rel0.pos.distance(rel1.pos))) } else { 0 };
     tl.transition(lift_frames, held0, carried);
 
     // 4. Transport.
@@ -240,8 +258,8 @@ fn generate_scaled(subject: &Subject, kind: Kind, object: &ObjectModel, grasp: &
     let direction_rad = match kind {
         Kind::Rotate => {
             let centre = rel0.in_base(here).pos.truncate();
-            let poses = path::arc_around(centre, here, d.turn_rad, 0.3 * s);
-            tl.walk(&poses, cadence(subject, 0.3), carried);
+            let poses = path::arc_around(centre, here, d.turn_rad, ROTATE_SPEED_MPS * s);
+            tl.walk(&poses, cadence(subject, ROTATE_SPEED_MPS), carried);
             d.turn_rad
         }
         Kind::Pull => {
@@ -279,6 +297,13 @@ fn generate_scaled(subject: &Subject, kind: Kind, object: &ObjectModel, grasp: &
     Generated { frames, direction_rad }
 }
 
+/// Shortest approach (m): at least one step.
+const APPROACH_MIN_M: f32 = 0.3;
+/// Duration of the reach for the object (s).
+const REACH_SECONDS: f32 = 0.9;
+/// Walking speed around an object being turned (m/s, neutral body size).
+const ROTATE_SPEED_MPS: f32 = 0.4;
+
 /// Peak speed of the object while it is lifted or put down (m/s).
 const LIFT_PEAK_SPEED_MPS: f32 = 1.2;
 
@@ -293,12 +318,12 @@ fn frames(seconds: f32) -> usize {
 }
 
 /// Lift (m) of a one-hand object held by a pole, and the least lift of any carried object.
-const MIN_LIFT_M: f32 = 0.08;
+const MIN_LIFT_M: f32 = 0.12;
 
 /// The carrying pose relative to the base: two-hand objects in front at about hip height with the
 /// near side clear of the torso; objects held by a top handle hang beside the right leg, turned a
 /// quarter so their long side runs along the walk; pole grips lift where they were grasped; always
-/// at least 8 cm off the floor.
+/// at least 12 cm off the floor.
 fn carry_pose(skel: &Skeleton, object: &ObjectModel, grasp: &Grasp, rel0: RigidPose) -> RigidPose {
     let s = skel.shape.height_m / crate::motion::skeleton::NEUTRAL_HEIGHT_M;
     if let [None, Some(hand)] = grasp.hands {
