@@ -1,6 +1,7 @@
 //! Procedural human-object interaction sequences in the layout of FullBodyManipulation (DATA.md,
-//! "Synthetic interactions"): a subject walks to an object, grasps it, lifts/carries, pushes,
-//! pulls or rotates it along a waypoint path, puts it down and steps back. Every frame is built
+//! "Synthetic interactions"): a subject starts 0.3-1.0 m from an object (as in OMOMO, so the
+//! 120-frame test window from frame 0 holds the interaction), steps up to it, grasps it,
+//! lifts/carries, pushes, pulls or rotates it along a waypoint path, puts it down and steps back. Every frame is built
 //! through forward kinematics, so bone lengths are exact; stance feet are planted; palms lie on
 //! the object's surface while in contact.
 

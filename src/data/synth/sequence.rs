@@ -1,8 +1,8 @@
-//! Assembles one interaction sequence: a timeline of phases (walk to the object, reach, grasp,
-//! lift, transport, put down, release, step back) gives per-frame base poses, postures and the
-//! object's attachment to the body; the footstep plan gives the feet; reach checks raise the bend
-//! where the hands need it; the pelvis is lowered where the legs need it; every frame is then
-//! posed by IK and forward kinematics.
+//! Assembles one interaction sequence: a timeline of phases (a step or two to the object while
+//! reaching for it, grasp, lift, transport, put down, release, step back) gives per-frame base
+//! poses, postures and the object's attachment to the body; the footstep plan gives the feet;
+//! reach checks raise the bend where the hands need it; the pelvis is lowered where the legs need
+//! it; every frame is then posed by IK and forward kinematics.
 
 use super::body::{self, desired_pelvis_height, max_pelvis_height, Posture, PoseInputs, WristGoal};
 use super::gait::{plan_feet, Cadence, FootTrack, GaitParams, StepWindow};
@@ -247,13 +247,13 @@ fn generate_scaled(subject: &Subject, kind: Kind, object: &ObjectModel, grasp: &
         }
     });
 
-    // 3. Lift to the carrying pose (lifting kinds only).
+    // 2. Lift to the carrying pose (lifting kinds only).
     let rel1 = if kind.lifts() { carry_pose(&skel, object, grasp, rel0) } else { rel0 };
     let carried = PhaseState { attached: Some(rel1), ..held0 };
     let lift_frames = if kind.lifts() { frames(lift_seconds(rel0.pos.distance(rel1.pos))) } else { 0 };
     tl.transition(lift_frames, held0, carried);
 
-    // 4. Transport.
+    // 3. Transport.
     let here = tl.last_base();
     let direction_rad = match kind {
         Kind::Rotate => {
@@ -284,7 +284,7 @@ fn generate_scaled(subject: &Subject, kind: Kind, object: &ObjectModel, grasp: &
         }
     };
 
-    // 5. Put down, release, step back, stand.
+    // 4. Put down, release, step back, stand.
     tl.transition(lift_frames, carried, held0);
     tl.transition(frames(0.2), held0, held0);
     tl.transition(frames(0.8), PhaseState { contact: false, attached: None, ..at_rest }, free(Posture::default()));
