@@ -7,7 +7,6 @@ use hoi_gpu::data::synth::generate::MAX_SEQUENCES;
 use hoi_gpu::data::synth::quality::{measure_dataset, DatasetQuality};
 use hoi_gpu::data::synth::{write_dataset, DEFAULT_SEQUENCES};
 use hoi_gpu::motion::skeleton::JOINT_NAMES;
-use hoi_gpu::pipeline::baseline::check_dataset_output_folder;
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -82,7 +81,7 @@ pub fn run(command: DataCommand) -> Result<()> {
 fn synth(a: SynthArgs) -> Result<()> {
     ensure!(a.sequences >= 1, "--sequences must be at least 1 (the default dataset has {DEFAULT_SEQUENCES})");
     ensure!(a.sequences <= MAX_SEQUENCES, "--sequences {} is more than the limit of {MAX_SEQUENCES}", a.sequences);
-    check_dataset_output_folder(&a.out, a.force)?;
+    Dataset::check_output_folder(&a.out, a.force)?;
     let bar = indicatif::ProgressBar::new(a.sequences as u64);
     bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} sequences, {elapsed} elapsed, eta {eta}")
         .context("progress bar template")?);

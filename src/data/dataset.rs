@@ -268,6 +268,24 @@ impl Dataset {
         Dataset::open(dir)
     }
 
+    /// A folder a dataset is about to be written to must be absent, empty, or (with `overwrite`) an
+    /// existing dataset folder, so nothing else is ever overwritten.
+    pub fn check_output_folder(out: &Path, overwrite: bool) -> Result<()> {
+        if !out.exists() {
+            return Ok(());
+        }
+        ensure!(out.is_dir(), "--out {} exists and is not a folder", out.display());
+        let empty = std::fs::read_dir(out).with_context(|| format!("cannot read {}", out.display()))?.next().is_none();
+        if empty {
+            return Ok(());
+        }
+        if !out.join("dataset.json").is_file() {
+            bail!("--out {} is a non-empty folder that is not a dataset; choose a new or empty folder", out.display());
+        }
+        ensure!(overwrite, "--out {} already holds a dataset; pass --force to overwrite it", out.display());
+        Ok(())
+    }
+
     /// Path of an object's mesh in this dataset.
     pub fn object_path(&self, object: &str) -> PathBuf {
         self.root.join("objects").join(format!("{object}.obj"))

@@ -10,7 +10,7 @@
 use crate::data::dataset::{Dataset, DatasetInfo, Split, SplitName, WINDOW_LEN};
 use crate::motion::features::FRAME_DIM;
 use crate::motion::keyactions::{extract, interpolate, key_frames, ExtractOptions, KeyActionSummary, DEFAULT_THRESHOLD_M};
-use anyhow::{bail, ensure, Context, Result};
+use anyhow::{ensure, Context, Result};
 use serde::Serialize;
 use std::path::Path;
 
@@ -200,32 +200,14 @@ fn object_files(gt: &Dataset, prediction: &Split) -> Result<Vec<(String, String)
 }
 
 /// An output dataset folder must not be the ground-truth folder `gt_dir`, and must pass
-/// [`check_dataset_output_folder`].
+/// [`Dataset::check_output_folder`].
 pub fn check_output_folder(out: &Path, gt_dir: &Path, overwrite: bool) -> Result<()> {
     let same = match (out.canonicalize(), gt_dir.canonicalize()) {
         (Ok(a), Ok(b)) => a == b,
         _ => false,
     };
     ensure!(!same, "--out {} is the ground-truth folder itself; choose another folder for the prediction", out.display());
-    check_dataset_output_folder(out, overwrite)
-}
-
-/// A folder a dataset is about to be written to must be absent, empty, or (with `overwrite`) an
-/// existing dataset folder, so nothing else is ever overwritten.
-pub fn check_dataset_output_folder(out: &Path, overwrite: bool) -> Result<()> {
-    if !out.exists() {
-        return Ok(());
-    }
-    ensure!(out.is_dir(), "--out {} exists and is not a folder", out.display());
-    let empty = std::fs::read_dir(out).with_context(|| format!("cannot read {}", out.display()))?.next().is_none();
-    if empty {
-        return Ok(());
-    }
-    if !out.join("dataset.json").is_file() {
-        bail!("--out {} is a non-empty folder that is not a dataset; choose a new or empty folder", out.display());
-    }
-    ensure!(overwrite, "--out {} already holds a dataset; pass --force to overwrite it", out.display());
-    Ok(())
+    Dataset::check_output_folder(out, overwrite)
 }
 
 #[cfg(test)]
