@@ -1,8 +1,9 @@
 //! `hoi-gpu eval motion` (generation metrics of a prediction folder against a ground-truth folder)
 //! and `hoi-gpu eval track` (tracking metrics of simulated motions against their references).
 
-use clap::{Args, Subcommand, ValueEnum};
-use hoi_gpu::data::dataset::{Dataset, SplitName};
+use super::SplitArg;
+use clap::{Args, Subcommand};
+use hoi_gpu::data::dataset::Dataset;
 use hoi_gpu::eval::dataset_eval::{evaluate_motion, evaluate_tracking, Window};
 use hoi_gpu::eval::report::{generation_table, physical_table, tracking_table};
 use std::path::PathBuf;
@@ -19,21 +20,6 @@ enum EvalCommand {
     Motion(MotionArgs),
     /// Tracking metrics of simulated motions against the references they tracked.
     Track(TrackArgs),
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum SplitArg {
-    Train,
-    Test,
-}
-
-impl From<SplitArg> for SplitName {
-    fn from(s: SplitArg) -> SplitName {
-        match s {
-            SplitArg::Train => SplitName::Train,
-            SplitArg::Test => SplitName::Test,
-        }
-    }
 }
 
 #[derive(Args)]

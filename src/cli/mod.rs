@@ -1,6 +1,7 @@
 //! Command-line front end. One file per area; each defines its clap subcommands and a `run`.
 
 use clap::{Parser, Subcommand};
+use hoi_gpu::data::dataset::SplitName;
 
 mod bench;
 mod data;
@@ -60,6 +61,22 @@ enum Command {
     /// Performance benchmarks: GPU kernels and the DiT (`kernels`), physics (`physics`).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+}
+
+/// Which split of a dataset folder a command reads (`--split`).
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum SplitArg {
+    Train,
+    Test,
+}
+
+impl From<SplitArg> for SplitName {
+    fn from(s: SplitArg) -> SplitName {
+        match s {
+            SplitArg::Train => SplitName::Train,
+            SplitArg::Test => SplitName::Test,
+        }
+    }
 }
 
 /// Parses the arguments and runs the command; errors are printed with their causes.

@@ -1,6 +1,7 @@
 //! `hoi-gpu skeleton`: inspect the body model. `hoi-gpu keyactions`: key-action statistics of a
 //! dataset.
 
+use super::SplitArg;
 use anyhow::Context;
 use hoi_gpu::data::dataset::{Dataset, SplitName, WINDOW_LEN};
 use hoi_gpu::motion::keyactions::{ExtractOptions, KeyActionSummary, DEFAULT_THRESHOLD_M};
@@ -41,22 +42,6 @@ pub fn skeleton(a: SkeletonArgs) -> anyhow::Result<()> {
         println!("| {j} | {} | {parent} | {:.3}, {:.3}, {:.3} | {:.3} |", JOINT_NAMES[j], o.x, o.y, o.z, pelvis_z + rest[j].z);
     }
     Ok(())
-}
-
-/// Which split of a dataset folder to read.
-#[derive(Clone, Copy, clap::ValueEnum)]
-pub enum SplitArg {
-    Train,
-    Test,
-}
-
-impl From<SplitArg> for SplitName {
-    fn from(s: SplitArg) -> SplitName {
-        match s {
-            SplitArg::Train => SplitName::Train,
-            SplitArg::Test => SplitName::Test,
-        }
-    }
 }
 
 #[derive(clap::Args)]

@@ -1,7 +1,7 @@
 //! `hoi-gpu baseline lin` (the Lin baseline as a prediction folder) and `hoi-gpu demo` (the
 //! end-to-end pipeline with its report).
 
-use super::motion::SplitArg;
+use super::SplitArg;
 use clap::{Args, Subcommand};
 use hoi_gpu::data::dataset::Dataset;
 use hoi_gpu::motion::keyactions::DEFAULT_THRESHOLD_M;
