@@ -1,7 +1,7 @@
 //! hoi-gpu: physically realistic whole-body human-object interaction generation (SimGenHOI).
 //!
 //! Stages, each in its own module, in data-path order (a stage depends only on those above it):
-//! `gpu` <- `nn` <- `diffusion` (DiT denoiser, schedules, DDPM); `motion`, `geometry` <- `data` <- `sim`; `eval` and `io` read all of them.
+//! `gpu` <- `nn` <- `diffusion` (DiT denoiser, schedules, DDPM); `text` (prompt encoders); `motion`, `geometry` <- `data` <- `sim`; `eval` and `io` read all of them.
 
 pub mod atomic_file;
 pub mod bench;
@@ -16,3 +16,4 @@ pub mod nn;
 pub mod pipeline;
 pub mod rng;
 pub mod sim;
+pub mod text;

@@ -1,0 +1,40 @@
+//! Text conditioning: one [`TextEncoder`] interface for the generator, whatever turns a prompt
+//! into numbers.
+//!
+//! An encoder maps a prompt to a fixed-length vector of `dim()` floats; the generator projects
+//! that vector with a learned layer and adds it to the timestep embedding. Two encoders:
+//! - [`builtin::BagOfWords`] (id `builtin`, the default): an L2-normalised count vector over the
+//!   words of the training prompts. Followed by the generator's learned projection this is an
+//!   embedding bag learned with the generator, so it needs no pre-trained weights.
+//! - CLIP (id `clip:<folder>`, issue 10): the projected text features of a local CLIP model.
+//!
+//! A trained model stores [`TextEncoder::id`] and [`TextEncoder::state`]; loading it with another
+//! encoder is an error ([`check_same_encoder`]).
+
+pub mod builtin;
+
+use anyhow::{bail, Result};
+
+/// Turns prompts into fixed-length vectors.
+pub trait TextEncoder {
+    /// What a model records: `builtin` or `clip:<folder>`.
+    fn id(&self) -> String;
+    /// Length of every embedding.
+    fn dim(&self) -> usize;
+    /// One embedding per prompt, each `dim()` floats, in input order. Encoders cache by prompt.
+    fn embed(&mut self, texts: &[String]) -> Result<Vec<Vec<f32>>>;
+    /// What must be saved with a model to rebuild this encoder exactly (the built-in vocabulary;
+    /// empty for CLIP, whose weights stay in the user's folder).
+    fn state(&self) -> String;
+}
+
+/// Errors unless the model was trained with the encoder now in use.
+pub fn check_same_encoder(trained_with: &str, in_use: &str) -> Result<()> {
+    if trained_with != in_use {
+        bail!(
+            "this model was trained with the text encoder `{trained_with}` but `{in_use}` is selected; \
+             pass --text-encoder {trained_with} (or retrain)"
+        );
+    }
+    Ok(())
+}
