@@ -6,6 +6,7 @@
 //! the vocabulary are skipped and reported once each on stderr.
 
 use super::TextEncoder;
+use crate::gpu::Gpu;
 use anyhow::{ensure, Context, Result};
 use std::collections::{BTreeSet, HashMap, HashSet};
 
@@ -23,6 +24,7 @@ pub fn words(text: &str) -> Vec<String> {
 }
 
 impl BagOfWords {
+
     /// The vocabulary of every word in `prompts`, sorted (so the same prompts give the same encoder).
     pub fn from_prompts<S: AsRef<str>>(prompts: &[S]) -> Result<BagOfWords> {
         let vocab: BTreeSet<String> = prompts.iter().flat_map(|p| words(p.as_ref())).collect();
@@ -47,7 +49,8 @@ impl BagOfWords {
         &self.vocab
     }
 
-    fn embed_one(&mut self, text: &str) -> Vec<f32> {
+    /// The embedding of one prompt (what [`TextEncoder::embed`] returns for it).
+    pub fn encode(&mut self, text: &str) -> Vec<f32> {
         let mut v = vec![0.0f32; self.vocab.len()];
         for w in words(text) {
             match self.index.get(&w) {
@@ -76,8 +79,8 @@ impl TextEncoder for BagOfWords {
         self.vocab.len()
     }
 
-    fn embed(&mut self, texts: &[String]) -> Result<Vec<Vec<f32>>> {
-        Ok(texts.iter().map(|t| self.embed_one(t)).collect())
+    fn embed(&mut self, _gpu: &Gpu, texts: &[String]) -> Result<Vec<Vec<f32>>> {
+        Ok(texts.iter().map(|t| self.encode(t)).collect())
     }
 
     fn state(&self) -> String {
@@ -93,7 +96,7 @@ mod tests {
     fn counts_words_normalised_and_skips_unknown() {
         let mut enc = BagOfWords::from_prompts(&["Lift the box.", "Push the table"]).unwrap();
         assert_eq!(enc.vocab(), ["box", "lift", "push", "table", "the"]);
-        let e = enc.embed(&["the box, THE box!".to_string(), "zebra".to_string()]).unwrap();
+        let e = [enc.encode("the box, THE box!"), enc.encode("zebra")];
         let s = 1.0 / 8f32.sqrt(); // counts box 2, the 2 → norm √8
         assert_eq!(e[0], vec![2.0 * s, 0.0, 0.0, 0.0, 2.0 * s]);
         assert_eq!(e[1], vec![0.0; 5]);
@@ -103,8 +106,8 @@ mod tests {
     fn state_round_trip_gives_the_same_embeddings() {
         let mut a = BagOfWords::from_prompts(&["Carry the mop", "rotate the chair"]).unwrap();
         let mut b = BagOfWords::from_state(&a.state()).unwrap();
-        let t = vec!["carry the chair".to_string()];
-        assert_eq!(a.embed(&t).unwrap(), b.embed(&t).unwrap());
+        assert_eq!(a.encode("carry the chair"), b.encode("carry the chair"));
+        assert_ne!(a.encode("carry the chair"), a.encode("carry the mop"));
         assert!(BagOfWords::from_state("{").is_err());
         assert!(super::super::check_same_encoder("builtin", "clip:/x").is_err());
     }

@@ -13,6 +13,7 @@
 
 pub mod builtin;
 
+use crate::gpu::Gpu;
 use anyhow::{bail, Result};
 
 /// Turns prompts into fixed-length vectors.
@@ -22,7 +23,8 @@ pub trait TextEncoder {
     /// Length of every embedding.
     fn dim(&self) -> usize;
     /// One embedding per prompt, each `dim()` floats, in input order. Encoders cache by prompt.
-    fn embed(&mut self, texts: &[String]) -> Result<Vec<Vec<f32>>>;
+    /// `gpu` runs encoders that are networks (CLIP); the bag of words ignores it.
+    fn embed(&mut self, gpu: &Gpu, texts: &[String]) -> Result<Vec<Vec<f32>>>;
     /// What must be saved with a model to rebuild this encoder exactly (the built-in vocabulary;
     /// empty for CLIP, whose weights stay in the user's folder).
     fn state(&self) -> String;
@@ -37,4 +39,22 @@ pub fn check_same_encoder(trained_with: &str, in_use: &str) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The encoder a user selects with `--text-encoder`: `builtin` (vocabulary of `training_prompts`)
+/// or `clip:<folder>`.
+pub fn open_encoder(spec: &str, training_prompts: &[String]) -> Result<Box<dyn TextEncoder>> {
+    match spec {
+        "builtin" => Ok(Box::new(builtin::BagOfWords::from_prompts(training_prompts)?)),
+        s if s.starts_with("clip:") => bail!("the CLIP text encoder ({s}) is not available in this build; use --text-encoder builtin"),
+        other => bail!("unknown text encoder {other:?}: use `builtin` or `clip:<folder>`"),
+    }
+}
+
+/// Rebuilds the encoder a trained model recorded (its [`TextEncoder::id`] and [`TextEncoder::state`]).
+pub fn restore_encoder(id: &str, state: &str) -> Result<Box<dyn TextEncoder>> {
+    match id {
+        "builtin" => Ok(Box::new(builtin::BagOfWords::from_state(state)?)),
+        other => open_encoder(other, &[]),
+    }
 }
