@@ -194,7 +194,7 @@ fn model_sizes_match_the_pytorch_peer() {
     assert_eq!(model.params.numel(), 5_117_149);
     assert!(model.params.find("t_embed.fc1.weight").is_some() && model.params.find("final.linear.bias").is_some());
     let err = DitConfig::by_name("d1024").unwrap_err().to_string();
-    assert!(err.contains("d512 or d256"), "{err}");
+    assert!(err.contains("d512, d256 or d128"), "{err}");
     let bad = DitConfig { n_heads: 3, ..TINY };
     assert!(DitModel::new(gpu(), bad, 0).err().unwrap().to_string().contains("not divisible"));
     let mut g = Graph::inference(&model.params);

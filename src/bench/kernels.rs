@@ -32,7 +32,7 @@ pub struct KernelBenchOptions {
     pub quick: bool,
     /// Run only these benchmarks (names from [`BENCH_NAMES`]); empty: all.
     pub only: Vec<String>,
-    /// Run only these DiT configs (`d512`, `d256`); empty: both.
+    /// Run only these DiT configs (`d512`, `d256`, `d128`); empty: d512 and d256.
     pub configs: Vec<String>,
 }
 
@@ -40,8 +40,12 @@ impl KernelBenchOptions {
     fn wants(&self, bench: &str) -> bool {
         self.only.is_empty() || self.only.iter().any(|o| o == bench)
     }
+    /// d512 and d256 by default; d128 only when asked for.
     fn wants_config(&self, name: &str) -> bool {
-        self.configs.is_empty() || self.configs.iter().any(|c| c == name)
+        if self.configs.is_empty() {
+            return name != "d128";
+        }
+        self.configs.iter().any(|c| c == name)
     }
     fn validate(&self) -> Result<()> {
         if let Some(bad) = self.only.iter().find(|o| !BENCH_NAMES.contains(&o.as_str())) {
@@ -89,7 +93,7 @@ pub fn run(gpu: &Gpu, opts: &KernelBenchOptions, emit: &mut dyn FnMut(Value)) ->
         emit(v)
     };
     let configs: Vec<(&str, DitConfig)> =
-        [("d512", DitConfig::D512), ("d256", DitConfig::D256)].into_iter().filter(|(n, _)| opts.wants_config(n)).collect();
+        [("d512", DitConfig::D512), ("d256", DitConfig::D256), ("d128", DitConfig::D128)].into_iter().filter(|(n, _)| opts.wants_config(n)).collect();
     if opts.wants("matmul") {
         for n in [256, 512, 1024] {
             out(bench_matmul(gpu, n, n, n, false, "square", opts)?);

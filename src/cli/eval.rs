@@ -20,6 +20,9 @@ enum EvalCommand {
     Motion(MotionArgs),
     /// Tracking metrics of simulated motions against the references they tracked.
     Track(TrackArgs),
+    /// Table 1 of the key-action generator (with baselines and oracles), the long-horizon table
+    /// and the sampling speed.
+    Generator(super::generator::EvalGeneratorArgs),
 }
 
 #[derive(Args)]
@@ -60,6 +63,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     match a.command {
         EvalCommand::Motion(m) => motion(m),
         EvalCommand::Track(t) => track(t),
+        EvalCommand::Generator(g) => super::generator::eval_generator(g),
     }
 }
 

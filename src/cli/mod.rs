@@ -6,6 +6,7 @@ use hoi_gpu::data::dataset::SplitName;
 mod bench;
 mod data;
 mod eval;
+mod generator;
 mod gpu;
 mod motion;
 mod omomo;
@@ -55,6 +56,12 @@ enum Command {
     /// Physics simulation: PD standing test, open-loop replay of a sequence.
     #[command(subcommand)]
     Sim(sim::SimCommand),
+    /// Generate interactions with the key-action generator: from a dataset split's conditions
+    /// (--data) or from a task in a JSON file (--spec); writes a dataset folder.
+    Generate(generator::GenerateArgs),
+    /// Train a model (`train generator`: the key-action generator).
+    #[command(subcommand)]
+    Train(generator::TrainCommand),
     /// Export models to other tools' formats (MJCF for MuJoCo).
     #[command(subcommand)]
     Export(sim::ExportCommand),
@@ -95,6 +102,8 @@ pub fn run() -> std::process::ExitCode {
         Command::Parity(c) => parity::run(c),
         Command::Sim(c) => sim::run_sim(c),
         Command::Export(c) => sim::run_export(c),
+        Command::Train(c) => generator::train(c),
+        Command::Generate(a) => generator::generate(a),
         Command::Bench(c) => bench::run(c),
     };
     match result {

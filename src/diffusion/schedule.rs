@@ -54,20 +54,27 @@ impl NoiseSchedule {
         if steps < 2 {
             bail!("a diffusion schedule needs at least 2 steps, got {steps}");
         }
-        let betas = match kind {
-            BetaKind::Linear => linear_betas(steps),
-            BetaKind::Cosine => cosine_betas(steps),
-        };
-        Ok(Self::from_betas(kind, &betas))
+        Ok(Self::from_betas(kind, &base_betas(kind, steps)))
+    }
+
+    /// The schedule of `steps` (≤ `base_steps`) evenly spaced timesteps of the `base_steps`
+    /// schedule of `kind` (Nichol & Dhariwal respacing): β'_i = 1 − ᾱ_{t_i} / ᾱ_{t_{i−1}}, so the
+    /// kept steps have exactly the base schedule's ᾱ. Returns the kept base timesteps (ascending,
+    /// first 0 and last `base_steps − 1`): the step index the model is told.
+    pub fn respaced(kind: BetaKind, base_steps: usize, steps: usize) -> Result<(NoiseSchedule, Vec<usize>)> {
+        if steps < 2 || steps > base_steps {
+            bail!("cannot respace a {base_steps}-step schedule to {steps} steps (need 2..={base_steps})");
+        }
+        let kept: Vec<usize> = (0..steps).map(|i| (i * (base_steps - 1) + (steps - 1) / 2) / (steps - 1)).collect();
+        let acp = cumulative_f64(&base_betas(kind, base_steps));
+        let betas: Vec<f64> = kept.iter().enumerate()
+            .map(|(i, &t)| 1.0 - acp[t] / if i == 0 { 1.0 } else { acp[kept[i - 1]] })
+            .collect();
+        Ok((Self::from_betas(kind, &betas), kept))
     }
 
     fn from_betas(kind: BetaKind, betas: &[f64]) -> Self {
-        let mut acp = Vec::with_capacity(betas.len());
-        let mut running = 1.0f64;
-        for b in betas {
-            running *= 1.0 - b;
-            acp.push(running);
-        }
+        let acp = cumulative_f64(betas);
         let acp_prev: Vec<f64> = std::iter::once(1.0).chain(acp[..acp.len() - 1].iter().copied()).collect();
         let per_step = |f: &dyn Fn(usize) -> f64| -> Vec<f32> { (0..betas.len()).map(|t| f(t) as f32).collect() };
         Self {
@@ -91,6 +98,22 @@ impl NoiseSchedule {
         let a = self.alphas_cumprod[t] as f64;
         (a.sqrt() as f32, (1.0 - a).sqrt() as f32)
     }
+}
+
+fn base_betas(kind: BetaKind, steps: usize) -> Vec<f64> {
+    match kind {
+        BetaKind::Linear => linear_betas(steps),
+        BetaKind::Cosine => cosine_betas(steps),
+    }
+}
+
+/// ᾱ_t = Π_{s≤t} (1 − β_s), in f64.
+fn cumulative_f64(betas: &[f64]) -> Vec<f64> {
+    let mut running = 1.0f64;
+    betas.iter().map(|b| {
+        running *= 1.0 - b;
+        running
+    }).collect()
 }
 
 fn linear_betas(steps: usize) -> Vec<f64> {

@@ -1,6 +1,7 @@
 //! Report tables: the generation table of METRICS.md as markdown (units in the header) and the
 //! tracking summary table. Rows are JSON objects keyed by metric field names, so a row may carry
-//! only some metrics (the GT row has no "difference from GT" columns): missing cells print "–".
+//! only some metrics (the GT row has no "difference from GT" columns): missing cells print "–";
+//! a `<key>_std` entry prints as "mean ± std".
 
 use super::metrics::TrackingSummary;
 use serde_json::Value;
@@ -48,7 +49,12 @@ pub fn markdown_table(columns: &[Column], rows: &[(String, Value)]) -> String {
     for (label, values) in rows {
         s.push_str(&format!("| {label} |"));
         for c in columns {
-            let cell = values.get(c.key).and_then(Value::as_f64).map_or("–".to_string(), format_value);
+            let std = values.get(format!("{}_std", c.key)).and_then(Value::as_f64);
+            let cell = match (values.get(c.key).and_then(Value::as_f64), std) {
+                (Some(v), Some(sd)) => format!("{} ± {}", format_value(v), format_value(sd)),
+                (Some(v), None) => format_value(v),
+                _ => "–".to_string(),
+            };
             s.push_str(&format!(" {cell} |"));
         }
         s.push('\n');

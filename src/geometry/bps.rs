@@ -51,6 +51,22 @@ pub fn bps_features(query: &MeshQuery, centre: Vec3) -> Vec<Vec3> {
         .collect()
 }
 
+/// BPS feature (flattened, `BPS_DIM` floats) of a mesh given in its rest pose and shown rotated by
+/// `rotation` about `centre`: the basis points stay fixed in the rotated frame, so each is taken to
+/// the rest frame (Rᵀ b), queried there, and its vector rotated back. No posed copy of the mesh is
+/// built, so one prepared query serves every pose.
+pub fn bps_of_rotated(query: &MeshQuery, centre: Vec3, rotation: glam::Mat3) -> Vec<f32> {
+    let inverse = rotation.transpose();
+    basis_points()
+        .iter()
+        .flat_map(|b| {
+            let x = centre + inverse * *b;
+            let v = query.nearest(x).map_or(Vec3::ZERO, |n| n.point - x);
+            (rotation * v).to_array()
+        })
+        .collect()
+}
+
 /// BPS feature of a mesh around its vertex centroid, flattened to `BPS_DIM` floats (x, y, z per point).
 pub fn bps_of_mesh(mesh: &TriMesh) -> Vec<f32> {
     let q = MeshQuery::new(mesh);

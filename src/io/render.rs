@@ -508,9 +508,56 @@ impl Canvas {
     }
 }
 
+/// A line chart of named series of (x, y) points on shared axes, with the y range printed at the
+/// left, the x range below and a legend; y is log-scaled when every value is positive and the
+/// range spans more than a decade (loss curves).
+pub fn line_plot(series: &[(&str, Rgba, &[(f32, f32)])], x_label: &str, width: u32, height: u32) -> Result<Image> {
+    let points = || series.iter().flat_map(|(_, _, p)| p.iter()).filter(|(x, y)| x.is_finite() && y.is_finite());
+    anyhow::ensure!(points().next().is_some(), "nothing to plot: every series is empty");
+    let (mut x0, mut x1, mut y0, mut y1) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+    for &(x, y) in points() {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    let log = y0 > 0.0 && y1 / y0 > 10.0;
+    let ty = |y: f32| if log { y.ln() } else { y };
+    let (ly0, ly1) = (ty(y0), ty(y1).max(ty(y0) + 1e-6));
+    let x1 = x1.max(x0 + 1e-6);
+    let mut c = Canvas::new(width, height);
+    let (left, right, top, bottom) = (90.0, width as f32 - 20.0, 20.0, height as f32 - 40.0);
+    let to_px = |x: f32, y: f32| Vec3::new(left + (x - x0) / (x1 - x0) * (right - left), bottom - (ty(y) - ly0) / (ly1 - ly0) * (bottom - top), 0.0);
+    let full = [0, 0, width as i32, height as i32];
+    let axis = [0.5, 0.5, 0.5, 1.0];
+    c.segment(full, Vec3::new(left, bottom, 0.0), Vec3::new(right, bottom, 0.0), 0.6, axis, Depth::Overlay);
+    c.segment(full, Vec3::new(left, top, 0.0), Vec3::new(left, bottom, 0.0), 0.6, axis, Depth::Overlay);
+    let ink = [0.1, 0.1, 0.1, 1.0];
+    c.text(Vec2::new(4.0, top), &format!("{y1:.4}"), ink);
+    c.text(Vec2::new(4.0, bottom - 14.0), &format!("{y0:.4}"), ink);
+    c.text(Vec2::new(left, bottom + 8.0), &format!("{x0:.0}"), ink);
+    c.text(Vec2::new(right - 60.0, bottom + 8.0), &format!("{x1:.0} {x_label}"), ink);
+    for (k, (name, rgba, pts)) in series.iter().enumerate() {
+        for w in pts.windows(2) {
+            c.segment(full, to_px(w[0].0, w[0].1), to_px(w[1].0, w[1].1), 1.0, *rgba, Depth::Overlay);
+        }
+        if let [only] = pts {
+            c.segment(full, to_px(only.0, only.1), to_px(only.0, only.1), 2.5, *rgba, Depth::Overlay);
+        }
+        c.text(Vec2::new(left + 20.0 + 200.0 * k as f32, 4.0), name, *rgba);
+    }
+    Ok(c.image)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn line_plot_draws_each_series_in_its_colour() {
+        let red = [1.0, 0.0, 0.0, 1.0];
+        let img = line_plot(&[("a", red, &[(0.0, 1.0), (10.0, 1.0)])], "step", 200, 100).unwrap();
+        let reds = img.rgb.chunks(3).filter(|p| p[0] > 200 && p[1] < 80 && p[2] < 80).count();
+        assert!(reds > 100, "{reds} red pixels");
+        assert!(line_plot(&[("a", red, &[])], "step", 200, 100).is_err());
+    }
 
     #[test]
     fn frames_are_evenly_spaced_and_include_both_ends() {

@@ -93,17 +93,24 @@ impl DitConfig {
     pub const D512: DitConfig = DitConfig { features: 221, tokens: 25, d_model: 512, depth: 4, n_heads: 8, mlp_hidden: 2048 };
     /// Half width: d_model 256, depth 4, 4 heads, MLP 1024.
     pub const D256: DitConfig = DitConfig { features: 221, tokens: 25, d_model: 256, depth: 4, n_heads: 4, mlp_hidden: 1024 };
+    /// Quarter width: d_model 128, depth 4, 4 heads, MLP 512 (what a 2-core CPU trains in an hour).
+    pub const D128: DitConfig = DitConfig { features: 221, tokens: 25, d_model: 128, depth: 4, n_heads: 4, mlp_hidden: 512 };
 
-    /// `d512` or `d256`.
+    /// Smoke-run size: d_model 32, depth 2, 2 heads, MLP 64 (tests, first looks).
+    pub const D32: DitConfig = DitConfig { features: 221, tokens: 25, d_model: 32, depth: 2, n_heads: 2, mlp_hidden: 64 };
+
+    /// `d512`, `d256`, `d128` or `d32`.
     pub fn by_name(name: &str) -> Result<DitConfig> {
         match name {
             "d512" => Ok(Self::D512),
             "d256" => Ok(Self::D256),
-            other => bail!("unknown DiT config {other:?}: use d512 or d256"),
+            "d128" => Ok(Self::D128),
+            "d32" => Ok(Self::D32),
+            other => bail!("unknown DiT config {other:?}: use d512, d256 or d128 (or d32 for smoke runs)"),
         }
     }
 
-    fn validate(&self) -> Result<()> {
+    pub fn validate(&self) -> Result<()> {
         ensure!(
             self.features > 0 && self.tokens > 0 && self.depth > 0 && self.mlp_hidden > 0,
             "DiT config has a zero size: {self:?}"
@@ -154,6 +161,13 @@ impl DitModel {
 
     /// x_t [B, T, features] and the conditioning vector c [B, D] → predicted x0 [B, T, features].
     pub fn forward(&self, g: &mut Graph, x: &Var, c: &Var) -> Result<Var> {
+        self.forward_with_input_bias(g, x, c, None)
+    }
+
+    /// [`DitModel::forward`] with `input_bias` ([B, T, D] or [B, 1, D]) added to the projected
+    /// tokens: per-token conditions concatenated to the input and projected by one linear layer
+    /// are exactly `in_proj(x) + W_c · condition`, which the caller computes once per window.
+    pub fn forward_with_input_bias(&self, g: &mut Graph, x: &Var, c: &Var, input_bias: Option<&Var>) -> Result<Var> {
         let DitConfig { features, tokens, d_model: d, .. } = self.config;
         let s = x.shape();
         ensure!(
@@ -161,7 +175,10 @@ impl DitModel {
             "DiT input must be [batch, {tokens}, {features}], got {s:?}"
         );
         ensure!(c.shape() == [s[0], d], "conditioning vector must be [{}, {d}], got {:?}", s[0], c.shape());
-        let h = self.in_proj.forward(g, x)?;
+        let mut h = self.in_proj.forward(g, x)?;
+        if let Some(bias) = input_bias {
+            h = g.tape.add(&h, bias)?;
+        }
         let pos = g.param(self.pos_emb);
         let mut h = g.tape.add(&h, &pos)?;
         let c_silu = g.tape.silu(c)?;

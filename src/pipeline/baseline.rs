@@ -14,9 +14,8 @@ use anyhow::{ensure, Context, Result};
 use serde::Serialize;
 use std::path::Path;
 
-/// Frames of the protocol window that carry conditions (METRICS.md): the full pose at 0, object
-/// x,y at 29, 59, 89 and object x,y,z at 119. They are always keys.
-pub const CONDITION_FRAMES: [usize; 5] = [0, 29, 59, 89, 119];
+/// Frames of the protocol window that carry conditions; they are always keys.
+pub use crate::diffusion::tokens::CONDITION_FRAMES;
 
 /// Written to the prediction folder's `dataset.json`.
 pub const LIN_GENERATOR: &str = concat!("hoi-gpu baseline lin ", env!("CARGO_PKG_VERSION"));
@@ -186,7 +185,7 @@ pub fn write_lin(gt: &Dataset, out: &Path, opts: &LinOptions) -> Result<(Dataset
 }
 
 /// (name, OBJ text) of every object the predicted sequences use, read from the ground truth.
-fn object_files(gt: &Dataset, prediction: &Split) -> Result<Vec<(String, String)>> {
+pub fn object_files(gt: &Dataset, prediction: &Split) -> Result<Vec<(String, String)>> {
     let mut names: Vec<&str> = prediction.sequences.iter().map(|m| m.object.as_str()).collect();
     names.sort_unstable();
     names.dedup();

@@ -1,6 +1,9 @@
-//! End-to-end runs built from the other stages: baselines and the demo pipeline.
+//! End-to-end runs built from the other stages: baselines, the demo pipeline, generator training.
 
 pub mod baseline;
 pub mod demo;
+pub mod eval_generator;
+pub mod generate;
 pub mod physics;
 pub mod report;
+pub mod train_generator;

@@ -1,0 +1,103 @@
+//! Sampling the generator: DDPM ancestral sampling over the full 1000-step schedule or a
+//! respaced one (e.g. 200 steps), and deterministic DDIM (η = 0). Batched windows; many
+//! denoising steps are recorded per submit. After every step the given values S are written
+//! into the model's x̂0 (x̂0 ← x̂0 + mask·(S − x̂0)), so conditions hold exactly.
+
+use super::ddpm::posterior_step;
+use super::generator::{ConditionBatch, ConditionTerms, Generator};
+use super::schedule::{BetaKind, NoiseSchedule};
+use crate::gpu::ops::elementwise as ew;
+use crate::gpu::{RngStream, Tensor};
+use crate::nn::params::{Graph, ParamStore};
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+
+/// Denoising steps recorded per submit while sampling.
+pub const STEPS_PER_SUBMIT: usize = 25;
+
+/// Which sampler, with how many steps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Sampler {
+    /// Ancestral DDPM; fewer steps than the training schedule's means respaced.
+    Ddpm { steps: usize },
+    /// DDIM, η = 0, on evenly spaced timesteps.
+    Ddim { steps: usize },
+}
+
+impl Sampler {
+    /// From the CLI words `ddpm` / `ddim` and a step count.
+    pub fn parse(kind: &str, steps: usize) -> Result<Sampler> {
+        match kind {
+            "ddpm" => Ok(Sampler::Ddpm { steps }),
+            "ddim" => Ok(Sampler::Ddim { steps }),
+            other => bail!("unknown sampler {other:?}: use ddpm or ddim"),
+        }
+    }
+
+    pub fn steps(&self) -> usize {
+        match *self {
+            Sampler::Ddpm { steps } | Sampler::Ddim { steps } => steps,
+        }
+    }
+
+    /// A short label, e.g. `DDPM 200`.
+    pub fn label(&self) -> String {
+        match self {
+            Sampler::Ddpm { steps } => format!("DDPM {steps}"),
+            Sampler::Ddim { steps } => format!("DDIM {steps}"),
+        }
+    }
+}
+
+/// Samples clean tokens [B, T, TOKEN_DIM] for the windows of `cond` with the weights `weights`
+/// (the model's own store or its EMA copy). The same seed gives the same tokens.
+pub fn sample_tokens(model: &Generator, weights: &ParamStore, cond: &ConditionBatch, sampler: Sampler, seed: u64) -> Result<Tensor> {
+    let base_steps = model.spec.diffusion_steps;
+    let (schedule, timesteps) = NoiseSchedule::respaced(BetaKind::Cosine, base_steps, sampler.steps())
+        .with_context(|| format!("{} with a {base_steps}-step model", sampler.label()))?;
+    let gpu = cond.values.gpu().clone();
+    let terms = {
+        let mut g = Graph::inference(weights);
+        let t = model.condition_terms(&mut g, cond)?;
+        (t.input_bias.value().clone(), t.text.value().clone())
+    };
+    let shape = cond.values.shape().to_vec();
+    let mut rng = RngStream::new(seed);
+    let mut x = rng.normal(&gpu, &shape).context("initial noise")?;
+    let keep = ew::sub(&Tensor::full(&gpu, &shape, 1.0)?, &cond.mask)?;
+    let given = ew::mul(&cond.values, &cond.mask)?;
+    for (i, step) in (0..timesteps.len()).rev().enumerate() {
+        let mut g = Graph::inference(weights);
+        let terms = ConditionTerms { input_bias: g.constant(&terms.0), text: g.constant(&terms.1) };
+        let xv = g.constant(&x);
+        let x0 = model.denoise(&mut g, &xv, &vec![timesteps[step] as f32; shape[0]], &terms)?;
+        let x0 = ew::add(&ew::mul(x0.value(), &keep)?, &given)?;
+        x = match sampler {
+            Sampler::Ddpm { .. } => {
+                let z = if step > 0 { Some(rng.normal(&gpu, &shape)?) } else { None };
+                posterior_step(&schedule, step, &x, &x0, z.as_ref())?
+            }
+            Sampler::Ddim { .. } => ddim_step(&schedule, step, &x, &x0)?,
+        };
+        if (i + 1) % STEPS_PER_SUBMIT == 0 {
+            gpu.submit();
+        }
+    }
+    gpu.submit();
+    Ok(x)
+}
+
+/// One DDIM (η = 0) step: x_prev = √ᾱ_prev·x̂0 + √(1 − ᾱ_prev)·ε̂ with ε̂ = (x_t − √ᾱ_t·x̂0) / √(1 − ᾱ_t).
+pub fn ddim_step(schedule: &NoiseSchedule, step: usize, xt: &Tensor, x0: &Tensor) -> Result<Tensor> {
+    let (cx0, cxt) = ddim_coefficients(schedule, step);
+    ew::add(&ew::scale(x0, cx0)?, &ew::scale(xt, cxt)?)
+}
+
+/// (coefficient of x̂0, coefficient of x_t) of a DDIM step, from f64.
+pub fn ddim_coefficients(schedule: &NoiseSchedule, step: usize) -> (f32, f32) {
+    let a = schedule.alphas_cumprod[step] as f64;
+    let a_prev = schedule.alphas_cumprod_prev[step] as f64;
+    let ratio = ((1.0 - a_prev) / (1.0 - a)).sqrt();
+    ((a_prev.sqrt() - ratio * a.sqrt()) as f32, ratio as f32)
+}
