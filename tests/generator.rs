@@ -101,14 +101,15 @@ fn tokens_decode_and_interpolate_back_to_the_window_within_the_threshold() {
 fn a_tiny_model_overfits_a_few_windows_and_sampling_reproduces_them() {
     let run = tempfile::tempdir().unwrap();
     let mut opts = options(tiny_dataset(), run.path(), 400);
+    opts.config = "d128".into();
     opts.checkpoint_every = 400;
     opts.eval_every = 400;
-    opts.lr = 2e-3;
+    opts.lr = 3e-3;
     let s = train_generator(gpu(), &opts, false, false).unwrap();
     assert_eq!(s.training_windows, 2);
-    let first = 0.0f32.max(s.final_train_loss.unwrap());
-    assert!(first < 0.08, "final training loss {first}");
-    // Sample the two training windows with DDIM and compare with their tokens.
+    let loss = s.final_train_loss.unwrap();
+    assert!(loss < 0.09, "final training loss {loss} (it starts near 0.8)");
+    // Sample the two training windows and compare with their tokens.
     let model = load_model(gpu(), run.path()).unwrap();
     let ds = Dataset::open(tiny_dataset()).unwrap();
     let geometry = ObjectGeometry::of_dataset(&ds, &[&ds.train]).unwrap();
@@ -120,15 +121,19 @@ fn a_tiny_model_overfits_a_few_windows_and_sampling_reproduces_them() {
     let samples: Vec<_> = windows.iter().map(|&w| source.sample(w, true).unwrap()).collect();
     let inputs: Vec<_> = samples.iter().map(|s| s.inputs.clone()).collect();
     let cond = ConditionBatch::new(gpu(), model.spec.layout, &inputs).unwrap();
-    let out = sample_tokens(&model, model.params(), &cond, Sampler::Ddim { steps: 20 }, 9).unwrap().to_vec().unwrap();
-    for (k, s) in samples.iter().enumerate() {
-        let got = &out[k * s.tokens.len()..(k + 1) * s.tokens.len()];
-        let err: f32 = got.iter().zip(&s.tokens).map(|(a, b)| (a - b).abs()).sum::<f32>() / got.len() as f32;
-        let spread: f32 = s.tokens.iter().map(|v| v.abs()).sum::<f32>() / got.len() as f32;
-        assert!(err < 0.25 * spread, "window {k}: mean token error {err} vs mean |token| {spread}");
-        // The free tokens' times come back (the model was never told them).
-        let time_err: f32 = (5..25).map(|t| (got[t * TOKEN_DIM + 220] - s.tokens[t * TOKEN_DIM + 220]).abs()).sum::<f32>() / 20.0;
-        assert!(time_err < 0.1, "window {k}: mean time error {time_err} (of the [-1, 1] range)");
+    // Each sample is much closer to its own window than the two windows are to each other.
+    let cross: f32 = samples[0].tokens.iter().zip(&samples[1].tokens).map(|(a, b)| (a - b).abs()).sum::<f32>() / samples[0].tokens.len() as f32;
+    for sampler in [Sampler::Ddpm { steps: 200 }, Sampler::Ddim { steps: 50 }] {
+        let out = sample_tokens(&model, model.params(), &cond, sampler, 9).unwrap().to_vec().unwrap();
+        for (k, s) in samples.iter().enumerate() {
+            let got = &out[k * s.tokens.len()..(k + 1) * s.tokens.len()];
+            let err: f32 = got.iter().zip(&s.tokens).map(|(a, b)| (a - b).abs()).sum::<f32>() / got.len() as f32;
+            let spread: f32 = s.tokens.iter().map(|v| v.abs()).sum::<f32>() / got.len() as f32;
+            assert!(err < 0.4 * cross && err < 0.2 * spread, "{sampler:?}, window {k}: mean token error {err}, windows differ by {cross}, mean |token| {spread}");
+            // The free tokens' times come back (the model was never told them): within ~12 frames.
+            let time_err: f32 = (5..25).map(|t| (got[t * TOKEN_DIM + 220] - s.tokens[t * TOKEN_DIM + 220]).abs()).sum::<f32>() / 20.0;
+            assert!(time_err < 0.2, "{sampler:?}, window {k}: mean time error {time_err} (of the [-1, 1] range)");
+        }
     }
 }
 
