@@ -1,10 +1,12 @@
-//! Every op on the GPU against its CPU reference on random inputs (relative error <= 1e-4).
+//! Every op on the GPU against its CPU reference on random inputs (|gpu − cpu| ≤ 1e-4 + 1e-4·|cpu|,
+//! every value finite), and proof that a broken kernel's output fails that check.
 
 mod gpu_common;
 use gpu_common::{assert_close, gpu, Rng};
 use hoi_gpu::gpu::ops::elementwise::{self as ew, Binary, Unary};
 use hoi_gpu::gpu::ops::matmul::{matmul_cpu, matmul_with};
 use hoi_gpu::gpu::{HostTensor, KernelFlavor};
+use hoi_gpu::nn::dit::DitConfig;
 
 #[test]
 fn matmul_all_transposes_both_variants_batched_and_shared() {
@@ -43,6 +45,78 @@ fn matmul_larger_than_one_tile() {
     for flavor in [KernelFlavor::Cpu, KernelFlavor::Gpu] {
         let got = matmul_with(&a.to_gpu(g).unwrap(), &b.to_gpu(g).unwrap(), false, false, flavor).unwrap();
         assert_close(&format!("{flavor:?}"), &got.to_vec().unwrap(), &want.data);
+    }
+}
+
+/// GPU `op(a)·op(b)` with the given kernel variant against the CPU reference.
+fn check_matmul(what: &str, rng: &mut Rng, (m, n, k): (usize, usize, usize), (ta, tb): (bool, bool), flavor: KernelFlavor) {
+    let a = rng.host(&if ta { [k, m] } else { [m, k] });
+    let b = rng.host(&if tb { [n, k] } else { [k, n] });
+    let want = matmul_cpu(&a, &b, ta, tb).unwrap();
+    let got = matmul_with(&a.to_gpu(gpu()).unwrap(), &b.to_gpu(gpu()).unwrap(), ta, tb, flavor).unwrap();
+    assert_eq!(got.shape(), &[m, n]);
+    assert_close(&format!("{what} {m}x{n}x{k} ta={ta} tb={tb} {flavor:?}"), &got.to_vec().unwrap(), &want.data);
+}
+
+#[test]
+fn vec4_matmul_at_large_aligned_shapes() {
+    // K and N multiples of 4 (the vec4 kernel lavapipe uses), N = 516 not a multiple of the
+    // 256-wide block, so the last block column is partial.
+    let mut rng = Rng::new(6);
+    for transposes in [(false, false), (false, true), (true, false), (true, true)] {
+        check_matmul("large aligned", &mut rng, (320, 516, 300), transposes, KernelFlavor::Cpu);
+    }
+}
+
+#[test]
+fn matmul_at_the_dit_d512_shapes() {
+    // Four windows of 25 tokens; the products of one training step of DitConfig::D512: input
+    // projection (K = 221: the unaligned fallback), qkv, MLP, the adaLN vector of one window
+    // (M = 1: the 4-row kernel), and the weight and input gradients of fc1.
+    let DitConfig { features, tokens, d_model: d, mlp_hidden: h, .. } = DitConfig::D512;
+    let rows = 4 * tokens;
+    let mut rng = Rng::new(7);
+    let cases = [
+        ("input projection", (rows, d, features), (false, true)),
+        ("qkv", (rows, 3 * d, d), (false, true)),
+        ("fc1", (rows, h, d), (false, true)),
+        ("fc2", (rows, d, h), (false, true)),
+        ("adaLN of one window", (1, 6 * d, d), (false, true)),
+        ("fc1 weight gradient", (h, d, rows), (true, false)),
+        ("fc1 input gradient", (rows, d, h), (false, false)),
+    ];
+    for (what, mnk, transposes) in cases {
+        check_matmul(what, &mut rng, mnk, transposes, gpu().flavor());
+    }
+}
+
+/// True when [`assert_close`] rejects `got` against `want`.
+fn check_fails(got: &[f32], want: &[f32]) -> bool {
+    std::panic::catch_unwind(|| assert_close("broken kernel", got, want)).is_err()
+}
+
+#[test]
+fn broken_kernel_output_fails_the_gpu_vs_cpu_check() {
+    let g = gpu();
+    let mut rng = Rng::new(8);
+    let (a, b) = (rng.host(&[20, 12]), rng.host(&[12, 36]));
+    let want = matmul_cpu(&a, &b, false, false).unwrap().data;
+    let (ag, bg) = (a.to_gpu(g).unwrap(), b.to_gpu(g).unwrap());
+    let healthy = hoi_gpu::gpu::ops::matmul::matmul(&ag, &bg, false, false).unwrap();
+    assert!(!check_fails(&healthy.to_vec().unwrap(), &want), "the healthy kernel passes");
+    // A kernel writing NaN everywhere: the matmul run on a NaN operand, on the GPU.
+    let nan_a = HostTensor::new(&[20, 12], vec![f32::NAN; 240]).unwrap().to_gpu(g).unwrap();
+    let all_nan = hoi_gpu::gpu::ops::matmul::matmul(&nan_a, &bg, false, false).unwrap().to_vec().unwrap();
+    assert!(all_nan.iter().all(|v| v.is_nan()));
+    assert!(check_fails(&all_nan, &want), "NaN everywhere must fail");
+    // One NaN, one infinity, one element off by 1e-3 relative (ten times the tolerance): the GPU
+    // output plus a one-hot error tensor, added on the GPU.
+    for (index, error) in [(0, f32::NAN), (371, f32::INFINITY), (719, 1e-3 * (1.0 + want[719].abs()))] {
+        let mut one_hot = vec![0.0; 720];
+        one_hot[index] = error;
+        let delta = HostTensor::new(&[20, 36], one_hot).unwrap().to_gpu(g).unwrap();
+        let broken = ew::add(&healthy, &delta).unwrap().to_vec().unwrap();
+        assert!(check_fails(&broken, &want), "one wrong element ({error} at {index}) must fail");
     }
 }
 

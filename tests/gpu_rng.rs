@@ -2,7 +2,7 @@
 
 mod gpu_common;
 use gpu_common::gpu;
-use hoi_gpu::gpu::RngStream;
+use hoi_gpu::gpu::{RngStream, Tolerance};
 
 #[test]
 fn uniform_is_bit_identical_to_the_cpu_reference() {
@@ -23,9 +23,8 @@ fn normal_matches_the_cpu_reference_and_has_unit_moments() {
     let n = 20_000;
     let got = a.normal(g, &[n]).unwrap().to_vec().unwrap();
     let want = b.normal_cpu(&[n]).data;
-    // Relative to max(1, |value|): the adapter's log/cos differ from the CPU's by a few ulps.
-    let err = hoi_gpu::gpu::max_rel_err(&got, &want);
-    assert!(err <= 1e-6, "GPU and CPU normals differ by {err} (relative)");
+    // 1e-6 absolute + relative: the adapter's log/cos differ from the CPU's by a few ulps.
+    hoi_gpu::gpu::check_close("GPU vs CPU normals", &got, &want, Tolerance::new(1e-6, 1e-6)).unwrap();
     let mean = want.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
     let var = want.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n as f64;
     assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.04, "mean {mean} var {var}");

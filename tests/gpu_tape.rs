@@ -2,14 +2,14 @@
 //! gradient accumulation for values used twice, and inference tapes recording nothing.
 
 mod gpu_common;
-use gpu_common::{assert_close_tol, dot, finite_diff, gpu, Rng};
+use gpu_common::{assert_close, assert_close_tol, dot, finite_diff, gpu, Rng};
 use hoi_gpu::gpu::ops::elementwise::{self as ew, Binary, Unary};
 use hoi_gpu::gpu::ops::matmul::matmul_cpu;
 use hoi_gpu::gpu::ops::reduce;
-use hoi_gpu::gpu::{HostTensor, Tape, Tensor, Var};
+use hoi_gpu::gpu::{HostTensor, Tape, Tensor, Tolerance, Var};
 
 /// Finite-difference tolerance (f32 CPU references, eps 1e-2 or 1e-3).
-const FD_TOL: f32 = 2e-3;
+const FD_TOL: Tolerance = Tolerance::new(2e-3, 2e-3);
 
 /// Checks d sum(f(inputs) · w) / d input[k] from the tape against finite differences of `cpu`.
 fn check_grads(
@@ -29,7 +29,7 @@ fn check_grads(
     let y = gpu_fn(&mut tape, &vars);
     let y_cpu = cpu_fn(inputs);
     assert_eq!(y.shape(), &y_cpu.shape[..], "{what}: output shape");
-    assert_close_tol(&format!("{what} forward"), &y.value().to_vec().unwrap(), &y_cpu.data, 1e-4);
+    assert_close(&format!("{what} forward"), &y.value().to_vec().unwrap(), &y_cpu.data);
     let grads = tape.backward_with(&y, &w.to_gpu(g).unwrap()).unwrap();
     for (k, (v, x)) in vars.iter().zip(inputs).enumerate() {
         let fd = finite_diff(x, 1e-2, |xk| {

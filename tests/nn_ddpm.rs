@@ -3,7 +3,7 @@
 
 use hoi_gpu::diffusion::ddpm::{self, SampleOptions, TrainOptions, Trainer};
 use hoi_gpu::diffusion::schedule::{BetaKind, NoiseSchedule};
-use hoi_gpu::gpu::{AdamWConfig, Gpu, RngStream, Tensor};
+use hoi_gpu::gpu::{check_close, AdamWConfig, Gpu, RngStream, Tensor, Tolerance};
 use hoi_gpu::nn::dit::{DitBlock, DitConfig, DitModel};
 use hoi_gpu::nn::init::{init_values, Init};
 use hoi_gpu::rng::Rng;
@@ -28,10 +28,9 @@ fn random_model(seed: u64) -> DitModel {
     model
 }
 
-fn close(what: &str, got: &[f32], want: &[f32], tol: f32) {
-    assert_eq!(got.len(), want.len(), "{what}: lengths");
-    let err = hoi_gpu::gpu::max_rel_err(got, want);
-    assert!(err <= tol, "{what}: relative error {err:e}");
+/// Asserts `|got − want| ≤ tol·(1 + |want|)` element-wise, every value finite.
+fn close(what: &str, got: &[f32], want: &[f32], tol: f64) {
+    check_close(what, got, want, Tolerance::new(tol, tol)).unwrap();
 }
 
 #[test]

@@ -4,9 +4,9 @@
 
 mod common;
 
-use common::dit_reference::{self as reference, max_rel_err, Dims, Named, Problem};
+use common::dit_reference::{self as reference, assert_matches_reference, Dims, Named, Problem};
 use hoi_gpu::gpu::optim::adamw_step_cpu;
-use hoi_gpu::gpu::{AdamW, AdamWConfig, Gpu, HostTensor, Tensor};
+use hoi_gpu::gpu::{check_close, AdamW, AdamWConfig, Gpu, HostTensor, Tensor, Tolerance};
 use hoi_gpu::nn::dit::DitBlock;
 use hoi_gpu::nn::params::{Builder, Graph};
 use hoi_gpu::nn::parity::{run_dit_block, DitBlockParityInput};
@@ -38,17 +38,21 @@ fn reference_backward_matches_central_finite_differences() {
     for (name, values) in &inputs {
         let analytic = &grads[name];
         assert_eq!(analytic.len(), values.len(), "{name}");
-        let worst = (0..values.len()).step_by(values.len() / 7 + 1).fold(0.0f64, |worst, i| {
-            let eval = |delta: f64| {
-                let mut all = inputs.clone();
-                all.get_mut(name).unwrap()[i] += delta;
-                let (xx, cc) = (all.remove("x").unwrap(), all.remove("c").unwrap());
-                objective(&p.dims, &xx, &cc, &all, &p.gy)
-            };
-            let numeric = (eval(eps) - eval(-eps)) / (2.0 * eps);
-            worst.max((numeric - analytic[i]).abs() / (1.0 + numeric.abs()))
-        });
-        assert!(worst < 1e-6, "{name}: finite differences disagree by {worst:e}");
+        let probes: Vec<usize> = (0..values.len()).step_by(values.len() / 7 + 1).collect();
+        let numeric: Vec<f64> = probes
+            .iter()
+            .map(|&i| {
+                let eval = |delta: f64| {
+                    let mut all = inputs.clone();
+                    all.get_mut(name).unwrap()[i] += delta;
+                    let (xx, cc) = (all.remove("x").unwrap(), all.remove("c").unwrap());
+                    objective(&p.dims, &xx, &cc, &all, &p.gy)
+                };
+                (eval(eps) - eval(-eps)) / (2.0 * eps)
+            })
+            .collect();
+        let analytic: Vec<f64> = probes.iter().map(|&i| analytic[i]).collect();
+        check_close(&format!("{name}: hand-written backward vs finite differences"), &analytic, &numeric, Tolerance::new(1e-6, 1e-6)).unwrap();
     }
 }
 
@@ -85,8 +89,8 @@ fn gpu_block_forward_and_backward_match_the_reference() {
     assert_eq!(outputs.len(), expected.len(), "one output per reference tensor");
     for (name, got) in &outputs {
         let want = expected.get(name).unwrap_or_else(|| panic!("unexpected output {name}"));
-        let err = max_rel_err(&as_f64(got), want);
-        assert!(err < 1e-4, "{name}: GPU vs reference relative error {err:e}");
+        let excess = assert_matches_reference(name, &as_f64(got), want);
+        eprintln!("MEASURE {name} {excess}");
     }
 }
 
@@ -190,6 +194,6 @@ fn dit_block_adamw_losses_agree_on_gpu_and_cpu() {
     let cpu = cpu_losses(&p, &target);
     let gpu = gpu_losses(gpu(), &p, &target);
     assert!(cpu[STEPS - 1] < 0.9 * cpu[0], "training should reduce the loss: {cpu:?}");
-    let err = max_rel_err(&gpu, &cpu);
-    assert!(err < 1e-4, "GPU losses {gpu:?} vs CPU losses {cpu:?} (relative error {err:e})");
+    let excess = assert_matches_reference("AdamW losses, GPU vs CPU", &gpu, &cpu);
+    eprintln!("MEASURE losses {excess}");
 }

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::dit_reference::{max_rel_err, Dims, Problem};
+use common::dit_reference::{assert_matches_reference, Dims, Problem};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -132,8 +132,7 @@ fn round_trip_matches_the_reference() {
     for (name, reference) in &expected {
         let view = out.tensor(name).unwrap();
         let got: Vec<f64> = view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64).collect();
-        let err = max_rel_err(&got, reference);
-        assert!(err < 1e-4, "{name}: relative error {err:e}");
+        assert_matches_reference(name, &got, reference);
     }
     let shape = out.tensor("grad.qkv.weight").unwrap().shape().to_vec();
     assert_eq!(shape, vec![36, 12]);

@@ -1,8 +1,7 @@
 //! `hoi-gpu info`: which adapter the engine picks, its limits and features, and a self-test.
 
-use anyhow::ensure;
 use hoi_gpu::gpu::ops::matmul::{matmul, matmul_cpu};
-use hoi_gpu::gpu::{list_adapters, max_rel_err, Gpu, HostTensor, RngStream, ADAPTER_ENV};
+use hoi_gpu::gpu::{check_close, list_adapters, max_rel_err, Gpu, HostTensor, RngStream, Tolerance, ADAPTER_ENV};
 
 #[derive(clap::Args)]
 pub struct InfoArgs {
@@ -45,13 +44,14 @@ pub fn info(a: InfoArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Runs one matmul on the adapter and compares it with the CPU reference.
+/// Runs one matmul on the adapter and compares it with the CPU reference (every element finite
+/// and within 1e-4 absolute + 1e-4 relative); returns the largest relative error for the report.
 fn self_test(gpu: &Gpu) -> anyhow::Result<f32> {
     let mut rng = RngStream::new(1);
     let (a, b) = (rng.normal_cpu(&[96, 72]), rng.normal_cpu(&[72, 80]));
     let got = matmul(&a.to_gpu(gpu)?, &b.to_gpu(gpu)?, false, false)?.to_vec()?;
     let want: HostTensor = matmul_cpu(&a, &b, false, false)?;
-    let err = max_rel_err(&got, &want.data);
-    ensure!(err <= 1e-4, "self-test failed: GPU matmul differs from the CPU reference by {err:.2e}; this adapter's results cannot be trusted");
-    Ok(err)
+    check_close("self-test: GPU matmul vs the CPU reference", &got, &want.data, Tolerance::new(1e-4, 1e-4))
+        .map_err(|e| e.context("this adapter's results cannot be trusted"))?;
+    Ok(max_rel_err(&got, &want.data))
 }

@@ -44,10 +44,3 @@ impl HostTensor {
         HostTensor { shape: self.shape.clone(), data: self.data.iter().map(|&x| f(x)).collect() }
     }
 }
-
-/// Largest |a - b| / max(1, |b|) over two equally long slices: the relative error measure the
-/// GPU-vs-CPU tests use (absolute for small values, relative for large ones).
-pub fn max_rel_err(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len(), "compared slices differ in length");
-    a.iter().zip(b).map(|(x, y)| (x - y).abs() / y.abs().max(1.0)).fold(0.0, f32::max)
-}

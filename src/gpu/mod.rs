@@ -31,6 +31,7 @@
 //! ```
 
 pub mod checkpoint;
+pub mod compare;
 mod device;
 pub mod host;
 pub mod ops;
@@ -44,7 +45,8 @@ mod tensor;
 
 pub use checkpoint::Checkpoint;
 pub use device::{list_adapters, AdapterSummary, Gpu, KernelFlavor, ADAPTER_ENV};
-pub use host::{max_rel_err, HostTensor};
+pub use compare::{check_close, compare, max_rel_err, Comparison, Tolerance};
+pub use host::HostTensor;
 pub use optim::{AdamW, AdamWConfig};
 pub use rng::RngStream;
 pub use tape::{Grads, Tape, Var};

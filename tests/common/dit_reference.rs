@@ -2,6 +2,7 @@
 //! written straight from issue 2 item 8. Tests compare the GPU block, the parity command and
 //! finite differences against it.
 
+use hoi_gpu::gpu::{check_close, Tolerance};
 use std::collections::BTreeMap;
 
 /// Sizes of a block and its input.
@@ -323,11 +324,14 @@ pub fn backward(dims: &Dims, c: &[f64], w: &Named, cache: &Cache, gy: &[f64]) ->
     grads
 }
 
-/// Largest |a − b| relative to the largest |b| (the tolerance measure of the engine's tests).
-pub fn max_rel_err(a: &[f64], b: &[f64]) -> f64 {
-    assert_eq!(a.len(), b.len(), "compared tensors differ in length");
-    let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-12);
-    a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs())) / scale
+/// Tolerance of f32 GPU results against this f64 reference: |got − want| ≤ 1e-5 + 1e-4·|want|
+/// element-wise, every value finite.
+pub const REFERENCE_TOL: Tolerance = Tolerance::new(1e-5, 1e-4);
+
+/// Panics naming `what` and the worst element unless `got` matches `want` within [`REFERENCE_TOL`];
+/// returns the worst element's share of its bound (≤ 1).
+pub fn assert_matches_reference(what: &str, got: &[f64], want: &[f64]) -> f64 {
+    check_close(what, got, want, REFERENCE_TOL).unwrap().worst_excess
 }
 
 /// A block problem: sizes, inputs x, c, upstream gradient gy and weights, all exactly

@@ -1,7 +1,7 @@
 //! Shared helpers of the GPU test binaries: one `Gpu` per binary and seeded random inputs.
 #![allow(dead_code)] // each test binary uses a different subset of these helpers
 
-use hoi_gpu::gpu::{Gpu, HostTensor};
+use hoi_gpu::gpu::{check_close, Gpu, HostTensor, Tolerance};
 use std::sync::OnceLock;
 
 /// The binary's GPU context (lavapipe in CI), created once.
@@ -32,15 +32,18 @@ impl Rng {
     }
 }
 
-/// Asserts GPU and CPU results agree to relative error 1e-4 (absolute below magnitude 1).
+/// The default GPU-vs-CPU tolerance of the op tests: |gpu − cpu| ≤ 1e-4 + 1e-4·|cpu|.
+pub const OP_TOL: Tolerance = Tolerance::new(1e-4, 1e-4);
+
+/// Asserts GPU and CPU results agree within [`OP_TOL`], every value finite.
 pub fn assert_close(what: &str, gpu: &[f32], cpu: &[f32]) {
-    assert_close_tol(what, gpu, cpu, 1e-4);
+    assert_close_tol(what, gpu, cpu, OP_TOL);
 }
 
-pub fn assert_close_tol(what: &str, gpu: &[f32], cpu: &[f32], tol: f32) {
-    assert_eq!(gpu.len(), cpu.len(), "{what}: lengths differ");
-    let err = hoi_gpu::gpu::max_rel_err(gpu, cpu);
-    assert!(err <= tol, "{what}: max relative error {err} > {tol}");
+pub fn assert_close_tol(what: &str, gpu: &[f32], cpu: &[f32], tol: Tolerance) {
+    if let Err(e) = check_close(what, gpu, cpu, tol) {
+        panic!("{e:#}");
+    }
 }
 
 /// Central finite differences of a scalar CPU function at `x`, in f64 around f32 inputs.
