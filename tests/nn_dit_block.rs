@@ -89,8 +89,7 @@ fn gpu_block_forward_and_backward_match_the_reference() {
     assert_eq!(outputs.len(), expected.len(), "one output per reference tensor");
     for (name, got) in &outputs {
         let want = expected.get(name).unwrap_or_else(|| panic!("unexpected output {name}"));
-        let excess = assert_matches_reference(name, &as_f64(got), want);
-        eprintln!("MEASURE {name} {excess}");
+        assert_matches_reference(name, &as_f64(got), want);
     }
 }
 
@@ -194,6 +193,5 @@ fn dit_block_adamw_losses_agree_on_gpu_and_cpu() {
     let cpu = cpu_losses(&p, &target);
     let gpu = gpu_losses(gpu(), &p, &target);
     assert!(cpu[STEPS - 1] < 0.9 * cpu[0], "training should reduce the loss: {cpu:?}");
-    let excess = assert_matches_reference("AdamW losses, GPU vs CPU", &gpu, &cpu);
-    eprintln!("MEASURE losses {excess}");
+    assert_matches_reference("AdamW losses, GPU vs CPU", &gpu, &cpu);
 }

@@ -324,14 +324,14 @@ pub fn backward(dims: &Dims, c: &[f64], w: &Named, cache: &Cache, gy: &[f64]) ->
     grads
 }
 
-/// Tolerance of f32 GPU results against this f64 reference: |got − want| ≤ 1e-5 + 1e-4·|want|
-/// element-wise, every value finite.
-pub const REFERENCE_TOL: Tolerance = Tolerance::new(1e-5, 1e-4);
+/// Tolerance of f32 GPU results against this f64 reference: |got − want| ≤ 1e-6 + 1e-5·|want|
+/// element-wise, every value finite. Measured on lavapipe: the worst element of the block test
+/// uses 0.28 of this bound (grad.ada.bias), the AdamW losses 0.02.
+pub const REFERENCE_TOL: Tolerance = Tolerance::new(1e-6, 1e-5);
 
-/// Panics naming `what` and the worst element unless `got` matches `want` within [`REFERENCE_TOL`];
-/// returns the worst element's share of its bound (≤ 1).
-pub fn assert_matches_reference(what: &str, got: &[f64], want: &[f64]) -> f64 {
-    check_close(what, got, want, REFERENCE_TOL).unwrap().worst_excess
+/// Panics naming `what` and the worst element unless `got` matches `want` within [`REFERENCE_TOL`].
+pub fn assert_matches_reference(what: &str, got: &[f64], want: &[f64]) {
+    check_close(what, got, want, REFERENCE_TOL).unwrap();
 }
 
 /// A block problem: sizes, inputs x, c, upstream gradient gy and weights, all exactly
@@ -384,4 +384,61 @@ impl Problem {
         out.insert("y".into(), y);
         out
     }
+}
+
+/// Sizes of a whole DiT denoiser (the reference's view of `DitConfig`).
+#[derive(Clone, Copy, Debug)]
+pub struct ModelDims {
+    pub batch: usize,
+    pub tokens: usize,
+    pub features: usize,
+    pub d: usize,
+    pub depth: usize,
+    pub heads: usize,
+    pub hidden: usize,
+}
+
+/// Width and longest period of the timestep sinusoid (DiT's TimestepEmbedder).
+const FREQ_DIM: usize = 256;
+const MAX_PERIOD: f64 = 10_000.0;
+
+/// [cos(t·f_i) for i < h, sin(t·f_i) for i < h], f_i = 10000^(−i/h), h = dim / 2.
+fn sinusoid(t: f64, dim: usize) -> Vec<f64> {
+    let h = dim / 2;
+    let freqs: Vec<f64> = (0..h).map(|i| MAX_PERIOD.powf(-(i as f64) / h as f64)).collect();
+    freqs.iter().map(|f| (t * f).cos()).chain(freqs.iter().map(|f| (t * f).sin())).collect()
+}
+
+fn silu(v: &[f64]) -> Vec<f64> {
+    v.iter().map(|&x| x * sigmoid(x)).collect()
+}
+
+/// The weights of `prefix.*` with the prefix removed (one block's names in the parity format).
+fn scoped(w: &Named, prefix: &str) -> Named {
+    w.iter().filter_map(|(k, v)| k.strip_prefix(prefix).map(|rest| (rest.to_string(), v.clone()))).collect()
+}
+
+/// The whole denoiser: c = t_embed(sinusoid(t)); h = in_proj(x) + pos_emb; `depth` blocks;
+/// out = final.linear(LN(h)·(1 + scale) + shift) with shift, scale = split2(final.ada(silu(c))).
+/// x [B, T, F], one timestep per window, weights by the model's parameter names → [B, T, F].
+pub fn model_forward(m: &ModelDims, x: &[f64], timesteps: &[f64], w: &Named) -> Vec<f64> {
+    let (bn, t, f, d) = (m.batch, m.tokens, m.features, m.d);
+    let freqs: Vec<f64> = timesteps.iter().flat_map(|&ts| sinusoid(ts, FREQ_DIM)).collect();
+    let e1 = silu(&linear(&freqs, &w["t_embed.fc1.weight"], &w["t_embed.fc1.bias"], bn, FREQ_DIM, d));
+    let c = linear(&e1, &w["t_embed.fc2.weight"], &w["t_embed.fc2.bias"], bn, d, d);
+    let projected = linear(x, &w["in_proj.weight"], &w["in_proj.bias"], bn * t, f, d);
+    let mut h: Vec<f64> = projected.iter().enumerate().map(|(k, v)| v + w["pos_emb"][k % (t * d)]).collect();
+    let dims = Dims { batch: bn, tokens: t, d, hidden: m.hidden, heads: m.heads };
+    for i in 0..m.depth {
+        h = forward(&dims, &h, &c, &scoped(w, &format!("blocks.{i}."))).0;
+    }
+    let ada = linear(&silu(&c), &w["final.ada.weight"], &w["final.ada.bias"], bn, d, 2 * d);
+    let (n, _) = layer_norm(&h, d);
+    let modulated: Vec<f64> = (0..n.len())
+        .map(|k| {
+            let (b, i) = (k / (t * d), k % d);
+            n[k] * (1.0 + ada[b * 2 * d + d + i]) + ada[b * 2 * d + i]
+        })
+        .collect();
+    linear(&modulated, &w["final.linear.weight"], &w["final.linear.bias"], bn * t, d, f)
 }
