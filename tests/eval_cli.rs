@@ -65,8 +65,22 @@ fn eval_motion_reports_a_known_shift() {
     assert_eq!(json["sequences"].as_array().expect("list").len(), 2);
     assert_eq!(json["sequences"][0]["frames"].as_u64(), Some(120));
     assert_eq!(json["unmatched"]["only_in_first"][0].as_str(), Some("sub16_smallbox_99"));
-    for key in ["h_feet_mm", "fs_mm", "p_hand_mm", "c_percent", "mpjpe_mm", "o_obj", "c_prec", "c_rec"] {
-        assert!(mean[key].is_number(), "{key} reported");
+    // A rigid translation of the whole scene keeps root-relative joints, rotations and palm-object
+    // distances (so contacts: the palm holds the box in 40 of 120 frames); the floor drops 15 mm.
+    let gt_mean = &json["gt_mean"];
+    let number = |v: &serde_json::Value, key: &str| v[key].as_f64().unwrap_or_else(|| panic!("{key} is not a number: {v}"));
+    for (key, want, tol) in [
+        ("mpjpe_mm", 0.0, 1e-3),
+        ("o_obj", 0.0, 1e-6),
+        ("c_prec", 1.0, 0.0),
+        ("c_rec", 1.0, 0.0),
+        ("c_percent", 40.0 / 120.0, 1e-6),
+        ("h_feet_mm", number(gt_mean, "h_feet_mm") - 15.0, 1e-2),
+        ("fs_mm", number(gt_mean, "fs_mm"), 1e-3),
+        ("p_hand_mm", number(gt_mean, "p_hand_mm"), 1e-3),
+    ] {
+        let got = number(mean, key);
+        assert!((got - want).abs() <= tol, "{key}: {got} vs {want}");
     }
 
     let table = hoi_gpu(&["eval", "motion", "--pred", pred_dir.to_str().expect("utf8"), "--gt", gt_dir.to_str().expect("utf8")]);
@@ -79,6 +93,30 @@ fn eval_motion_reports_a_known_shift() {
     assert!(track.status.success() && String::from_utf8_lossy(&track.stderr).contains("longer than its reference"));
     let json: serde_json::Value = serde_json::from_slice(&track.stdout).expect("JSON");
     assert!((json["summary"]["e_pos_obj_mm"].as_f64().expect("number") - want).abs() < 1e-2);
+}
+
+#[test]
+fn eval_motion_of_identical_copies_is_exact() {
+    let frames = interaction(&Skeleton::neutral());
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (gt_dir, pred_dir) = (dir.path().join("gt"), dir.path().join("pred"));
+    write_folder(&gt_dir, &[("sub16_smallbox_0", frames.clone())]);
+    write_folder(&pred_dir, &[("sub16_smallbox_0", frames)]);
+    let out = hoi_gpu(&["eval", "motion", "--pred", pred_dir.to_str().expect("utf8"), "--gt", gt_dir.to_str().expect("utf8"), "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON output");
+    let mean = &json["mean"];
+    for key in ["t_s_mm", "t_e_mm", "t_xy_mm", "mpjpe_mm", "t_root_mm", "t_obj_mm"] {
+        assert_eq!(mean[key].as_f64(), Some(0.0), "{key}");
+    }
+    // ‖I − R Rᵀ‖ of a rotation decoded from 6D is not exactly 0 in f32 (measured 3.5e-9).
+    assert!(mean["o_obj"].as_f64().expect("o_obj") < 1e-6, "o_obj {}", mean["o_obj"]);
+    for key in ["c_prec", "c_rec", "c_f1"] {
+        assert_eq!(mean[key].as_f64(), Some(1.0), "{key}");
+    }
+    for key in ["h_feet_mm", "fs_mm", "p_hand_mm", "c_percent"] {
+        assert_eq!(mean[key], json["gt_mean"][key], "{key}: the prediction's physical metrics are the GT's");
+    }
 }
 
 #[test]
@@ -96,6 +134,10 @@ fn eval_track_reports_success_counts() {
     assert_eq!(s["succ_count"].as_u64(), Some(1), "the truncated, 1 m-off sequence failed");
     assert_eq!(s["succ_tgt_count"].as_u64(), Some(1));
     assert!((s["ttr"].as_f64().expect("ttr") - 1.0).abs() < 1e-6, "0.1 m < 0.12 m on every frame");
+    // Body and object 0.1 m off in one sequence, 1 m in the other: 550 mm on average.
+    for key in ["e_pos_mm", "e_pos_obj_mm"] {
+        assert!((s[key].as_f64().expect(key) - 550.0).abs() < 1e-2, "{key}: {}", s[key]);
+    }
     let table = hoi_gpu(&["eval", "track", "--sim", sim_dir.to_str().expect("utf8"), "--ref", ref_dir.to_str().expect("utf8")]);
     let text = String::from_utf8_lossy(&table.stdout);
     assert!(text.contains("| simulation | 1/2 | 1/2 | 100.0 |"), "{text}");

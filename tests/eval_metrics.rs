@@ -191,6 +191,27 @@ fn tracking_identical_shifted_truncated_and_missing_contact() {
 }
 
 #[test]
+fn tracking_errors_of_a_known_body_shift_and_turns() {
+    // Every joint 0.1 m off and every joint rotation turned by 0.3 rad; the object turned by 0.2 rad.
+    let (_, _, reference) = setup();
+    let sim: Vec<Frame> = reference
+        .iter()
+        .map(|f| Frame {
+            joint_pos: f.joint_pos.map(|p| p + Vec3::new(0.06, 0.0, -0.08)),
+            joint_rot: f.joint_rot.map(|r| r * Mat3::from_rotation_y(0.3)),
+            obj_rot: Mat3::from_rotation_x(0.2) * f.obj_rot,
+            ..f.clone()
+        })
+        .collect();
+    let m = tracking_metrics(&sim, &hand_contacts_from_labels(&sim), &reference).expect("metrics");
+    assert!((m.e_pos_mm - 100.0).abs() < 1e-3, "E_pos {}", m.e_pos_mm);
+    assert!((m.e_rot_rad - 0.3).abs() < 1e-4, "E_rot {}", m.e_rot_rad);
+    assert!((m.e_rot_obj_rad - 0.2).abs() < 1e-4, "E_rot_obj {}", m.e_rot_obj_rad);
+    assert_eq!(m.e_pos_obj_mm, 0.0);
+    assert!(m.succ, "0.1 m mean body error is within the 0.5 m limit");
+}
+
+#[test]
 fn tracking_velocity_and_acceleration_errors_by_hand() {
     // Reference object at rest; simulated object accelerates: x_t = 0.001·t² m.
     let (_, _, reference) = setup();

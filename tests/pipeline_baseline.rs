@@ -7,7 +7,6 @@ use hoi_gpu::eval::dataset_eval::{evaluate_motion, MotionEvaluation, Window};
 use hoi_gpu::geometry::objects::object;
 use hoi_gpu::motion::features::{Frame, FRAME_DIM, OBJ_POS};
 use hoi_gpu::motion::fk::forward;
-use hoi_gpu::motion::keyactions::OTHER_JOINT_WEIGHT;
 use hoi_gpu::motion::skeleton::{joint, BodyShape, Skeleton, NUM_ROT_JOINTS};
 use hoi_gpu::pipeline::baseline::{write_lin, LinOptions, CONDITION_FRAMES};
 use std::path::Path;
@@ -103,13 +102,15 @@ fn lin_prediction_keeps_gt_key_frames_and_meets_the_threshold() {
     assert_eq!(stats.budget_limited, 0);
 
     let eval = evaluate(&pred, &gt);
-    let joint_bound_mm = opts.threshold_m / OTHER_JOINT_WEIGHT * 1000.0;
     for s in &eval.sequences {
         let m = &s.metrics;
         assert_eq!((m.t_s_mm, m.t_e_mm, m.t_xy_mm), (0.0, 0.0, 0.0), "{}: condition frames are keys", s.name);
-        assert!(m.t_root_mm > 0.0 && m.t_root_mm < joint_bound_mm, "{}: T_root {} mm", s.name, m.t_root_mm);
-        // Root-relative: both the joint and the root stray at most `joint_bound_mm`.
-        assert!(m.mpjpe_mm > 0.0 && m.mpjpe_mm < 2.0 * joint_bound_mm, "{}: MPJPE {} mm", s.name, m.mpjpe_mm);
+        // Measured on these three walks (threshold 0.05 m): T_root 2.49-2.63 mm, MPJPE 3.18-3.34 mm,
+        // T_obj 2.49-2.63 mm. The bounds allow about 1.6× that (a frame off in the interpolation
+        // would cost ~27 mm at 0.8 m/s); interpolation is not exact (> 1 mm).
+        assert!(m.t_root_mm > 1.0 && m.t_root_mm < 4.2, "{}: T_root {} mm", s.name, m.t_root_mm);
+        assert!(m.mpjpe_mm > 1.0 && m.mpjpe_mm < 5.3, "{}: MPJPE {} mm", s.name, m.mpjpe_mm);
+        assert!(m.t_obj_mm > 1.0 && m.t_obj_mm < 4.2, "{}: T_obj {} mm", s.name, m.t_obj_mm);
     }
 }
 

@@ -1,5 +1,5 @@
-//! The PD laws on a single pendulum: the soft-lock PD's static stiffness is close to kp across two
-//! decades of link mass (rapier's raw soft rows and motors are 10-20× softer, see `sim::pd`).
+//! The PD laws on a single pendulum: the soft-lock PD's static stiffness stays in the documented
+//! window around kp across 2.6 decades of link mass (rapier's raw soft rows and motors are 10-20× softer, see `sim::pd`).
 
 use glam::{Mat3, Vec3};
 use hoi_gpu::sim::humanoid::JointGains;
@@ -31,10 +31,15 @@ fn sag(mode: PdMode, kp: f32, kd: f32, mass_kg: f32) -> f32 {
 
 #[test]
 fn soft_lock_static_stiffness_is_near_kp_from_light_to_heavy_links() {
-    for mass in [0.3, 1.0, 10.0] {
+    // README and sim::pd document sag / (τ/kp) of 0.55-2.6 over these link masses (toes to trunk);
+    // measured 2.58 / 1.16 / 0.553 / 0.720 / 1.15 / 2.43. The window allows 5 % beyond that.
+    let mut ratios = Vec::new();
+    for mass in [0.135, 0.3, 1.0, 3.0, 10.0, 60.0] {
         let ideal = mass * 9.81 * 0.2 / 800.0;
-        let got = sag(PdMode::SoftLock, 800.0, 80.0, mass);
-        assert!(got > ideal / 4.0 && got < ideal * 4.0, "{mass} kg: sag {got} rad, kp alone gives {ideal}");
+        ratios.push((mass, sag(PdMode::SoftLock, 800.0, 80.0, mass) / ideal));
+    }
+    for (mass, ratio) in ratios {
+        assert!((0.53..=2.7).contains(&ratio), "{mass} kg: sag is {ratio}× the kp-only sag, outside the documented 0.55-2.6×");
     }
 }
 

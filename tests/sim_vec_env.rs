@@ -1,6 +1,8 @@
-//! Parallel environments: determinism across thread counts, tracking a standing reference, resets.
+//! Parallel environments: determinism across thread counts (with a falling object too), tracking
+//! a standing reference, resets.
 
 use glam::{Mat3, Quat, Vec3};
+use hoi_gpu::geometry::objects::object;
 use hoi_gpu::motion::features::Frame;
 use hoi_gpu::motion::fk::forward;
 use hoi_gpu::motion::kinematics::frames_to_states;
@@ -10,10 +12,13 @@ use hoi_gpu::sim::humanoid::HumanoidDesc;
 use hoi_gpu::sim::pd::PdMode;
 use hoi_gpu::sim::termination::Mode;
 use hoi_gpu::sim::vec_env::{Reference, VecEnv, VecEnvConfig, ACTION_DIM};
+use hoi_gpu::sim::world::ObjectDesc;
 use std::sync::Arc;
 
-/// A standing body slowly raising its left arm, built by forward kinematics at 30 fps.
-fn arm_raise(frames: usize) -> Arc<Reference> {
+/// A standing body slowly raising its left arm, built by forward kinematics at 30 fps, with the
+/// reference object still at 1 m in front, 0.6 m up; `object` names a catalogue object to
+/// simulate there (it then falls to the floor), `None` leaves the object out of the simulation.
+fn arm_raise(frames: usize, object_name: Option<&str>) -> Arc<Reference> {
     let skel = Skeleton::neutral();
     let root = Vec3::Z * skel.pelvis_rest_height();
     let frames: Vec<Frame> = (0..frames)
@@ -22,7 +27,7 @@ fn arm_raise(frames: usize) -> Arc<Reference> {
             local[joint::LEFT_SHOULDER] = Quat::from_rotation_x(0.5 * t as f32 / frames as f32);
             let pose = forward(&skel, root, &local);
             Frame {
-                obj_pos: Vec3::new(1.0, 0.0, 0.2),
+                obj_pos: Vec3::new(1.0, 0.0, 0.6),
                 obj_rot: Mat3::IDENTITY,
                 joint_pos: pose.positions,
                 joint_rot: std::array::from_fn(|j| Mat3::from_quat(pose.rotations[j])),
@@ -36,7 +41,7 @@ fn arm_raise(frames: usize) -> Arc<Reference> {
         states: frames_to_states(&frames, 30.0),
         humanoid: Arc::new(HumanoidDesc::from_skeleton(&skel)),
         body_shape: skel.shape,
-        object: None,
+        object: object_name.map(|n| Arc::new(ObjectDesc::from(&object(n).expect("a catalogue object")))),
         geometry_code: vec![0.0; task.obs.geometry_code_dim],
     })
 }
@@ -50,39 +55,67 @@ fn actions(n: usize, step: usize) -> Vec<f32> {
     (0..n * ACTION_DIM).map(|i| 0.02 * ((i * 31 + step * 17) % 13) as f32 / 13.0 - 0.01).collect()
 }
 
+/// Observations, rewards and dones of 4 envs over 45 steps (episodes end and auto-reset).
+fn rollout(reference: &Arc<Reference>, threads: usize) -> Vec<f32> {
+    let mut env = VecEnv::new(config(4, threads), vec![reference.clone()]).expect("env");
+    let mut log = env.observations().to_vec();
+    for step in 0..45 {
+        env.step(&actions(4, step)).expect("step");
+        log.extend_from_slice(env.observations());
+        log.extend_from_slice(env.rewards());
+        log.extend_from_slice(env.dones());
+    }
+    log
+}
+
+fn assert_bit_identical(one: &[f32], two: &[f32]) {
+    assert!(one.iter().all(|v| v.is_finite()));
+    assert_eq!(one.len(), two.len());
+    let differing = one.iter().zip(two).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+    assert_eq!(differing, 0, "1 vs 2 threads differ in {differing} of {} floats", one.len());
+}
+
 #[test]
 fn buffers_are_bit_identical_for_1_and_2_threads() {
-    let reference = arm_raise(40);
-    let run = |threads: usize| {
-        let mut env = VecEnv::new(config(4, threads), vec![reference.clone()]).expect("env");
-        let mut log = env.observations().to_vec();
-        for step in 0..45 {
-            env.step(&actions(4, step)).expect("step");
-            log.extend_from_slice(env.observations());
-            log.extend_from_slice(env.rewards());
-            log.extend_from_slice(env.dones());
-        }
-        log
-    };
-    let (one, two) = (run(1), run(2));
-    assert!(one.iter().all(|v| v.is_finite()));
-    assert!(one.iter().zip(&two).all(|(a, b)| a.to_bits() == b.to_bits()), "1 vs 2 threads differ");
+    let reference = arm_raise(40, None);
+    assert_bit_identical(&rollout(&reference, 1), &rollout(&reference, 2));
+}
+
+#[test]
+fn buffers_are_bit_identical_for_1_and_2_threads_with_a_falling_object() {
+    let reference = arm_raise(40, Some("smallbox"));
+    let one = rollout(&reference, 1);
+    assert_bit_identical(&one, &rollout(&reference, 2));
+    // The object is simulated (it falls, so its reward terms drop): not a copy of the reference.
+    assert_ne!(one, rollout(&arm_raise(40, None), 1), "the simulated object changes observations and rewards");
 }
 
 #[test]
 fn pd_tracks_a_slow_reference_until_its_end_then_resets() {
-    let reference = arm_raise(20);
+    let reference = arm_raise(20, None);
+    let task = TaskConfig::default();
     let mut env = VecEnv::new(config(2, 1), vec![reference]).expect("env");
     let zero = vec![0.0; 2 * ACTION_DIM];
     let mut ended = [false; 2];
+    // Without a simulated object the object terms see the reference's own object, so they are at
+    // their maximum and r = α·r_g + (1 − α)·Σ w_obj: recover the humanoid term r_g from r.
+    let w = &task.reward.object;
+    let object_max = w.pos + w.rot + w.vel + w.ang_vel;
+    let alpha = task.reward.alpha;
+    let mut worst_human = f32::INFINITY;
     for _ in 0..19 {
         env.step(&zero).expect("step");
         for (k, &d) in env.dones().iter().enumerate() {
             ended[k] |= d == 1.0;
         }
-        assert!(env.rewards().iter().all(|&r| r > 0.3), "tracking reward {:?}", env.rewards());
+        for &r in env.rewards() {
+            worst_human = worst_human.min((r - (1.0 - alpha) * object_max) / alpha);
+        }
         assert!(env.terminated().iter().all(|&t| t == 0.0), "terminated: {:?}", env.last_episode_ends());
     }
+    // Measured 1.1995 of the 1.2 maximum (body terms 1.0 + hand contacts 0.2): one wrong hand
+    // contact label costs 0.1, an RMS joint error of 3 cm per axis costs 0.05 of body_pos alone.
+    assert!(worst_human > 1.15, "humanoid tracking term {worst_human} (rewards {:?})", env.rewards());
     assert_eq!(ended, [true, true], "every episode reaches the end of its 20-frame reference");
     let ends = env.last_episode_ends();
     assert!(ends.iter().all(|e| e.is_some_and(|e| e.termination.is_none() && e.steps >= 1)), "{ends:?}");
@@ -90,7 +123,7 @@ fn pd_tracks_a_slow_reference_until_its_end_then_resets() {
 
 #[test]
 fn wrong_action_length_is_an_error() {
-    let mut env = VecEnv::new(config(2, 1), vec![arm_raise(10)]).expect("env");
+    let mut env = VecEnv::new(config(2, 1), vec![arm_raise(10, None)]).expect("env");
     let err = env.step(&[0.0; 5]).expect_err("must fail");
     assert!(format!("{err:#}").contains("action floats"));
 }
