@@ -170,6 +170,50 @@ fn import_builds_a_dataset_with_our_axes_object_pose_contacts_and_split() {
     assert_eq!(contacts, expect, "left palm 3 cm from the box while beside it; feet planted while low and still");
 }
 
+/// One OMOMO-like sequence of a body in the SMPL-X rest pose with root_orient = 90° about world x,
+/// written with nothing from the importer's axis conversion.
+fn write_rotated_about_x(dir: &Path, name: &str, pelvis: Vec3) {
+    let t = T as u64;
+    let offsets: Vec<f32> = neutral_rest_offsets().iter().flat_map(|o| smpl_from_ours(*o).to_array()).collect();
+    let trans: Vec<f32> = (0..T).flat_map(|_| (pelvis + TRANS2JOINT).to_array()).collect();
+    let root: Vec<f32> = (0..T).flat_map(|_| [FRAC_PI_2, 0.0, 0.0]).collect();
+    let obj_trans: Vec<f32> = (0..T).flat_map(|_| (Vec3::new(3.0, 3.0, 0.1) - SCALE * RAW_CENTRE).to_array()).collect();
+    let mut w = npyz::npz::NpzWriter::create(dir.join(format!("{name}.npz"))).expect("create npz");
+    write_array(&mut w, "trans", &[t, 3], &trans, false);
+    write_array(&mut w, "root_orient", &[t, 3], &root, false);
+    write_array(&mut w, "pose_body", &[t, 63], &vec![0.0; T * 63], false);
+    write_array(&mut w, "rest_offsets", &[24, 3], &offsets, false);
+    write_array(&mut w, "trans2joint", &[3], &TRANS2JOINT.to_array(), false);
+    write_array(&mut w, "obj_trans", &[t, 3, 1], &obj_trans, false);
+    write_array(&mut w, "obj_rot", &[t, 3, 3], &Mat3::IDENTITY.to_cols_array().repeat(T), false);
+    write_array(&mut w, "obj_scale", &[t], &[SCALE; T], false);
+}
+
+#[test]
+fn smplx_axes_by_hand_a_body_turned_90_degrees_about_world_x() {
+    // SMPL-X body frame: +y up, +z the facing direction, +x the body's left. The rotation of
+    // 90° about world x takes (x, y, z) to (x, −z, y): up → +z (upright), facing → −y, left → +x.
+    let input = tempfile::tempdir().expect("tempdir");
+    let meshes = tempfile::tempdir().expect("tempdir");
+    let out = tempfile::tempdir().expect("tempdir");
+    let pelvis = Vec3::new(1.0, 2.0, Skeleton::neutral().pelvis_rest_height());
+    write_rotated_about_x(input.path(), "sub3_smallbox_007", pelvis);
+    write_mesh(meshes.path(), "smallbox");
+    import(input.path(), Some(meshes.path()), out.path(), &|| {}).expect("import");
+    let ds = Dataset::open(out.path()).expect("open");
+    let f = Frame::from_vector(ds.train.frame(0, 2)).expect("frame");
+    for (j, rest) in Skeleton::neutral().rest_positions().iter().enumerate() {
+        let smpl = smpl_from_ours(*rest); // the joint in the SMPL-X body frame, relative to the pelvis
+        close(f.joint_pos[j], pelvis + Vec3::new(smpl.x, -smpl.z, smpl.y), &format!("joint {j}"));
+    }
+    let p = f.joint_pos[joint::PELVIS];
+    assert!(f.joint_pos[joint::HEAD].z > p.z + 0.4, "upright: head {} above pelvis {}", f.joint_pos[joint::HEAD], p);
+    assert!(f.joint_pos[joint::LEFT_HIP].x > p.x + 0.03 && f.joint_pos[joint::RIGHT_HIP].x < p.x - 0.03, "left is world +x");
+    assert!(f.joint_pos[joint::LEFT_FOOT].y < p.y - 0.05, "toes point along the facing direction, world −y");
+    // In hoi-gpu's convention identity is "upright, facing +x"; facing −y is a −90° turn about z.
+    assert!(f.joint_rot[0].abs_diff_eq(Mat3::from_rotation_z(-FRAC_PI_2), 1e-4), "pelvis rotation {:?}", f.joint_rot[0]);
+}
+
 fn import_error(prepare: impl Fn(&Path, &Path)) -> String {
     let input = tempfile::tempdir().expect("tempdir");
     let meshes = tempfile::tempdir().expect("tempdir");

@@ -1,6 +1,6 @@
 //! `tools/omomo_to_npz.py` on a tiny pickle shaped like OMOMO's, then the Rust importer on its
-//! output. Needs a Python with numpy and joblib (`HOI_GPU_PYTHON`, default `python3`); without
-//! them the test prints why and passes without checking anything.
+//! output. Needs a Python with numpy and joblib (`HOI_GPU_PYTHON`, default `python3`; `.ci/run`
+//! installs them); without them the tests fail and say so, rather than pass unchecked.
 
 use glam::Vec3;
 use hoi_gpu::data::dataset::Dataset;
@@ -17,12 +17,13 @@ fn python() -> String {
     std::env::var("HOI_GPU_PYTHON").unwrap_or_else(|_| "python3".to_string())
 }
 
-fn python_ready() -> bool {
+fn require_python() {
     let ok = Command::new(python()).args(["-c", "import numpy, joblib"]).output().is_ok_and(|o| o.status.success());
-    if !ok {
-        eprintln!("SKIPPED: {} cannot import numpy and joblib (set HOI_GPU_PYTHON to a Python that has them to run this test)", python());
-    }
-    ok
+    assert!(
+        ok,
+        "{} cannot import numpy and joblib: `{0} -m pip install numpy joblib` (bash .ci/run does), or set HOI_GPU_PYTHON to a Python that has them",
+        python()
+    );
 }
 
 /// Writes an OMOMO-shaped pickle with two sequences (one with `obj_bottom_*` like the mop), or one
@@ -62,9 +63,7 @@ fn convert(pickle: &Path, out: &Path) -> std::process::Output {
 
 #[test]
 fn script_converts_pickles_that_the_importer_reads() {
-    if !python_ready() {
-        return;
-    }
+    require_python();
     let dir = tempfile::tempdir().expect("tempdir");
     let npz = dir.path().join("npz");
     let run = convert(&write_pickle(dir.path(), false), &npz);
@@ -91,9 +90,7 @@ fn script_converts_pickles_that_the_importer_reads() {
 
 #[test]
 fn script_names_the_missing_field() {
-    if !python_ready() {
-        return;
-    }
+    require_python();
     let dir = tempfile::tempdir().expect("tempdir");
     let run = convert(&write_pickle(dir.path(), true), &dir.path().join("npz"));
     assert!(!run.status.success());
