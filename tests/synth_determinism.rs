@@ -1,4 +1,5 @@
-//! The same seed gives byte-identical dataset files; another seed gives different data.
+//! The same seed gives byte-identical dataset files, also from `hoi-gpu data synth` on 1 and on 2
+//! threads; another seed gives different data.
 
 use hoi_gpu::data::dataset::Dataset;
 use hoi_gpu::data::synth::write_dataset;
@@ -38,4 +39,28 @@ fn same_seed_same_bytes_other_seed_other_frames() {
     assert_eq!(reopened.info.seed, Some(9));
     assert!(reopened.info.generator.starts_with("hoi-gpu synth"));
     assert_eq!(reopened.train, da.train);
+}
+
+/// `hoi-gpu data synth` with rayon's pool limited to `threads`.
+fn synth_cli(out: &Path, threads: usize) {
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_hoi-gpu"))
+        .args(["data", "synth", "--out", out.to_str().expect("utf-8"), "--sequences", "18", "--seed", "3"])
+        .env("RAYON_NUM_THREADS", threads.to_string())
+        .output()
+        .expect("run hoi-gpu");
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+}
+
+#[test]
+fn data_synth_is_byte_identical_on_1_and_2_threads() {
+    let dir = tempfile::tempdir().expect("dir");
+    let (one, two) = (dir.path().join("one"), dir.path().join("two"));
+    synth_cli(&one, 1);
+    synth_cli(&two, 2);
+    let (f1, f2) = (files(&one), files(&two));
+    assert!(f1.len() > 3, "dataset files and object meshes written: {:?}", f1.iter().map(|f| &f.0).collect::<Vec<_>>());
+    assert_eq!(f1.iter().map(|f| &f.0).collect::<Vec<_>>(), f2.iter().map(|f| &f.0).collect::<Vec<_>>());
+    for ((name, a), (_, b)) in f1.iter().zip(&f2) {
+        assert!(a == b, "{name} differs between 1 and 2 threads");
+    }
 }
