@@ -7,7 +7,7 @@
 
 use super::foxglove::{self as fg, Color, LinePrimitive, Pose, SceneEntity, SceneUpdate, SpherePrimitive, TextPrimitive, TriangleListPrimitive};
 use super::view::{self, palette, palette::Rgba, SequenceView};
-use crate::atomic_file::temp_path;
+use crate::atomic_file::PendingFile;
 use crate::motion::skeleton::{joint, NUM_JOINTS};
 use anyhow::{ensure, Context, Result};
 use glam::{Quat, Vec3};
@@ -152,8 +152,9 @@ impl Scene {
 pub struct SceneWriter {
     /// `None` once finished.
     writer: Option<mcap::Writer<BufWriter<File>>>,
-    tmp: PathBuf,
-    path: PathBuf,
+    /// The temporary that becomes the log on `finish`; dropped unfinished, it is removed, so no
+    /// partial file is left behind.
+    pending: Option<PendingFile>,
     schemas: HashMap<&'static str, u16>,
     channels: HashMap<String, u16>,
     sequence: u32,
@@ -164,13 +165,11 @@ impl SceneWriter {
     pub fn create(path: &Path, info: &RecordingInfo) -> Result<SceneWriter> {
         let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
         ensure!(dir.is_dir(), "cannot write {}: folder {} does not exist (create it first)", path.display(), dir.display());
-        let tmp = temp_path(path)?;
-        let file = File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+        let (pending, file) = PendingFile::create(path)?;
         let options = mcap::WriteOptions::new().library(format!("hoi-gpu {}", env!("CARGO_PKG_VERSION")));
         let mut w = SceneWriter {
             writer: Some(options.create(BufWriter::new(file)).context("cannot start the MCAP file")?),
-            tmp,
-            path: path.to_path_buf(),
+            pending: Some(pending),
             schemas: HashMap::new(),
             channels: HashMap::new(),
             sequence: 0,
@@ -229,18 +228,7 @@ impl SceneWriter {
         let mut w = self.writer.take().context("the MCAP file was already finished")?;
         w.finish().context("cannot finish the MCAP file")?;
         let file = w.into_inner().into_inner().map_err(|e| e.into_error()).context("cannot flush the MCAP file")?;
-        file.sync_all().with_context(|| format!("cannot sync {}", self.tmp.display()))?;
-        std::fs::rename(&self.tmp, &self.path).with_context(|| format!("cannot rename {} to {}", self.tmp.display(), self.path.display()))?;
-        Ok(self.path.clone())
-    }
-}
-
-impl Drop for SceneWriter {
-    /// An unfinished log is discarded, so no partial file is left behind.
-    fn drop(&mut self) {
-        if self.writer.take().is_some() {
-            let _ = std::fs::remove_file(&self.tmp);
-        }
+        self.pending.take().context("the MCAP file was already finished")?.commit(file)
     }
 }
 
