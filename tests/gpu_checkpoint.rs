@@ -267,5 +267,5 @@ fn non_f32_tensors_are_rejected_with_their_dtype() {
     let view = safetensors::tensor::TensorView::new(safetensors::Dtype::F16, vec![4], &data).unwrap();
     let bytes = safetensors::tensor::serialize([("half", view)], None).unwrap();
     let e = err_text(Checkpoint::from_bytes(&bytes, "half.safetensors").unwrap_err());
-    assert!(e.contains("\"half\"") && e.contains("F16"), "{e}");
+    assert!(e.contains("`half` is F16") && e.contains("tensor.float()"), "{e}");
 }

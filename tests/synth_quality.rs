@@ -2,7 +2,7 @@
 //! the object never below the floor, no pops, frames consistent with FK, 4-20 s.
 
 use hoi_gpu::data::synth::plan::{plan, COMBOS};
-use hoi_gpu::data::synth::quality::{combine, measure};
+use hoi_gpu::eval::dataset_quality::{combine, measure};
 use hoi_gpu::data::synth::{generate_sequence, ObjectLibrary};
 use hoi_gpu::motion::features::{Frame, FRAME_DIM};
 use hoi_gpu::motion::fk::forward;

@@ -4,7 +4,7 @@
 use anyhow::{ensure, Context, Result};
 use hoi_gpu::data::dataset::{Dataset, SequenceMeta, Split};
 use hoi_gpu::data::synth::generate::MAX_SEQUENCES;
-use hoi_gpu::data::synth::quality::{measure_dataset, DatasetQuality};
+use hoi_gpu::eval::dataset_quality::{measure_dataset, DatasetQuality};
 use hoi_gpu::data::synth::{write_dataset, DEFAULT_SEQUENCES};
 use hoi_gpu::motion::skeleton::JOINT_NAMES;
 use serde_json::json;

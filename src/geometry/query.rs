@@ -1,12 +1,13 @@
-//! Exact point queries on a triangle mesh: nearest surface point (exact point-triangle distance
-//! over a bounding-volume hierarchy), inside/outside by signed ray crossings (the winding number of a
-//! closed mesh), and signed distance (negative inside).
+//! Exact point queries on a triangle mesh, on parry's triangle mesh and its bounding-volume
+//! hierarchy (the same structure the simulator and the generator use): nearest surface point,
+//! inside/outside by signed ray crossings (the winding number, right for unions of overlapping
+//! closed parts, where parry's own pseudo-normal inside test is not), and signed distance
+//! (negative inside).
 
 use super::mesh::TriMesh;
 use glam::Vec3;
-
-/// Triangles per BVH leaf.
-const LEAF_SIZE: usize = 4;
+use rapier3d::parry::query::PointQuery;
+use rapier3d::parry::shape::TriMesh as ParryMesh;
 
 /// Ray directions for the inside test: generic (no axis or diagonal alignment) so a ray almost
 /// never grazes an edge of the axis-aligned parts the catalogue is built from; the majority of the
@@ -24,117 +25,48 @@ pub struct Nearest {
     pub point: Vec3,
     /// Distance from the query point to `point` (m).
     pub distance: f32,
-    /// Index of the triangle `point` lies on.
-    pub triangle: usize,
-}
-
-#[derive(Clone, Copy, Debug)]
-struct Node {
-    lo: Vec3,
-    hi: Vec3,
-    /// Leaf: first index into `order`; inner node: index of the first child (the second follows it).
-    start: u32,
-    /// Leaf: triangle count (> 0); inner node: 0.
-    count: u32,
 }
 
 /// A mesh prepared for point queries. Build once per object, query many times (it is `Sync`).
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct MeshQuery {
-    tris: Vec<[Vec3; 3]>,
-    order: Vec<u32>,
-    nodes: Vec<Node>,
+    /// `None` for a mesh without triangles.
+    shape: Option<ParryMesh>,
+}
+
+impl std::fmt::Debug for MeshQuery {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MeshQuery").field("triangles", &self.len()).finish()
+    }
 }
 
 impl MeshQuery {
-    /// Builds the hierarchy: median split of triangle centroids along the longest axis.
     pub fn new(mesh: &TriMesh) -> MeshQuery {
-        let tris: Vec<[Vec3; 3]> = (0..mesh.triangles.len()).map(|t| mesh.triangle(t)).collect();
-        let mut q = MeshQuery { order: (0..tris.len() as u32).collect(), tris, nodes: Vec::new() };
-        if !q.tris.is_empty() {
-            q.nodes.push(Node { lo: Vec3::ZERO, hi: Vec3::ZERO, start: 0, count: 0 });
-            q.build(0, 0, q.tris.len());
-        }
-        q
-    }
-
-    fn build(&mut self, node: usize, start: usize, end: usize) {
-        let (lo, hi) = self.order[start..end].iter().fold((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |(lo, hi), &t| {
-            let [a, b, c] = self.tris[t as usize];
-            (lo.min(a).min(b).min(c), hi.max(a).max(b).max(c))
-        });
-        if end - start <= LEAF_SIZE {
-            self.nodes[node] = Node { lo, hi, start: start as u32, count: (end - start) as u32 };
-            return;
-        }
-        let centre = |t: u32| {
-            let [a, b, c] = self.tris[t as usize];
-            (a + b + c) / 3.0
-        };
-        let extent = hi - lo;
-        let axis = if extent.x >= extent.y && extent.x >= extent.z { 0 } else if extent.y >= extent.z { 1 } else { 2 };
-        let mid = (start + end) / 2;
-        self.order[start..end].select_nth_unstable_by(mid - start, |&a, &b| centre(a)[axis].total_cmp(&centre(b)[axis]));
-        let first_child = self.nodes.len();
-        self.nodes.push(Node { lo: Vec3::ZERO, hi: Vec3::ZERO, start: 0, count: 0 });
-        self.nodes.push(Node { lo: Vec3::ZERO, hi: Vec3::ZERO, start: 0, count: 0 });
-        self.nodes[node] = Node { lo, hi, start: first_child as u32, count: 0 };
-        self.build(first_child, start, mid);
-        self.build(first_child + 1, mid, end);
+        // parry refuses only an empty index list (no topology flags are asked for).
+        MeshQuery { shape: ParryMesh::new(mesh.vertices.clone(), mesh.triangles.clone()).ok() }
     }
 
     /// Number of triangles.
     pub fn len(&self) -> usize {
-        self.tris.len()
+        self.shape.as_ref().map_or(0, ParryMesh::num_triangles)
     }
 
     pub fn is_empty(&self) -> bool {
-        self.tris.is_empty()
+        self.shape.is_none()
     }
 
     /// Bounding box (min, max) of the surface; empty meshes give an inverted box.
     pub fn aabb(&self) -> (Vec3, Vec3) {
-        self.nodes.first().map_or((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |n| (n.lo, n.hi))
+        self.shape.as_ref().map_or((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |s| {
+            let b = s.local_aabb();
+            (b.mins, b.maxs)
+        })
     }
 
-    /// The surface point nearest to `p`; `None` only for a mesh without triangles.
+    /// The surface point nearest to `p` (inside or outside); `None` only for a mesh without triangles.
     pub fn nearest(&self, p: Vec3) -> Option<Nearest> {
-        let mut best: Option<Nearest> = None;
-        let mut best_d2 = f32::INFINITY;
-        let mut stack: Vec<(usize, f32)> = Vec::with_capacity(64);
-        if !self.nodes.is_empty() {
-            stack.push((0, box_distance_sq(p, self.nodes[0].lo, self.nodes[0].hi)));
-        }
-        while let Some((n, d2)) = stack.pop() {
-            if d2 >= best_d2 {
-                continue;
-            }
-            let node = self.nodes[n];
-            if node.count > 0 {
-                for &t in &self.order[node.start as usize..(node.start + node.count) as usize] {
-                    let [a, b, c] = self.tris[t as usize];
-                    let q = closest_point_on_triangle(p, a, b, c);
-                    let dq = (q - p).length_squared();
-                    if dq < best_d2 {
-                        best_d2 = dq;
-                        best = Some(Nearest { point: q, distance: 0.0, triangle: t as usize });
-                    }
-                }
-                continue;
-            }
-            let (l, r) = (node.start as usize, node.start as usize + 1);
-            let dl = box_distance_sq(p, self.nodes[l].lo, self.nodes[l].hi);
-            let dr = box_distance_sq(p, self.nodes[r].lo, self.nodes[r].hi);
-            // Push the farther child first so the nearer one is searched first.
-            if dl < dr {
-                stack.push((r, dr));
-                stack.push((l, dl));
-            } else {
-                stack.push((l, dl));
-                stack.push((r, dr));
-            }
-        }
-        best.map(|b| Nearest { distance: best_d2.sqrt(), ..b })
+        let point = self.shape.as_ref()?.project_local_point(p, false).point;
+        Some(Nearest { point, distance: point.distance(p) })
     }
 
     /// Distance from `p` to the surface (m); infinite for an empty mesh.
@@ -146,27 +78,16 @@ impl MeshQuery {
     /// triangles count +1, entries −1. For a closed, outward-oriented mesh it is the number of
     /// parts containing `p` (0 outside). `dir` must have no zero component (the slab test divides by it).
     pub fn ray_winding(&self, p: Vec3, dir: Vec3) -> i32 {
+        let Some(shape) = &self.shape else { return 0 };
         let inv = dir.recip();
-        let mut winding = 0;
-        let mut stack: Vec<usize> = Vec::with_capacity(64);
-        if !self.nodes.is_empty() {
-            stack.push(0);
-        }
-        while let Some(n) = stack.pop() {
-            let node = self.nodes[n];
-            if !ray_hits_box(p, inv, node.lo, node.hi) {
-                continue;
-            }
-            if node.count == 0 {
-                stack.push(node.start as usize);
-                stack.push(node.start as usize + 1);
-                continue;
-            }
-            for &t in &self.order[node.start as usize..(node.start + node.count) as usize] {
-                winding += ray_crossing(p, dir, self.tris[t as usize]);
-            }
-        }
-        winding
+        shape
+            .bvh()
+            .leaves(|node| ray_hits_box(p, inv, node.mins(), node.maxs()))
+            .map(|t| {
+                let tri = shape.triangle(t);
+                ray_crossing(p, dir, [tri.a, tri.b, tri.c])
+            })
+            .sum()
     }
 
     /// Whether `p` is inside a closed mesh: majority vote of three ray windings.
@@ -183,11 +104,6 @@ impl MeshQuery {
         let d = self.distance(p);
         if self.contains(p) { -d } else { d }
     }
-}
-
-/// Squared distance from `p` to the box [lo, hi] (0 inside).
-fn box_distance_sq(p: Vec3, lo: Vec3, hi: Vec3) -> f32 {
-    (lo - p).max(p - hi).max(Vec3::ZERO).length_squared()
 }
 
 /// Slab test: whether the ray `p + s·dir`, s ≥ 0, meets the box (`inv` = 1/dir per axis).
@@ -227,47 +143,48 @@ fn ray_crossing(p: Vec3, dir: Vec3, [a, b, c]: [Vec3; 3]) -> i32 {
     if det < 0.0 { 1 } else { -1 }
 }
 
-/// Closest point to `p` on triangle (a, b, c), by the Voronoi region of `p` (vertex, edge or face).
-pub fn closest_point_on_triangle(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> Vec3 {
-    let ab = b - a;
-    let ac = c - a;
-    let ap = p - a;
-    let d1 = ab.dot(ap);
-    let d2 = ac.dot(ap);
-    if d1 <= 0.0 && d2 <= 0.0 {
-        return a;
-    }
-    let bp = p - b;
-    let d3 = ab.dot(bp);
-    let d4 = ac.dot(bp);
-    if d3 >= 0.0 && d4 <= d3 {
-        return b;
-    }
-    let vc = d1 * d4 - d3 * d2;
-    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
-        return a + ab * (d1 / (d1 - d3));
-    }
-    let cp = p - c;
-    let d5 = ab.dot(cp);
-    let d6 = ac.dot(cp);
-    if d6 >= 0.0 && d5 <= d6 {
-        return c;
-    }
-    let vb = d5 * d2 - d1 * d6;
-    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
-        return a + ac * (d2 / (d2 - d6));
-    }
-    let va = d3 * d6 - d5 * d4;
-    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
-        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
-    }
-    let denom = 1.0 / (va + vb + vc);
-    a + ab * (vb * denom) + ac * (vc * denom)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Brute-force reference of the nearest-point search.
+    /// Closest point to `p` on triangle (a, b, c), by the Voronoi region of `p` (vertex, edge or face).
+    fn closest_point_on_triangle(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> Vec3 {
+        let ab = b - a;
+        let ac = c - a;
+        let ap = p - a;
+        let d1 = ab.dot(ap);
+        let d2 = ac.dot(ap);
+        if d1 <= 0.0 && d2 <= 0.0 {
+            return a;
+        }
+        let bp = p - b;
+        let d3 = ab.dot(bp);
+        let d4 = ac.dot(bp);
+        if d3 >= 0.0 && d4 <= d3 {
+            return b;
+        }
+        let vc = d1 * d4 - d3 * d2;
+        if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+            return a + ab * (d1 / (d1 - d3));
+        }
+        let cp = p - c;
+        let d5 = ab.dot(cp);
+        let d6 = ac.dot(cp);
+        if d6 >= 0.0 && d5 <= d6 {
+            return c;
+        }
+        let vb = d5 * d2 - d1 * d6;
+        if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+            return a + ac * (d2 / (d2 - d6));
+        }
+        let va = d3 * d6 - d5 * d4;
+        if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+            return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+        }
+        let denom = 1.0 / (va + vb + vc);
+        a + ab * (vb * denom) + ac * (vc * denom)
+    }
 
     /// Deterministic pseudo-random points in [-s, s]³.
     fn points(n: usize, s: f32) -> Vec<Vec3> {

@@ -88,7 +88,7 @@ impl Checkpoint {
         let mut out = Checkpoint { tensors: BTreeMap::new(), metadata: header.metadata().clone().unwrap_or_default().into_iter().collect() };
         for (name, view) in parsed.tensors() {
             if view.dtype() != safetensors::Dtype::F32 {
-                bail!("{origin}: tensor {name:?} has dtype {:?}; hoi-gpu checkpoints hold F32 tensors only (convert with tensor.float())", view.dtype());
+                bail!("{origin}: tensor `{name}` is {:?}; hoi-gpu reads F32 tensors only (in PyTorch: tensor.float())", view.dtype());
             }
             let data: Vec<f32> = view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
             out.tensors.insert(name, HostTensor::new(view.shape(), data)?);

@@ -3,7 +3,7 @@
 
 use super::pool::BufferPool;
 use super::recorder::Recorder;
-use super::shaders::PipelineCache;
+use super::shaders::{Kernel, PipelineCache, FIRST_OUTPUT_BINDING};
 use anyhow::{bail, Context};
 use std::sync::{Arc, Mutex, MutexGuard};
 
@@ -166,6 +166,48 @@ impl Gpu {
             .poll(wgpu::PollType::Wait { submission_index: None, timeout: None })
             .map(|_| ())
             .context("waiting for the GPU failed (device lost?)")
+    }
+
+    /// Records one dispatch of `kernel` with `params` (a Pod struct matching the shader's uniform,
+    /// padded to 16 bytes) bound at binding 0, `reads` (read-only storage) at bindings 1.. and
+    /// `writes` (read-write storage) at bindings 8...
+    pub(crate) fn launch<P: bytemuck::Pod>(
+        &self,
+        kernel: &Kernel,
+        params: &P,
+        reads: &[&wgpu::Buffer],
+        writes: &[&wgpu::Buffer],
+        workgroups: [u32; 3],
+    ) {
+        debug_assert!(reads.len() < FIRST_OUTPUT_BINDING as usize, "at most 7 inputs per kernel");
+        assert_eq!(reads.len(), kernel.reads as usize, "{}: wrong number of inputs", kernel.entry);
+        assert_eq!(writes.len(), kernel.writes as usize, "{}: wrong number of outputs", kernel.entry);
+        if workgroups.contains(&0) {
+            return;
+        }
+        let max = self.inner.limits.max_compute_workgroups_per_dimension;
+        assert!(workgroups.iter().all(|&g| g <= max), "{}: dispatch {workgroups:?} exceeds {max} per dimension", kernel.entry);
+        let device = &self.inner.device;
+        let (pipeline, layout) = self.inner.pipelines.get(device, kernel);
+        self.recorder().dispatch(device, &pipeline, &layout, bytemuck::bytes_of(params), reads, writes, workgroups);
+    }
+
+    /// Workgroup counts for `threads` invocations in groups of `group_size`, split over x and y
+    /// when x alone would exceed the per-dimension limit. Shaders rebuild the linear index as
+    /// `gid.x + gid.y * num_workgroups.x * group_size`.
+    pub(crate) fn groups_1d(&self, threads: usize, group_size: u32) -> [u32; 3] {
+        let groups = (threads as u64).div_ceil(group_size as u64);
+        let max = self.inner.limits.max_compute_workgroups_per_dimension as u64;
+        if groups <= max {
+            [groups as u32, 1, 1]
+        } else {
+            [max as u32, groups.div_ceil(max) as u32, 1]
+        }
+    }
+
+    /// (dispatches recorded, submits made) since the context was created.
+    pub fn counters(&self) -> (u64, u64) {
+        self.recorder().counters()
     }
 
     pub(crate) fn recorder(&self) -> MutexGuard<'_, Recorder> {

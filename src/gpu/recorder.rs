@@ -3,8 +3,7 @@
 //! distinct slot per op, uploaded with `write_buffer` just before the submit (write_buffer takes
 //! effect before the encoder's commands, so no slot may be rewritten while commands are pending).
 
-use super::device::Gpu;
-use super::shaders::{Kernel, FIRST_OUTPUT_BINDING};
+use super::shaders::FIRST_OUTPUT_BINDING;
 
 /// Bytes per uniform arena chunk.
 const ARENA_CHUNK_BYTES: u64 = 64 * 1024;
@@ -116,38 +115,21 @@ impl Recorder {
         }
     }
 
-    /// (dispatches recorded, submits made) since the context was created.
-    pub(crate) fn counters(&self) -> (u64, u64) {
-        (self.dispatches_total, self.submits_total)
-    }
-}
-
-impl Gpu {
-    /// Records one dispatch of `kernel` with `params` (a Pod struct matching the shader's uniform,
-    /// padded to 16 bytes) bound at binding 0, `reads` (read-only storage) at bindings 1.. and
-    /// `writes` (read-write storage) at bindings 8...
-    pub(crate) fn launch<P: bytemuck::Pod>(
-        &self,
-        kernel: &Kernel,
-        params: &P,
+    /// Records one dispatch of `pipeline`: `params` at binding 0 (a fresh arena slot), `reads` at
+    /// bindings 1.., `writes` at bindings 8.. (the layout of every kernel, see `shaders`).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn dispatch(
+        &mut self,
+        device: &wgpu::Device,
+        pipeline: &wgpu::ComputePipeline,
+        layout: &wgpu::BindGroupLayout,
+        params: &[u8],
         reads: &[&wgpu::Buffer],
         writes: &[&wgpu::Buffer],
         workgroups: [u32; 3],
     ) {
-        debug_assert!(reads.len() < FIRST_OUTPUT_BINDING as usize, "at most 7 inputs per kernel");
-        assert_eq!(reads.len(), kernel.reads as usize, "{}: wrong number of inputs", kernel.entry);
-        assert_eq!(writes.len(), kernel.writes as usize, "{}: wrong number of outputs", kernel.entry);
-        if workgroups.contains(&0) {
-            return;
-        }
-        let max = self.inner.limits.max_compute_workgroups_per_dimension;
-        assert!(workgroups.iter().all(|&g| g <= max), "{}: dispatch {workgroups:?} exceeds {max} per dimension", kernel.entry);
-        let device = &self.inner.device;
-        let (pipeline, layout) = self.inner.pipelines.get(device, kernel);
-        let bytes = bytemuck::bytes_of(params);
-        let mut rec = self.recorder();
-        let (arena, offset) = rec.arena.push(device, bytes);
-        let size = std::num::NonZeroU64::new((bytes.len() as u64).next_multiple_of(16));
+        let (arena, offset) = self.arena.push(device, params);
+        let size = std::num::NonZeroU64::new((params.len() as u64).next_multiple_of(16));
         let mut entries = Vec::with_capacity(1 + reads.len() + writes.len());
         entries.push(wgpu::BindGroupEntry {
             binding: 0,
@@ -159,29 +141,16 @@ impl Gpu {
         for (i, b) in writes.iter().enumerate() {
             entries.push(wgpu::BindGroupEntry { binding: FIRST_OUTPUT_BINDING + i as u32, resource: b.as_entire_binding() });
         }
-        let group = device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &layout, entries: &entries });
-        let pass = rec.pass(device);
-        pass.set_pipeline(&pipeline);
+        let group = device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout, entries: &entries });
+        let pass = self.pass(device);
+        pass.set_pipeline(pipeline);
         pass.set_bind_group(0, &group, &[]);
         pass.dispatch_workgroups(workgroups[0], workgroups[1], workgroups[2]);
-        rec.dispatches_total += 1;
-    }
-
-    /// Workgroup counts for `threads` invocations in groups of `group_size`, split over x and y
-    /// when x alone would exceed the per-dimension limit. Shaders rebuild the linear index as
-    /// `gid.x + gid.y * num_workgroups.x * group_size`.
-    pub(crate) fn groups_1d(&self, threads: usize, group_size: u32) -> [u32; 3] {
-        let groups = (threads as u64).div_ceil(group_size as u64);
-        let max = self.inner.limits.max_compute_workgroups_per_dimension as u64;
-        if groups <= max {
-            [groups as u32, 1, 1]
-        } else {
-            [max as u32, groups.div_ceil(max) as u32, 1]
-        }
+        self.dispatches_total += 1;
     }
 
     /// (dispatches recorded, submits made) since the context was created.
-    pub fn counters(&self) -> (u64, u64) {
-        self.recorder().counters()
+    pub(crate) fn counters(&self) -> (u64, u64) {
+        (self.dispatches_total, self.submits_total)
     }
 }

@@ -10,9 +10,8 @@
 
 use super::dit::DitBlock;
 use super::params::{Builder, Graph};
-use crate::gpu::{Gpu, HostTensor};
+use crate::gpu::{Checkpoint, Gpu, HostTensor};
 use anyhow::{bail, ensure, Context, Result};
-use safetensors::{tensor::TensorView, Dtype, SafeTensors};
 use std::collections::HashMap;
 use std::path::Path;
 
@@ -40,8 +39,8 @@ impl DitBlockParityInput {
 
     /// Parses and validates the bytes of a parity input file.
     pub fn parse(bytes: &[u8]) -> Result<Self> {
-        let file = SafeTensors::deserialize(bytes).context("not a valid safetensors file")?;
-        let n_heads = read_n_heads(bytes)?;
+        let file = Checkpoint::from_bytes(bytes, "the file")?;
+        let n_heads = read_n_heads(&file)?;
         let x = read_f32(&file, "x")?;
         ensure!(x.shape.len() == 3, "tensor `x` must be [B,T,D], got shape {:?}", x.shape);
         let (batch, tokens, d_model) = (x.shape[0], x.shape[1], x.shape[2]);
@@ -84,12 +83,10 @@ impl DitBlockParityInput {
     }
 }
 
-fn read_n_heads(bytes: &[u8]) -> Result<usize> {
-    let (_, meta) = SafeTensors::read_metadata(bytes).context("not a valid safetensors header")?;
-    let raw = meta
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get("n_heads"))
+fn read_n_heads(file: &Checkpoint) -> Result<usize> {
+    let raw = file
+        .metadata
+        .get("n_heads")
         .context("metadata entry `n_heads` is missing: save with metadata={\"n_heads\": \"<heads>\"}")?;
     match raw.trim().parse::<usize>() {
         Ok(n) if n > 0 => Ok(n),
@@ -97,40 +94,20 @@ fn read_n_heads(bytes: &[u8]) -> Result<usize> {
     }
 }
 
-fn read_f32(file: &SafeTensors, name: &str) -> Result<HostTensor> {
-    let view = file
-        .tensor(name)
-        .map_err(|_| anyhow::anyhow!("tensor `{name}` is missing (the file has {:?})", sorted_names(file)))?;
-    ensure!(
-        view.dtype() == Dtype::F32,
-        "tensor `{name}` is {:?}; parity needs F32 (in PyTorch: tensor.float())",
-        view.dtype()
-    );
-    let data = view
-        .data()
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect();
-    Ok(HostTensor { shape: view.shape().to_vec(), data })
+fn read_f32(file: &Checkpoint, name: &str) -> Result<HostTensor> {
+    file.tensors.get(name).cloned().with_context(|| {
+        let names: Vec<&String> = file.tensors.keys().collect();
+        format!("tensor `{name}` is missing (the file has {names:?})")
+    })
 }
 
-fn sorted_names(file: &SafeTensors) -> Vec<String> {
-    let mut names: Vec<String> = file.names().into_iter().map(str::to_string).collect();
-    names.sort();
-    names
-}
-
-/// Writes named f32 tensors as safetensors, atomically.
+/// Writes named f32 tensors as safetensors, atomically (the checkpoint format, checksums included).
 pub fn write_tensors(path: &Path, tensors: &[(String, HostTensor)]) -> Result<()> {
-    let bytes: Vec<Vec<u8>> = tensors.iter().map(|(_, t)| t.data.iter().flat_map(|v| v.to_le_bytes()).collect()).collect();
-    let views = tensors
-        .iter()
-        .zip(&bytes)
-        .map(|((name, t), b)| Ok((name.clone(), TensorView::new(Dtype::F32, t.shape.clone(), b)?)))
-        .collect::<Result<Vec<_>, safetensors::SafeTensorError>>()
-        .context("tensor data does not match its shape")?;
-    let encoded = safetensors::serialize(views, None).context("cannot encode safetensors")?;
-    crate::atomic_file::write_atomic(path, &encoded)
+    let mut file = Checkpoint::default();
+    for (name, t) in tensors {
+        ensure!(file.tensors.insert(name.clone(), t.clone()).is_none(), "tensor name {name:?} used twice");
+    }
+    file.save(path)
 }
 
 /// Runs the DiT block of `input` forward and backward on the GPU; returns `y`, `grad.x`,

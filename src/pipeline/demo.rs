@@ -12,7 +12,7 @@ use super::baseline::{check_output_folder, split_label, write_lin, LinOptions, C
 use super::physics::replay_sequences;
 use super::report::{DataSummary, DemoReport, KeyActionRow, LinRun, PhysicsStage, QualitySummary, StageTiming, ViewFiles};
 use crate::data::dataset::{Dataset, Split, SplitName, WINDOW_LEN};
-use crate::data::synth::quality::measure_dataset;
+use crate::eval::dataset_quality::measure_dataset;
 use crate::data::synth::{write_dataset, DEFAULT_SEQUENCES};
 use crate::eval::dataset_eval::{evaluate_motion, Window};
 use crate::gpu::{list_adapters, Gpu};

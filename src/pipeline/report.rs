@@ -5,7 +5,7 @@ use super::baseline::{key_count_table, KeyCountStats, LinOptions};
 use super::physics::ReplaySummary;
 use crate::atomic_file::write_atomic;
 use crate::data::dataset::Dataset;
-use crate::data::synth::quality::DatasetQuality;
+use crate::eval::dataset_quality::DatasetQuality;
 use crate::eval::dataset_eval::MotionEvaluation;
 use crate::eval::report::generation_table;
 use crate::gpu::AdapterSummary;

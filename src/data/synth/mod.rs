@@ -15,7 +15,6 @@ pub mod object;
 pub mod path;
 pub mod plan;
 pub mod prompts;
-pub mod quality;
 pub mod sequence;
 pub mod subjects;
 

@@ -2,9 +2,9 @@
 //! frames: palms on the object's surface while in contact, the object's lowest point against the
 //! floor, joint speeds and jumps, stance-foot slide, and bone lengths against the skeleton.
 
-use super::object::ObjectModel;
+use crate::data::synth::object::ObjectModel;
 use crate::data::dataset::{Dataset, Split};
-use crate::eval::metrics::{mean_of, physical_metrics, EvalObject, PhysicalMetrics};
+use super::metrics::{mean_of, physical_metrics, EvalObject, PhysicalMetrics};
 use crate::geometry::mesh::load_obj;
 use crate::motion::features::{Frame, FRAME_DIM};
 use crate::motion::skeleton::{Skeleton, ANKLES, NUM_JOINTS, PALMS, PARENTS, TOES};
