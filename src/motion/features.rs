@@ -324,8 +324,10 @@ mod tests {
     use crate::motion::test_support::{smooth_random_motion, Rng};
     use glam::Quat;
 
+    /// Largest |a − b|; infinite when any value is not finite (a folded max would drop NaN).
     fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
-        a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+        assert_eq!(a.len(), b.len());
+        a.iter().zip(b).map(|(x, y)| if x.is_finite() && y.is_finite() { (x - y).abs() } else { f32::INFINITY }).fold(0.0, f32::max)
     }
 
     #[test]
