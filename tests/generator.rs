@@ -298,3 +298,23 @@ fn every_malformed_spec_field_is_a_clear_error_naming_it() {
     assert!(parse_spec("[1, 2]", Path::new("."), &model).unwrap_err().to_string().contains("JSON object"));
     assert!(parse_spec("{", Path::new("."), &model).unwrap_err().to_string().contains("not valid JSON"));
 }
+
+#[test]
+fn generate_without_model_uses_the_shipped_model() {
+    let out = tempfile::tempdir().unwrap();
+    let pred = out.path().join("pred");
+    let png = out.path().join("strip.png");
+    let spec = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/specs/carry_smallbox.json");
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_hoi-gpu"))
+        .args(["generate", "--spec"]).arg(&spec).arg("--out").arg(&pred).args(["--sampler", "ddim", "--steps", "3", "--png"]).arg(&png)
+        .output().unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    let ds = Dataset::open(&pred).unwrap();
+    assert_eq!(ds.test.sequences[0].len, 120);
+    assert!(ds.info.split_rule.contains("assets/models/generator"), "{}", ds.info.split_rule);
+    assert!(png.is_file());
+    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_hoi-gpu"))
+        .args(["generate", "--model"]).arg(out.path()).arg("--spec").arg(&spec).arg("--out").arg(out.path().join("x")).output().unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("no generator model"), "{}", String::from_utf8_lossy(&bad.stderr));
+}

@@ -101,3 +101,33 @@ pub fn ddim_coefficients(schedule: &NoiseSchedule, step: usize) -> (f32, f32) {
     let ratio = ((1.0 - a_prev) / (1.0 - a)).sqrt();
     ((a_prev.sqrt() - ratio * a.sqrt()) as f32, ratio as f32)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn respaced_schedules_keep_the_base_alphas_and_ddim_moves_along_the_noise_direction() {
+        let base = NoiseSchedule::new(BetaKind::Cosine, 1000).unwrap();
+        let (s, kept) = NoiseSchedule::respaced(BetaKind::Cosine, 1000, 200).unwrap();
+        assert_eq!((kept[0], kept[199], kept.len()), (0, 999, 200));
+        for (i, &t) in kept.iter().enumerate() {
+            assert!((s.alphas_cumprod[i] - base.alphas_cumprod[t]).abs() < 1e-6, "step {i} (t = {t})");
+        }
+        let (full, all) = NoiseSchedule::respaced(BetaKind::Cosine, 1000, 1000).unwrap();
+        assert_eq!(all, (0..1000).collect::<Vec<_>>());
+        assert!(full.betas.iter().zip(&base.betas).all(|(a, b)| (a - b).abs() < 1e-6));
+        assert!(NoiseSchedule::respaced(BetaKind::Cosine, 1000, 1001).is_err());
+        // x_t built from (x0, ε) exactly: one DDIM step lands on √ᾱ_prev·x0 + √(1 − ᾱ_prev)·ε.
+        let (x0, eps) = (0.7f64, -1.3f64);
+        for step in [0usize, 1, 100, 199] {
+            let (a, ap) = (s.alphas_cumprod[step] as f64, s.alphas_cumprod_prev[step] as f64);
+            let xt = a.sqrt() * x0 + (1.0 - a).sqrt() * eps;
+            let (cx0, cxt) = ddim_coefficients(&s, step);
+            let got = cx0 as f64 * x0 + cxt as f64 * xt;
+            let want = ap.sqrt() * x0 + (1.0 - ap).sqrt() * eps;
+            assert!((got - want).abs() < 1e-5, "step {step}: {got} vs {want}");
+        }
+        assert_eq!(ddim_coefficients(&s, 0), (1.0, 0.0));
+    }
+}

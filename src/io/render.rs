@@ -533,7 +533,8 @@ pub fn line_plot(series: &[(&str, Rgba, &[(f32, f32)])], x_label: &str, width: u
     c.text(Vec2::new(4.0, top), &format!("{y1:.4}"), ink);
     c.text(Vec2::new(4.0, bottom - 14.0), &format!("{y0:.4}"), ink);
     c.text(Vec2::new(left, bottom + 8.0), &format!("{x0:.0}"), ink);
-    c.text(Vec2::new(right - 60.0, bottom + 8.0), &format!("{x1:.0} {x_label}"), ink);
+    let x_end = format!("{x1:.0} {x_label}");
+    c.text(Vec2::new(right - 12.0 * x_end.len() as f32, bottom + 8.0), &x_end, ink);
     for (k, (name, rgba, pts)) in series.iter().enumerate() {
         for w in pts.windows(2) {
             c.segment(full, to_px(w[0].0, w[0].1), to_px(w[1].0, w[1].1), 1.0, *rgba, Depth::Overlay);
