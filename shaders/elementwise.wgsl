@@ -10,6 +10,7 @@ const UNARY_ABS: u32 = 3u;
 const UNARY_SQUARE: u32 = 4u;
 const UNARY_AFFINE: u32 = 5u; // alpha * x + beta
 const UNARY_TANH: u32 = 6u;
+const UNARY_EXP: u32 = 7u; // argument clamped to <= EXP_MAX so the result stays finite
 
 const BINARY_ADD: u32 = 0u;
 const BINARY_SUB: u32 = 1u;
@@ -21,6 +22,8 @@ const GELU_C: f32 = 0.7978845608028654;
 const GELU_A: f32 = 0.044715;
 // tanh saturates to +-1 in f32 well before this; clamping keeps exp() finite everywhere.
 const TANH_CLAMP: f32 = 15.0;
+// exp(80) ~ 5.5e34 is still finite in f32 (exp(89) is not).
+const EXP_MAX: f32 = 80.0;
 
 struct Params {
     n: u32,
@@ -62,6 +65,7 @@ fn unary_forward(op: u32, x: f32) -> f32 {
         case UNARY_SQUARE: { return x * x; }
         case UNARY_AFFINE: { return p.alpha * x + p.beta; }
         case UNARY_TANH: { return safe_tanh(x); }
+        case UNARY_EXP: { return exp(min(x, EXP_MAX)); }
         default: { return x; }
     }
 }
@@ -85,6 +89,7 @@ fn unary_derivative(op: u32, x: f32) -> f32 {
             let t = safe_tanh(x);
             return 1.0 - t * t;
         }
+        case UNARY_EXP: { return exp(min(x, EXP_MAX)); }
         default: { return 1.0; }
     }
 }

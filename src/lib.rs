@@ -14,6 +14,7 @@ pub mod io;
 pub mod motion;
 pub mod nn;
 pub mod pipeline;
+pub mod rl;
 pub mod rng;
 pub mod sim;
 pub mod text;

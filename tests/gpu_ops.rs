@@ -52,7 +52,7 @@ fn unary_ops_and_their_backwards() {
     let mut rng = Rng::new(3);
     let x = rng.host(&[5, 67]).map(|v| v * 6.0);
     let dy = rng.host(&[5, 67]);
-    let ops = [Unary::Relu, Unary::Gelu, Unary::Silu, Unary::Abs, Unary::Square, Unary::Affine { alpha: -1.5, beta: 0.25 }, Unary::Tanh];
+    let ops = [Unary::Relu, Unary::Gelu, Unary::Silu, Unary::Abs, Unary::Square, Unary::Affine { alpha: -1.5, beta: 0.25 }, Unary::Tanh, Unary::Exp];
     let (xg, dyg) = (x.to_gpu(g).unwrap(), dy.to_gpu(g).unwrap());
     for op in ops {
         let got = ew::unary(&xg, op).unwrap().to_vec().unwrap();

@@ -94,3 +94,41 @@ fn wrong_action_length_is_an_error() {
     let err = env.step(&[0.0; 5]).expect_err("must fail");
     assert!(format!("{err:#}").contains("action floats"));
 }
+
+#[test]
+fn the_final_observation_of_a_cut_episode_survives_the_auto_reset() {
+    // Two copies with the same seed: one auto-resets, the other stops where its episode ended.
+    // At the step an episode is cut by the end of its reference, the first one's final
+    // observation must be the second one's observation, and differ from its own (reset) row.
+    let reference = arm_raise(12);
+    let mut resetting = VecEnv::new(config(3, 1), vec![reference.clone()]).expect("env");
+    let mut stopping = VecEnv::new(config(3, 1), vec![reference]).expect("env");
+    stopping.set_auto_reset(false);
+    let dim = resetting.obs_dim();
+    let zero = vec![0.0; 3 * ACTION_DIM];
+    let mut seen = [false; 3];
+    for _ in 0..12 {
+        resetting.step(&zero).expect("step");
+        stopping.step(&zero).expect("step");
+        let ended: Vec<usize> = (0..3).filter(|&e| !seen[e] && resetting.dones()[e] == 1.0).collect();
+        for e in ended {
+            seen[e] = true;
+            assert_eq!(stopping.dones()[e], 1.0, "env {e}: both copies end together");
+            assert_eq!(resetting.terminated()[e], 0.0, "env {e} was cut by the end of its reference, not terminated");
+            let row = e * dim..(e + 1) * dim;
+            let final_row = &resetting.final_observations()[row.clone()];
+            assert_eq!(final_row, &stopping.observations()[row.clone()], "env {e}: final observation");
+            assert_ne!(final_row, &resetting.observations()[row], "env {e}: the reset row is a new episode");
+        }
+    }
+    assert_eq!(seen, [true; 3], "every episode ends within the 12-frame reference");
+    for e in 0..3 {
+        assert!(stopping.is_finished(e), "without auto-reset env {e} waits for reset_to");
+    }
+    let frozen = stopping.observations().to_vec();
+    stopping.step(&zero).expect("step");
+    assert_eq!(stopping.observations(), &frozen[..], "finished environments are not stepped");
+    stopping.reset_to(1, 0, 0).expect("reset_to");
+    assert!(!stopping.is_finished(1) && stopping.frame(1) == 0);
+    assert!(stopping.reset_to(1, 0, 11).is_err(), "the last frame cannot start an episode");
+}

@@ -3,6 +3,7 @@
 //! the PyTorch peers in benches/peers can be compared line by line.
 
 pub mod kernels;
+pub mod ppo;
 
 /// Wall-clock seconds of `f`.
 pub fn time_s<T>(f: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<(T, f64)> {

@@ -15,6 +15,21 @@ pub enum BenchCommand {
     Kernels(KernelsArgs),
     /// Physics: env-steps/s and µs per physics step, with and without an object, 1 and all threads.
     Physics(sim::BenchPhysicsArgs),
+    /// PPO: rollout policy steps/s, update seconds and end-to-end training policy steps/s.
+    Ppo(PpoArgs),
+}
+
+#[derive(clap::Args)]
+pub struct PpoArgs {
+    /// Environment counts to measure (default: 16 and 64).
+    #[arg(long)]
+    envs: Vec<usize>,
+    /// Timed iterations per setting (after one warm-up iteration).
+    #[arg(long, default_value_t = 2)]
+    iterations: usize,
+    /// One JSON object per line.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -36,6 +51,15 @@ pub struct KernelsArgs {
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Physics(a) => sim::bench_physics(a),
+        BenchCommand::Ppo(a) => {
+            let gpu = Gpu::new()?;
+            let envs = if a.envs.is_empty() { vec![16, 64] } else { a.envs };
+            for n in envs {
+                let line = hoi_gpu::bench::ppo::bench_ppo(&gpu, n, a.iterations, &hoi_gpu::rl::train::TrainConfig::default())?;
+                println!("{}", if a.json { line.to_string() } else { readable(&line) });
+            }
+            Ok(())
+        }
         BenchCommand::Kernels(a) => {
             let gpu = Gpu::new()?;
             if !a.json {

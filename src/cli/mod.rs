@@ -11,6 +11,7 @@ mod motion;
 mod omomo;
 mod parity;
 mod pipeline;
+mod rl;
 mod sim;
 mod task;
 mod viz;
@@ -61,6 +62,12 @@ enum Command {
     /// Performance benchmarks: GPU kernels and the DiT (`kernels`), physics (`physics`).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Train a learned part: `train tracker` (the contact-aware tracking policy, PPO).
+    #[command(subcommand)]
+    Train(rl::TrainCommand),
+    /// Track reference motions in physics with the trained policy (or `--open-loop`); writes the
+    /// simulated motions as a dataset folder.
+    Track(rl::TrackArgs),
 }
 
 /// Which split of a dataset folder a command reads (`--split`).
@@ -96,6 +103,8 @@ pub fn run() -> std::process::ExitCode {
         Command::Sim(c) => sim::run_sim(c),
         Command::Export(c) => sim::run_export(c),
         Command::Bench(c) => bench::run(c),
+        Command::Train(c) => rl::train(c),
+        Command::Track(a) => rl::track(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

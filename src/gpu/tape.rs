@@ -189,6 +189,10 @@ impl Tape {
         self.unary(x, Unary::Tanh)
     }
 
+    pub fn exp(&mut self, x: &Var) -> anyhow::Result<Var> {
+        self.unary(x, Unary::Exp)
+    }
+
     /// `alpha · x`.
     pub fn scale(&mut self, x: &Var, alpha: f32) -> anyhow::Result<Var> {
         self.unary(x, Unary::Affine { alpha, beta: 0.0 })

@@ -283,6 +283,15 @@ pub struct SequenceLogSummary {
 /// Writes a whole sequence to `path`: one scene per frame on [`SCENE_TOPIC`] at the frame's time,
 /// the text on [`TEXT_TOPIC`] at time 0, and `info` as file metadata.
 pub fn write_sequence(path: &Path, info: &RecordingInfo, seq: &SequenceView) -> Result<SequenceLogSummary> {
+    write_sequence_with_ghost(path, info, seq, None)
+}
+
+/// Topic of the reference shown next to a simulated motion (`hoi-gpu track --mcap`).
+pub const GHOST_TOPIC: &str = "/reference";
+
+/// [`write_sequence`], plus (with `ghost`) a second sequence on [`GHOST_TOPIC`] at the same
+/// times (frames past its end are not drawn), e.g. the reference a simulation tracked.
+pub fn write_sequence_with_ghost(path: &Path, info: &RecordingInfo, seq: &SequenceView, ghost: Option<&SequenceView>) -> Result<SequenceLogSummary> {
     ensure!(!seq.frames.is_empty(), "sequence {} has no frames", seq.name);
     ensure!(seq.fps > 0.0 && seq.fps.is_finite(), "sequence {} has frame rate {} fps", seq.name, seq.fps);
     seq.mesh.check().with_context(|| format!("object {} of sequence {}", seq.object, seq.name))?;
@@ -294,11 +303,17 @@ pub fn write_sequence(path: &Path, info: &RecordingInfo, seq: &SequenceView) -> 
         ("sequence".to_string(), seq.name.to_string()),
         ("object".to_string(), seq.object.to_string()),
     ]);
-    w.declare(SCENE_TOPIC, fg::SCENE_UPDATE, channel_meta)?;
+    w.declare(SCENE_TOPIC, fg::SCENE_UPDATE, channel_meta.clone())?;
+    if ghost.is_some() {
+        w.declare(GHOST_TOPIC, fg::SCENE_UPDATE, channel_meta)?;
+    }
     w.declare(TEXT_TOPIC, fg::LOG, BTreeMap::from([("sequence".to_string(), seq.name.to_string())]))?;
     w.write_log(TEXT_TOPIC, 0, seq.text)?;
     for t in 0..seq.frames.len() {
         w.write_scene(SCENE_TOPIC, seq.frame_time_ns(t), &sequence_scene(seq, t))?;
+        if let Some(g) = ghost.filter(|g| t < g.frames.len()) {
+            w.write_scene(GHOST_TOPIC, seq.frame_time_ns(t), &sequence_scene(g, t))?;
+        }
     }
     let path = w.finish()?;
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);

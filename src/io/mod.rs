@@ -3,5 +3,6 @@
 pub mod font;
 pub mod foxglove;
 pub mod mcap;
+pub mod plot;
 pub mod render;
 pub mod view;

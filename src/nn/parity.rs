@@ -97,7 +97,7 @@ fn read_n_heads(bytes: &[u8]) -> Result<usize> {
     }
 }
 
-fn read_f32(file: &SafeTensors, name: &str) -> Result<HostTensor> {
+pub fn read_f32(file: &SafeTensors, name: &str) -> Result<HostTensor> {
     let view = file
         .tensor(name)
         .map_err(|_| anyhow::anyhow!("tensor `{name}` is missing (the file has {:?})", sorted_names(file)))?;

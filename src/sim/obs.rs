@@ -371,7 +371,32 @@ pub struct NormState {
     pub var: Vec<f32>,
 }
 
+/// A [`RunningNorm`]'s statistics at full precision (f64), so a resumed training run normalises
+/// exactly as an uninterrupted one.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ExactNormState {
+    pub count: f64,
+    pub mean: Vec<f64>,
+    /// Sums of squared deviations from the mean.
+    pub m2: Vec<f64>,
+}
+
 impl RunningNorm {
+    /// The statistics exactly as held.
+    pub fn to_exact(&self) -> ExactNormState {
+        ExactNormState { count: self.count, mean: self.mean.clone(), m2: self.m2.clone() }
+    }
+
+    /// Rebuilds a normaliser from [`RunningNorm::to_exact`] (checks lengths and values).
+    pub fn from_exact(state: &ExactNormState, clip: f32) -> anyhow::Result<RunningNorm> {
+        ensure!(state.mean.len() == state.m2.len(), "normaliser mean has {} entries but m2 has {}", state.mean.len(), state.m2.len());
+        ensure!(state.count.is_finite() && state.count >= 0.0, "normaliser count {} must be finite and >= 0", state.count);
+        ensure!(state.mean.iter().chain(&state.m2).all(|v| v.is_finite()) && state.m2.iter().all(|&v| v >= 0.0), "normaliser statistics have a negative or non-finite entry");
+        let mut n = RunningNorm { count: state.count, mean: state.mean.clone(), m2: state.m2.clone(), clip, shift: Vec::new(), scale: Vec::new() };
+        n.refresh();
+        Ok(n)
+    }
+
     /// An empty normaliser for `dim`-float observations.
     pub fn new(dim: usize, clip: f32) -> RunningNorm {
         let mut n = RunningNorm { count: 0.0, mean: vec![0.0; dim], m2: vec![0.0; dim], clip, shift: Vec::new(), scale: Vec::new() };

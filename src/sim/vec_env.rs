@@ -4,7 +4,10 @@
 //! One policy step (30 Hz) = PD targets from the action, 4 physics steps (120 Hz), then reward,
 //! termination and the next observation (`sim::obs`, `sim::reward`, `sim::termination`). An ended
 //! episode resets at once (reference state initialisation at a random frame of a random
-//! reference), so the observation row is already the new episode's first one.
+//! reference), so the observation row is already the new episode's first one; the observation of
+//! the state the episode ended in is kept in `final_observations` (PPO bootstraps the value of an
+//! episode cut by the time limit from it). With auto-reset off (`hoi-gpu track`) an ended
+//! environment stays where it ended until `reset_to` starts it again.
 //!
 //! Determinism: every environment owns its world and a random stream seeded from (seed, index),
 //! and environments never share state, so the buffers are bit-identical for any thread count.
@@ -80,6 +83,8 @@ struct Env {
     keypoints: Vec<Vec3>,
     rng: Rng,
     last_end: Option<EpisodeEnd>,
+    /// Ended with auto-reset off: `step` leaves it alone until `reset_to`.
+    finished: bool,
 }
 
 /// The parallel environments and their output buffers.
@@ -90,6 +95,9 @@ pub struct VecEnv {
     envs: Vec<Env>,
     pool: rayon::ThreadPool,
     obs: Vec<f32>,
+    /// Observation of the last state of the episode that ended in the last step (rows where done).
+    final_obs: Vec<f32>,
+    auto_reset: bool,
     rewards: Vec<f32>,
     dones: Vec<f32>,
     terminated: Vec<f32>,
@@ -124,12 +132,15 @@ impl VecEnv {
                 rules: TerminationState::new(),
                 contacts: Contacts::NONE,
                 keypoints: Vec::new(),
-                rng: Rng::new(cfg.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)),
+                rng: env_rng(cfg.seed, i),
                 last_end: None,
+                finished: false,
             })
             .collect();
         let mut v = VecEnv {
             obs: vec![0.0; n * layout.dim],
+            final_obs: vec![0.0; n * layout.dim],
+            auto_reset: true,
             rewards: vec![0.0; n],
             dones: vec![0.0; n],
             terminated: vec![0.0; n],
@@ -153,6 +164,13 @@ impl VecEnv {
     pub fn observations(&self) -> &[f32] {
         &self.obs
     }
+    /// Where the last step ended an episode (`dones` = 1), the observation of the state it ended
+    /// in, before the reset overwrote `observations`; other rows hold stale values. An episode cut
+    /// by the time limit or the end of its reference (`terminated` = 0) is not a terminal state:
+    /// its value is bootstrapped from this row.
+    pub fn final_observations(&self) -> &[f32] {
+        &self.final_obs
+    }
     /// Rewards of the last step.
     pub fn rewards(&self) -> &[f32] {
         &self.rewards
@@ -168,6 +186,59 @@ impl VecEnv {
     /// How each environment's last finished episode ended.
     pub fn last_episode_ends(&self) -> Vec<Option<EpisodeEnd>> {
         self.envs.iter().map(|e| e.last_end).collect()
+    }
+
+    /// With `false`, an ended episode is not replaced: the environment keeps its final state and
+    /// is skipped by `step` (its action ignored, reward 0, done 1) until [`VecEnv::reset_to`].
+    pub fn set_auto_reset(&mut self, on: bool) {
+        self.auto_reset = on;
+    }
+
+    /// Whether environment `i` ended with auto-reset off and waits for `reset_to`.
+    pub fn is_finished(&self, i: usize) -> bool {
+        self.envs[i].finished
+    }
+
+    /// The simulated state of environment `i` as the rules see it, its contact labels filled in
+    /// from the measured contacts.
+    pub fn sim_state(&self, i: usize) -> SimState {
+        let env = &self.envs[i];
+        let mut s = env.sim_state();
+        s.contact = env.contacts.labels();
+        s
+    }
+
+    /// What environment `i` touched in the last step.
+    pub fn contacts(&self, i: usize) -> Contacts {
+        self.envs[i].contacts
+    }
+
+    /// The reference frame environment `i` is at.
+    pub fn frame(&self, i: usize) -> usize {
+        self.envs[i].t
+    }
+
+    /// Starts environment `i` on reference `reference` at `frame` (reference state
+    /// initialisation) and writes its observation row.
+    pub fn reset_to(&mut self, i: usize, reference: usize, frame: usize) -> Result<()> {
+        ensure!(i < self.envs.len(), "environment {i} does not exist ({} environments)", self.envs.len());
+        let r = self.references.get(reference).with_context(|| format!("reference {reference} does not exist ({} references)", self.references.len()))?.clone();
+        ensure!(frame + 1 < r.states.len(), "reference {} has {} frames: cannot start at frame {frame}", r.name, r.states.len());
+        let dim = self.layout.dim;
+        let env = &mut self.envs[i];
+        env.start(&self.cfg, r, frame)?;
+        env.observe(&self.cfg, &self.layout, &mut self.obs[i * dim..(i + 1) * dim])
+    }
+
+    /// Reseeds every environment's random stream from (`seed`, index) and resets all of them:
+    /// the environments are then in exactly the state a fresh `VecEnv` with that seed starts in,
+    /// which is how a training run resumes without serialising physics worlds.
+    pub fn reseed_and_reset(&mut self, seed: u64) -> Result<()> {
+        for (i, env) in self.envs.iter_mut().enumerate() {
+            env.rng = env_rng(seed, i);
+            env.last_end = None;
+        }
+        self.reset_all()
     }
 
     /// Resets every environment into a new random episode and writes its observation.
@@ -188,19 +259,29 @@ impl VecEnv {
     /// reference frame's local rotation, scaled by `task.action_scale_rad`.
     pub fn step(&mut self, actions: &[f32]) -> Result<()> {
         ensure!(actions.len() == self.cfg.num_envs * ACTION_DIM, "got {} action floats, expected {} envs × {ACTION_DIM}", actions.len(), self.cfg.num_envs);
-        let (cfg, layout, refs) = (&self.cfg, &self.layout, &self.references);
+        let (cfg, layout, refs, auto_reset) = (&self.cfg, &self.layout, &self.references, self.auto_reset);
         let envs = &mut self.envs;
-        let rows = self.obs.par_chunks_mut(layout.dim).zip(self.rewards.par_iter_mut()).zip(self.dones.par_iter_mut()).zip(self.terminated.par_iter_mut());
+        let obs_rows = self.obs.par_chunks_mut(layout.dim).zip(self.final_obs.par_chunks_mut(layout.dim));
+        let rows = obs_rows.zip(self.rewards.par_iter_mut()).zip(self.dones.par_iter_mut()).zip(self.terminated.par_iter_mut());
         self.pool.install(|| {
-            envs.par_iter_mut().zip(actions.par_chunks(ACTION_DIM)).zip(rows).try_for_each(|((env, action), (((out, reward), done), terminated))| {
+            envs.par_iter_mut().zip(actions.par_chunks(ACTION_DIM)).zip(rows).try_for_each(|((env, action), ((((out, final_out), reward), done), terminated))| {
+                if env.finished {
+                    (*reward, *done) = (0.0, 1.0);
+                    return Ok(());
+                }
                 let (r, end) = env.step(cfg, action)?;
                 *reward = r;
                 *done = if end.is_some() { 1.0 } else { 0.0 };
                 *terminated = if end.is_some_and(|e| e.termination.is_some()) { 1.0 } else { 0.0 };
-                if let Some(end) = end {
-                    env.last_end = Some(end);
-                    env.reset(cfg, refs)?;
+                let Some(end) = end else { return env.observe(cfg, layout, out) };
+                env.last_end = Some(end);
+                env.observe(cfg, layout, final_out)?;
+                if !auto_reset {
+                    env.finished = true;
+                    out.copy_from_slice(final_out);
+                    return Ok(());
                 }
+                env.reset(cfg, refs)?;
                 env.observe(cfg, layout, out)
             })
         })
@@ -215,6 +296,12 @@ impl Env {
     /// Reference state initialisation: a random frame (not the last) of a random reference.
     fn reset(&mut self, cfg: &VecEnvConfig, refs: &[Arc<Reference>]) -> Result<()> {
         let reference = refs[self.rng.below(refs.len())].clone();
+        let frame = self.rng.below(reference.states.len() - 1);
+        self.start(cfg, reference, frame)
+    }
+
+    /// Places the humanoid and the object in `reference`'s state at `frame` (not the last).
+    fn start(&mut self, cfg: &VecEnvConfig, reference: Arc<Reference>, frame: usize) -> Result<()> {
         let same_models = self.world.is_some()
             && Arc::ptr_eq(&reference.humanoid, &self.reference.humanoid)
             && opt_ptr_eq(&reference.object, &self.reference.object);
@@ -228,13 +315,14 @@ impl Env {
                 None => Vec::new(),
             };
         }
-        self.t = self.rng.below(reference.states.len() - 1);
+        self.t = frame;
         let start = &reference.states[self.t];
         self.world.as_mut().expect("world was just built").reset(start).with_context(|| format!("reset into {} frame {}", reference.name, self.t))?;
         self.reference = reference;
         self.steps = 0;
         self.rules = TerminationState::new();
         self.contacts = Contacts::NONE;
+        self.finished = false;
         Ok(())
     }
 
@@ -292,6 +380,11 @@ impl Env {
         };
         write_obs(&cfg.task, layout, &input, out)
     }
+}
+
+/// The random stream of environment `i` under `seed`.
+fn env_rng(seed: u64, i: usize) -> Rng {
+    Rng::new(seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
 }
 
 fn opt_ptr_eq<T>(a: &Option<Arc<T>>, b: &Option<Arc<T>>) -> bool {

@@ -1,4 +1,4 @@
-//! Element-wise ops: activations (ReLU, GELU tanh form, SiLU, tanh), abs, square, affine
+//! Element-wise ops: activations (ReLU, GELU tanh form, SiLU, tanh), exp, abs, square, affine
 //! `alpha·x + beta`, and broadcasting add/sub/mul (numpy rules, up to 8 dimensions).
 
 use crate::gpu::host::HostTensor;
@@ -21,6 +21,9 @@ pub enum Unary {
     /// `alpha · x + beta`.
     Affine { alpha: f32, beta: f32 },
     Tanh,
+    /// `exp(x)`, the argument clamped to at most 80 so the result stays finite in f32 (Gaussian
+    /// standard deviations, PPO probability ratios).
+    Exp,
 }
 
 impl Unary {
@@ -33,6 +36,7 @@ impl Unary {
             Unary::Square => (4, 0.0, 0.0),
             Unary::Affine { alpha, beta } => (5, alpha, beta),
             Unary::Tanh => (6, 0.0, 0.0),
+            Unary::Exp => (7, 0.0, 0.0),
         }
     }
 
@@ -47,6 +51,7 @@ impl Unary {
             Unary::Square => xd * xd,
             Unary::Affine { alpha, beta } => alpha as f64 * xd + beta as f64,
             Unary::Tanh => xd.clamp(-TANH_CLAMP, TANH_CLAMP).tanh(),
+            Unary::Exp => xd.min(EXP_MAX).exp(),
         };
         y as f32
     }
@@ -79,6 +84,7 @@ impl Unary {
                 let t = xd.clamp(-TANH_CLAMP, TANH_CLAMP).tanh();
                 1.0 - t * t
             }
+            Unary::Exp => xd.min(EXP_MAX).exp(),
         };
         d as f32
     }
@@ -87,6 +93,8 @@ impl Unary {
 const GELU_C: f64 = 0.7978845608028654;
 const GELU_A: f64 = 0.044715;
 const TANH_CLAMP: f64 = 15.0;
+/// Largest argument of [`Unary::Exp`] (exp(80) ≈ 5.5e34 is finite in f32).
+const EXP_MAX: f64 = 80.0;
 
 fn sigmoid(x: f64) -> f64 {
     1.0 / (1.0 + (-x.clamp(-80.0, 80.0)).exp())

@@ -1,0 +1,550 @@
+//! PPO training of the tracking policy (`hoi-gpu train tracker`).
+//!
+//! One iteration: `horizon` policy steps of every environment (one batched forward per step,
+//! Gaussian actions sampled on the CPU), GAE, then `epochs` passes over the samples in shuffled
+//! minibatches (separate AdamW optimisers for actor and critic, each with global-norm clipping,
+//! the learning rate adapted to keep the approximate KL near its target, as rl_games/PHC do).
+//!
+//! Reproducibility and resume: the action noise of iteration k and the environments' random
+//! streams at each checkpoint boundary (every `checkpoint_every` iterations, where every
+//! environment is reseeded and reset) derive from (seed, k). A checkpoint therefore holds the
+//! networks, normaliser, optimiser moments, learning rate and iteration; restoring it gives the
+//! same run as never stopping (same adapter, same thread count). Physics worlds need no
+//! serialising.
+
+use super::gae::gae;
+use super::loss::{loss_gradients, ppo_loss, HostBatch, LossCoefs, LossValues};
+use super::policy::{gaussian_log_prob, input_width, network_input, ActorCritic, PolicyConfig};
+use crate::gpu::{AdamW, AdamWConfig, Checkpoint, Gpu, HostTensor, Tensor};
+use crate::nn::params::{Graph, ParamId};
+use crate::rng::Rng;
+use crate::sim::config::TaskConfig;
+use crate::sim::obs::{ExactNormState, NormState, ObsLayout, RunningNorm};
+use crate::sim::pd::PdMode;
+use crate::sim::termination::Mode;
+use crate::sim::vec_env::{Reference, VecEnv, VecEnvConfig, ACTION_DIM};
+use anyhow::{bail, ensure, Context, Result};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Name of the checkpoint file in a run folder.
+pub const CHECKPOINT_FILE: &str = "tracker.safetensors";
+/// Name of the inference-only copy (networks and normaliser, no optimiser state) in a run folder:
+/// what `hoi-gpu track` loads and what ships in `assets/models/tracker/`.
+pub const POLICY_FILE: &str = "policy.safetensors";
+/// Format tag stored in every tracker checkpoint.
+pub const CHECKPOINT_FORMAT: &str = "hoi-gpu tracker 1";
+
+/// Everything a training run is configured by (stored in its checkpoints).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    pub policy: PolicyConfig,
+    pub loss: LossCoefs,
+    pub task: TaskConfig,
+    pub envs: usize,
+    /// Worker threads of the physics pool.
+    pub threads: usize,
+    /// Policy steps per environment per iteration.
+    pub horizon: usize,
+    pub epochs: usize,
+    /// Samples per minibatch.
+    pub minibatch: usize,
+    pub gamma: f32,
+    pub lambda: f32,
+    /// Initial learning rate of both optimisers.
+    pub lr: f32,
+    /// Bounds of the adapted learning rate.
+    pub lr_min: f32,
+    pub lr_max: f32,
+    /// Approximate-KL target of the learning-rate adaptation (0 = fixed learning rate); an update
+    /// also stops early once a minibatch's KL exceeds 4× the target.
+    pub kl_target: f32,
+    pub max_grad_norm: f32,
+    pub weight_decay: f32,
+    pub seed: u64,
+    /// Iterations between checkpoints (and environment reseeds).
+    pub checkpoint_every: u64,
+}
+
+/// PD-target offset of a full action (rad). Our choice: 0.5 rather than π. The training rule ends
+/// an episode when any key joint is 0.25 m off, and a uniform offset of 0.1 rad on every joint
+/// already moves the hands that far; with a smaller scale the policy's action-space noise can stay
+/// at e^-2.3 (0.05 rad per axis), which keeps the PPO ratio well conditioned.
+pub const TRACKER_ACTION_SCALE_RAD: f32 = 0.5;
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            policy: PolicyConfig::default(),
+            loss: LossCoefs::default(),
+            task: TaskConfig { action_scale_rad: TRACKER_ACTION_SCALE_RAD, ..TaskConfig::default() },
+            envs: 64,
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            horizon: 32,
+            epochs: 3,
+            minibatch: 1024,
+            gamma: 0.99,
+            lambda: 0.95,
+            lr: 1e-4,
+            lr_min: 1e-6,
+            lr_max: 1e-3,
+            kl_target: 0.01,
+            max_grad_norm: 1.0,
+            weight_decay: 0.0,
+            seed: 0,
+            checkpoint_every: 10,
+        }
+    }
+}
+
+impl TrainConfig {
+    pub fn validate(&self) -> Result<()> {
+        self.policy.validate()?;
+        self.task.validate().context("task config")?;
+        ensure!(self.envs > 0 && self.threads > 0 && self.horizon > 0 && self.epochs > 0 && self.minibatch > 0, "envs, threads, horizon, epochs and minibatch must all be positive");
+        ensure!(self.checkpoint_every > 0, "checkpoint_every must be positive");
+        ensure!(self.lr > 0.0 && self.lr_min > 0.0 && self.lr_min <= self.lr_max, "learning rates must be positive with lr_min <= lr_max");
+        ensure!(self.max_grad_norm > 0.0, "max_grad_norm must be positive");
+        Ok(())
+    }
+
+    /// Samples per iteration.
+    pub fn batch(&self) -> usize {
+        self.envs * self.horizon
+    }
+}
+
+/// What one iteration did (the training curves).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct IterationStats {
+    pub iteration: u64,
+    /// Policy steps of all environments so far.
+    pub policy_steps: u64,
+    /// Wall seconds of training so far (summed over resumed sessions).
+    pub seconds: f64,
+    pub mean_reward: f64,
+    /// Mean length (policy steps) of the episodes that ended in this iteration.
+    pub episode_length: f64,
+    /// Share of those episodes that reached their reference's end or the step cap.
+    pub tracked_fraction: f64,
+    pub episodes: u64,
+    pub policy_loss: f64,
+    pub value_loss: f64,
+    pub bound_loss: f64,
+    pub approx_kl: f64,
+    pub clip_fraction: f64,
+    pub lr: f64,
+    pub rollout_s: f64,
+    pub update_s: f64,
+}
+
+/// Running totals of the current episode of each environment.
+#[derive(Clone, Default)]
+struct EpisodeTally {
+    ended: u64,
+    tracked: u64,
+    length_sum: u64,
+}
+
+/// The samples of one iteration, row-major [T, N, ...].
+struct Rollout {
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    logp: Vec<f32>,
+    values: Vec<f32>,
+    rewards: Vec<f32>,
+    dones: Vec<f32>,
+}
+
+/// A PPO training run in memory.
+pub struct Trainer {
+    pub config: TrainConfig,
+    pub model: ActorCritic,
+    pub norm: RunningNorm,
+    actor_opt: AdamW,
+    critic_opt: AdamW,
+    actor_ids: Vec<ParamId>,
+    critic_ids: Vec<ParamId>,
+    env: VecEnv,
+    pub iteration: u64,
+    pub policy_steps: u64,
+    pub seconds: f64,
+    lr: f32,
+    pub history: Vec<IterationStats>,
+}
+
+impl Trainer {
+    /// A fresh run on `references` (reference state initialisation at random frames of them).
+    pub fn new(gpu: &Gpu, config: TrainConfig, references: Vec<Arc<Reference>>) -> Result<Trainer> {
+        config.validate()?;
+        let env_cfg = VecEnvConfig { num_envs: config.envs, threads: config.threads, seed: config.seed, pd: PdMode::SoftLock, task: config.task.clone(), mode: Mode::Training };
+        let env = VecEnv::new(env_cfg, references).context("building the training environments")?;
+        let model = ActorCritic::new(gpu, &config.policy, input_width(env.obs_dim()), ACTION_DIM, config.seed ^ 0x5EED)?;
+        let opt = |ids: &[ParamId]| -> Result<AdamW> {
+            let tensors: Vec<&Tensor> = ids.iter().map(|&id| model.store.get(id)).collect();
+            let mut o = AdamW::new(AdamWConfig { lr: config.lr, weight_decay: config.weight_decay, ..AdamWConfig::default() }, &tensors)?;
+            for (i, &id) in ids.iter().enumerate() {
+                if !model.decays(id) {
+                    o.exclude_from_weight_decay(i);
+                }
+            }
+            Ok(o)
+        };
+        let (actor_ids, critic_ids) = (model.actor_params(), model.critic_params());
+        let (actor_opt, critic_opt) = (opt(&actor_ids)?, opt(&critic_ids)?);
+        let norm = RunningNorm::new(env.obs_dim(), config.task.obs.clip);
+        let lr = config.lr;
+        Ok(Trainer { config, model, norm, actor_opt, critic_opt, actor_ids, critic_ids, env, iteration: 0, policy_steps: 0, seconds: 0.0, lr, history: Vec::new() })
+    }
+
+    /// One PPO iteration: rollout, GAE, update. Errors on a non-finite action or loss (the run's
+    /// last checkpoint stays as it was).
+    pub fn iterate(&mut self) -> Result<IterationStats> {
+        let started = Instant::now();
+        let c = self.config.clone();
+        if self.iteration.is_multiple_of(c.checkpoint_every) {
+            self.env.reseed_and_reset(mix(c.seed, self.iteration, 1)).context("resetting the environments")?;
+        }
+        let mut rng = Rng::new(mix(c.seed, self.iteration, 2));
+        let mut tally = EpisodeTally::default();
+        let rollout = self.rollout(&mut rng, &mut tally)?;
+        let rollout_s = started.elapsed().as_secs_f64();
+        let update_started = Instant::now();
+        let losses = self.update(&rollout, &mut rng)?;
+        let update_s = update_started.elapsed().as_secs_f64();
+        self.iteration += 1;
+        self.policy_steps += c.batch() as u64;
+        self.seconds += started.elapsed().as_secs_f64();
+        let ended = tally.ended.max(1) as f64;
+        let stats = IterationStats {
+            iteration: self.iteration,
+            policy_steps: self.policy_steps,
+            seconds: self.seconds,
+            mean_reward: rollout.rewards.iter().map(|&r| r as f64).sum::<f64>() / rollout.rewards.len() as f64,
+            episode_length: tally.length_sum as f64 / ended,
+            tracked_fraction: tally.tracked as f64 / ended,
+            episodes: tally.ended,
+            policy_loss: losses.policy,
+            value_loss: losses.value,
+            bound_loss: losses.bound,
+            approx_kl: losses.approx_kl,
+            clip_fraction: losses.clip_fraction,
+            lr: self.lr as f64,
+            rollout_s,
+            update_s,
+        };
+        self.history.push(stats.clone());
+        Ok(stats)
+    }
+
+    /// The network input of observation rows (normalised, padded; statistics unchanged).
+    fn normalised(&self, rows: &[f32]) -> Result<Vec<f32>> {
+        network_input(&self.norm, rows)
+    }
+
+    fn rollout(&mut self, rng: &mut Rng, tally: &mut EpisodeTally) -> Result<Rollout> {
+        let (n, steps, o) = (self.config.envs, self.config.horizon, self.model.obs_dim);
+        let gamma = self.config.gamma;
+        let log_std = self.model.log_std_values()?;
+        let std: Vec<f32> = log_std.iter().map(|v| v.exp()).collect();
+        let mut r = Rollout {
+            obs: Vec::with_capacity(steps * n * o),
+            actions: Vec::with_capacity(steps * n * ACTION_DIM),
+            logp: Vec::with_capacity(steps * n),
+            values: Vec::with_capacity((steps + 1) * n),
+            rewards: Vec::with_capacity(steps * n),
+            dones: Vec::with_capacity(steps * n),
+        };
+        let mut lengths = vec![0u64; n];
+        for _ in 0..steps {
+            self.norm.update(self.env.observations())?;
+            let obs = self.normalised(self.env.observations())?;
+            let (mean, value) = self.model.act(&obs, n)?;
+            ensure_finite("action mean", &mean)?;
+            ensure_finite("value", &value)?;
+            let actions: Vec<f32> = mean.iter().enumerate().map(|(i, &m)| m + std[i % ACTION_DIM] * rng.normal()).collect();
+            for (a, m) in actions.chunks_exact(ACTION_DIM).zip(mean.chunks_exact(ACTION_DIM)) {
+                r.logp.push(gaussian_log_prob(a, m, &log_std));
+            }
+            self.env.step(&actions)?;
+            let mut rewards = self.env.rewards().to_vec();
+            self.bootstrap_cut_episodes(&mut rewards, gamma)?;
+            for (e, len) in lengths.iter_mut().enumerate() {
+                *len += 1;
+                if self.env.dones()[e] > 0.5 {
+                    tally.ended += 1;
+                    tally.length_sum += *len;
+                    tally.tracked += u64::from(self.env.terminated()[e] < 0.5);
+                    *len = 0;
+                }
+            }
+            r.obs.extend_from_slice(&obs);
+            r.actions.extend_from_slice(&actions);
+            r.values.extend_from_slice(&value);
+            r.rewards.extend_from_slice(&rewards);
+            r.dones.extend_from_slice(self.env.dones());
+        }
+        let last = self.normalised(self.env.observations())?;
+        let (_, last_values) = self.model.act(&last, n)?;
+        r.values.extend_from_slice(&last_values);
+        Ok(r)
+    }
+
+    /// Adds γ·V(final observation) to the reward of every episode the time limit (or the end of
+    /// its reference) cut, so GAE can treat every `done` alike.
+    fn bootstrap_cut_episodes(&self, rewards: &mut [f32], gamma: f32) -> Result<()> {
+        let o = self.env.obs_dim();
+        let cut: Vec<usize> = (0..rewards.len()).filter(|&e| self.env.dones()[e] > 0.5 && self.env.terminated()[e] < 0.5).collect();
+        if cut.is_empty() {
+            return Ok(());
+        }
+        let finals = self.env.final_observations();
+        let rows: Vec<f32> = cut.iter().flat_map(|&e| finals[e * o..(e + 1) * o].iter().copied()).collect();
+        let (_, values) = self.model.act(&self.normalised(&rows)?, cut.len())?;
+        ensure_finite("bootstrap value", &values)?;
+        for (&e, v) in cut.iter().zip(values) {
+            rewards[e] += gamma * v;
+        }
+        Ok(())
+    }
+
+    fn update(&mut self, r: &Rollout, rng: &mut Rng) -> Result<LossValues> {
+        let c = &self.config;
+        let (n, o, a) = (c.envs, self.model.obs_dim, ACTION_DIM);
+        let g = gae(&r.rewards, &r.values, &r.dones, n, c.gamma, c.lambda)?;
+        let advantages = standardised(&g.advantages);
+        let samples = r.rewards.len();
+        let mb = c.minibatch.min(samples);
+        let gpu = self.model.store.get(self.model.log_std).gpu().clone();
+        let mut sum = LossValues::default();
+        let mut count = 0.0;
+        let mut order: Vec<usize> = (0..samples).collect();
+        let kl_stop = 4.0 * c.kl_target as f64;
+        'epochs: for _ in 0..c.epochs {
+            shuffle(&mut order, rng);
+            for chunk in order.chunks_exact(mb) {
+                let batch = HostBatch {
+                    obs: HostTensor::new(&[mb, o], chunk.iter().flat_map(|&i| r.obs[i * o..(i + 1) * o].iter().copied()).collect())?,
+                    actions: HostTensor::new(&[mb, a], chunk.iter().flat_map(|&i| r.actions[i * a..(i + 1) * a].iter().copied()).collect())?,
+                    old_logp: HostTensor::new(&[mb], chunk.iter().map(|&i| r.logp[i]).collect())?,
+                    advantages: HostTensor::new(&[mb], chunk.iter().map(|&i| advantages[i]).collect())?,
+                    returns: HostTensor::new(&[mb], chunk.iter().map(|&i| g.returns[i]).collect())?,
+                };
+                let v = self.minibatch_step(&gpu, &batch)?;
+                for (s, x) in [(&mut sum.policy, v.policy), (&mut sum.value, v.value), (&mut sum.bound, v.bound), (&mut sum.approx_kl, v.approx_kl), (&mut sum.clip_fraction, v.clip_fraction), (&mut sum.loss, v.loss)] {
+                    *s += x;
+                }
+                count += 1.0;
+                self.adapt_lr(v.approx_kl);
+                if kl_stop > 0.0 && v.approx_kl > kl_stop {
+                    break 'epochs;
+                }
+            }
+        }
+        for s in [&mut sum.policy, &mut sum.value, &mut sum.bound, &mut sum.approx_kl, &mut sum.clip_fraction, &mut sum.loss] {
+            *s /= count;
+        }
+        Ok(sum)
+    }
+
+    /// Loss, backward and both optimiser steps of one minibatch; the loss terms read back.
+    fn minibatch_step(&mut self, gpu: &Gpu, batch: &HostBatch) -> Result<LossValues> {
+        let batch = batch.to_gpu(gpu)?;
+        let mut graph = Graph::training(&self.model.store);
+        let vars = ppo_loss(&mut graph, &self.model, &batch, &self.config.loss)?;
+        let values = vars.read()?;
+        ensure!(
+            [values.loss, values.policy, values.value].iter().all(|v| v.is_finite()),
+            "the PPO loss is not finite at iteration {} (policy {}, value {}): training stopped; the last checkpoint is kept",
+            self.iteration + 1, values.policy, values.value
+        );
+        let grads = loss_gradients(&self.model, &graph.backward(&vars.loss)?)?;
+        let max_norm = Some(self.config.max_grad_norm);
+        for (opt, ids) in [(&mut self.actor_opt, &self.actor_ids), (&mut self.critic_opt, &self.critic_ids)] {
+            let params: Vec<&Tensor> = ids.iter().map(|&id| self.model.store.get(id)).collect();
+            let g: Vec<&Tensor> = ids.iter().map(|&id| &grads[index_of(id, &self.model)]).collect();
+            opt.config.lr = self.lr;
+            opt.step(&params, &g, max_norm)?;
+        }
+        Ok(values)
+    }
+
+    /// rl_games' adaptive schedule: shrink the step when the policy moved too far, grow it when
+    /// it barely moved.
+    fn adapt_lr(&mut self, kl: f64) {
+        let target = self.config.kl_target as f64;
+        if target <= 0.0 || !kl.is_finite() {
+            return;
+        }
+        if kl > 2.0 * target {
+            self.lr = (self.lr / 1.5).max(self.config.lr_min);
+        } else if kl < 0.5 * target {
+            self.lr = (self.lr * 1.5).min(self.config.lr_max);
+        }
+    }
+
+    /// Writes the run's checkpoint atomically; without `optimizer` only what inference needs.
+    pub fn save(&self, path: &Path, optimizer: bool) -> Result<()> {
+        let mut named: Vec<(String, &Tensor)> = self.model.store.named().map(|(n, t)| (n.to_string(), t)).collect();
+        let optimizers = if optimizer { vec![("opt.actor", &self.actor_opt), ("opt.critic", &self.critic_opt)] } else { Vec::new() };
+        for (prefix, opt) in optimizers {
+            for (i, (m, v)) in opt.state().1.iter().enumerate() {
+                named.push((format!("{prefix}.{i}.m"), m));
+                named.push((format!("{prefix}.{i}.v"), v));
+            }
+        }
+        let refs: Vec<(&str, &Tensor)> = named.iter().map(|(n, t)| (n.as_str(), *t)).collect();
+        let mut ck = Checkpoint::from_gpu(&refs, self.metadata()?)?;
+        let state = self.norm.to_state();
+        ck.tensors.insert("norm.mean".into(), HostTensor::new(&[state.mean.len()], state.mean)?);
+        ck.tensors.insert("norm.var".into(), HostTensor::new(&[state.var.len()], state.var)?);
+        ck.save(path)
+    }
+
+    fn metadata(&self) -> Result<BTreeMap<String, String>> {
+        Ok(BTreeMap::from([
+            ("format".into(), CHECKPOINT_FORMAT.into()),
+            ("config".into(), serde_json::to_string(&self.config)?),
+            ("obs_dim".into(), self.env.obs_dim().to_string()),
+            ("iteration".into(), self.iteration.to_string()),
+            ("policy_steps".into(), self.policy_steps.to_string()),
+            ("seconds".into(), self.seconds.to_string()),
+            ("lr".into(), self.lr.to_string()),
+            ("norm_count".into(), self.norm.count().to_string()),
+            ("norm_exact".into(), serde_json::to_string(&self.norm.to_exact())?),
+            ("actor_opt_steps".into(), self.actor_opt.steps().to_string()),
+            ("critic_opt_steps".into(), self.critic_opt.steps().to_string()),
+            ("history".into(), serde_json::to_string(&self.history)?),
+        ]))
+    }
+
+    /// Restores a run from its checkpoint (the references must be the ones it trained on).
+    pub fn resume(gpu: &Gpu, path: &Path, references: Vec<Arc<Reference>>, threads: usize) -> Result<Trainer> {
+        let ck = Checkpoint::load(path)?;
+        let mut config: TrainConfig = read_config(&ck).with_context(|| format!("checkpoint {}", path.display()))?;
+        config.threads = threads;
+        let mut t = Trainer::new(gpu, config, references)?;
+        let named: Vec<(String, Tensor)> = t.model.store.named().map(|(n, x)| (n.to_string(), x.clone())).collect();
+        let refs: Vec<(&str, &Tensor)> = named.iter().map(|(n, x)| (n.as_str(), x)).collect();
+        ck.load_into(&refs).with_context(|| format!("checkpoint {} does not fit this policy", path.display()))?;
+        for (prefix, opt, key) in [("opt.actor", &mut t.actor_opt, "actor_opt_steps"), ("opt.critic", &mut t.critic_opt, "critic_opt_steps")] {
+            let shapes: Vec<Vec<usize>> = opt.state().1.iter().map(|(m, _)| m.shape().to_vec()).collect();
+            let moments = shapes.iter().enumerate().map(|(i, s)| {
+                Ok((ck.get(&format!("{prefix}.{i}.m"), s)?.to_gpu(gpu)?, ck.get(&format!("{prefix}.{i}.v"), s)?.to_gpu(gpu)?))
+            }).collect::<Result<Vec<_>>>()?;
+            opt.load_state(meta_parse(&ck, key)?, &moments)?;
+        }
+        t.norm = read_norm(&ck, t.env.obs_dim(), t.config.task.obs.clip)?;
+        t.iteration = meta_parse(&ck, "iteration")?;
+        t.policy_steps = meta_parse(&ck, "policy_steps")?;
+        t.seconds = meta_parse(&ck, "seconds")?;
+        t.lr = meta_parse(&ck, "lr")?;
+        t.history = serde_json::from_str(meta(&ck, "history")?).context("checkpoint history")?;
+        Ok(t)
+    }
+}
+
+/// A trained policy for inference: networks, normaliser and the config it was trained with.
+pub struct TrainedPolicy {
+    pub config: TrainConfig,
+    pub model: ActorCritic,
+    pub norm: RunningNorm,
+    pub obs_dim: usize,
+    pub iteration: u64,
+    pub policy_steps: u64,
+}
+
+impl TrainedPolicy {
+    /// Loads `RUN/policy.safetensors` (or a checkpoint file given directly), checking its format.
+    pub fn load(gpu: &Gpu, path: &Path) -> Result<TrainedPolicy> {
+        let file = if path.is_dir() { path.join(POLICY_FILE) } else { path.to_path_buf() };
+        let ck = Checkpoint::load(&file).with_context(|| format!("loading the tracking policy (train one with `hoi-gpu train tracker --out {}`)", path.display()))?;
+        let config = read_config(&ck).with_context(|| format!("checkpoint {}", file.display()))?;
+        let obs_dim: usize = meta_parse(&ck, "obs_dim")?;
+        let layout_dim = ObsLayout::new(&config.task).dim;
+        ensure!(obs_dim == layout_dim, "checkpoint {} says its observations have {obs_dim} floats but its task config lays out {layout_dim}", file.display());
+        let model = ActorCritic::new(gpu, &config.policy, input_width(obs_dim), ACTION_DIM, 0)?;
+        let named: Vec<(String, Tensor)> = model.store.named().map(|(n, x)| (n.to_string(), x.clone())).collect();
+        let refs: Vec<(&str, &Tensor)> = named.iter().map(|(n, x)| (n.as_str(), x)).collect();
+        ck.load_into(&refs).with_context(|| format!("checkpoint {} does not fit the policy its config describes", file.display()))?;
+        let norm = read_norm(&ck, obs_dim, config.task.obs.clip)?;
+        Ok(TrainedPolicy { obs_dim, iteration: meta_parse(&ck, "iteration")?, policy_steps: meta_parse(&ck, "policy_steps")?, config, model, norm })
+    }
+
+    /// Checks that observations laid out by `task` are what this policy was trained on.
+    pub fn check_task(&self, task: &TaskConfig) -> Result<()> {
+        let layout = ObsLayout::new(task);
+        if layout.dim != self.obs_dim || task.guided_contacts != self.config.task.guided_contacts {
+            bail!(
+                "the policy was trained on {}-float observations (guided contacts {:?}) but this task lays out {} floats (guided contacts {:?}): use the task config the policy was trained with (omit --task)",
+                self.obs_dim, self.config.task.guided_contacts, layout.dim, task.guided_contacts
+            );
+        }
+        Ok(())
+    }
+}
+
+fn meta<'a>(ck: &'a Checkpoint, key: &str) -> Result<&'a str> {
+    ck.metadata.get(key).map(String::as_str).with_context(|| format!("checkpoint metadata has no `{key}`: not a tracker checkpoint?"))
+}
+
+fn meta_parse<T: std::str::FromStr>(ck: &Checkpoint, key: &str) -> Result<T> {
+    let s = meta(ck, key)?;
+    s.parse().ok().with_context(|| format!("checkpoint metadata `{key}` = {s:?} is not a valid number"))
+}
+
+fn read_config(ck: &Checkpoint) -> Result<TrainConfig> {
+    let format = meta(ck, "format")?;
+    ensure!(format == CHECKPOINT_FORMAT, "checkpoint format is {format:?}, expected {CHECKPOINT_FORMAT:?}");
+    serde_json::from_str(meta(ck, "config")?).context("checkpoint config is not a valid tracker config")
+}
+
+/// The normaliser at full precision (the `norm_exact` metadata), else from the f32 tensors.
+fn read_norm(ck: &Checkpoint, dim: usize, clip: f32) -> Result<RunningNorm> {
+    if let Some(text) = ck.metadata.get("norm_exact") {
+        let exact: ExactNormState = serde_json::from_str(text).context("checkpoint normaliser statistics")?;
+        ensure!(exact.mean.len() == dim, "checkpoint normaliser has {} dimensions, the observations {dim}", exact.mean.len());
+        return RunningNorm::from_exact(&exact, clip).context("checkpoint observation normaliser");
+    }
+    let state = NormState { count: meta_parse(ck, "norm_count")?, mean: ck.get("norm.mean", &[dim])?.data.clone(), var: ck.get("norm.var", &[dim])?.data.clone() };
+    RunningNorm::from_state(&state, clip).context("checkpoint observation normaliser")
+}
+
+fn index_of(id: ParamId, model: &ActorCritic) -> usize {
+    model.store.ids().position(|x| x == id).expect("the id comes from this store")
+}
+
+fn ensure_finite(what: &str, values: &[f32]) -> Result<()> {
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        bail!("the policy produced a non-finite {what} ({} at index {i}): training stopped; the last checkpoint is kept", values[i]);
+    }
+    Ok(())
+}
+
+/// (x − mean) / (std + 1e-8).
+fn standardised(x: &[f32]) -> Vec<f32> {
+    let n = x.len().max(1) as f64;
+    let mean = x.iter().map(|&v| v as f64).sum::<f64>() / n;
+    let var = x.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
+    let inv = 1.0 / (var.sqrt() + 1e-8);
+    x.iter().map(|&v| ((v as f64 - mean) * inv) as f32).collect()
+}
+
+/// Fisher-Yates with the project's generator.
+fn shuffle(v: &mut [usize], rng: &mut Rng) {
+    for i in (1..v.len()).rev() {
+        v.swap(i, rng.below(i + 1));
+    }
+}
+
+/// A seed for stream `purpose` of iteration `k` (splitmix-style mixing).
+fn mix(seed: u64, k: u64, purpose: u64) -> u64 {
+    let mut z = seed ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ purpose.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}

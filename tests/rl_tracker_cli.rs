@@ -1,0 +1,136 @@
+//! `hoi-gpu train tracker`, `track` and `eval track` end to end on a small dataset written here:
+//! a run folder with checkpoints and curves, its --resume, the simulated motions read back as a
+//! dataset with the references' names, open-loop tracking through the same path, and clear
+//! errors for a corrupt checkpoint and a policy/observation-layout mismatch.
+
+use glam::{Mat3, Quat, Vec3};
+use hoi_gpu::data::dataset::{Dataset, DatasetInfo, SequenceMeta, Split};
+use hoi_gpu::geometry::objects;
+use hoi_gpu::motion::features::{Frame, FRAME_DIM};
+use hoi_gpu::motion::fk::forward;
+use hoi_gpu::motion::skeleton::{joint, Skeleton, NUM_ROT_JOINTS};
+use std::path::Path;
+use std::process::{Command, Output};
+
+/// 45 frames at 30 fps: standing, left arm rising; the root rises `lift_m_per_s` (1.5 m/s is
+/// impossible to follow and terminates).
+fn frames(lift_m_per_s: f32) -> Vec<f32> {
+    let skel = Skeleton::neutral();
+    let smallbox = objects::object("smallbox").expect("catalogue");
+    (0..45)
+        .flat_map(|t| {
+            let mut local = [Quat::IDENTITY; NUM_ROT_JOINTS];
+            local[joint::LEFT_SHOULDER] = Quat::from_rotation_x(0.4 * t as f32 / 45.0);
+            let root = Vec3::Z * (skel.pelvis_rest_height() + lift_m_per_s * t as f32 / 30.0);
+            let pose = forward(&skel, root, &local);
+            Frame {
+                obj_pos: Vec3::new(0.7, 0.0, smallbox.rest_height()),
+                obj_rot: Mat3::IDENTITY,
+                joint_pos: pose.positions,
+                joint_rot: std::array::from_fn(|j| Mat3::from_quat(pose.rotations[j])),
+                contact: [0.0, 0.0, 1.0, 1.0],
+            }
+            .to_vector()
+        })
+        .collect()
+}
+
+fn dataset(dir: &Path) -> Dataset {
+    let meta = |name: &str, subject| SequenceMeta { name: name.into(), subject, object: "smallbox".into(), text: "stand".into(), fps: 30.0, start: 0, len: 0, kind: None, rest_offsets: None };
+    let (mut train, mut test) = (Split::default(), Split::default());
+    train.push(meta("sub1_smallbox_0", 1), &frames(0.0)).unwrap();
+    test.push(meta("sub16_smallbox_0", 16), &frames(0.0)).unwrap();
+    test.push(meta("sub16_smallbox_1", 16), &frames(1.5)).unwrap();
+    let mesh = objects::object("smallbox").unwrap().mesh.to_obj_string();
+    let info = DatasetInfo { generator: "test".into(), seed: None, split_rule: "sub1 train, sub16 test".into(), counts: Default::default() };
+    Dataset::write(dir, info, &train, &test, &[("smallbox".into(), mesh)]).unwrap()
+}
+
+fn hoi_gpu(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_hoi-gpu")).args(args).output().expect("run hoi-gpu")
+}
+
+fn ok(args: &[&str]) -> String {
+    let o = hoi_gpu(args);
+    assert!(o.status.success(), "hoi-gpu {args:?} failed: {}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// The error message of a failing command (it must fail cleanly, not panic).
+fn fails(args: &[&str]) -> String {
+    let o = hoi_gpu(args);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(!o.status.success(), "hoi-gpu {args:?} should fail");
+    assert!(err.contains("error:") && !err.contains("panicked"), "not a clean error: {err}");
+    err
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 temp path")
+}
+
+/// A tiny network and short iterations: the CLI path, not the learning, is under test here.
+fn tiny_config(dir: &Path, data: &str) -> String {
+    let out = ok(&["train", "tracker", "--data", data, "--out", "unused", "--print-config"]);
+    let mut c: serde_json::Value = serde_json::from_str(&out).expect("config JSON");
+    c["policy"]["hidden"] = serde_json::json!([16, 8]);
+    c["horizon"] = 8.into();
+    c["epochs"] = 1.into();
+    c["minibatch"] = 16.into();
+    c["checkpoint_every"] = 1.into();
+    let path = dir.join("ppo.json");
+    std::fs::write(&path, c.to_string()).unwrap();
+    path.to_str().unwrap().to_string()
+}
+
+#[test]
+fn train_then_track_writes_a_dataset_that_eval_track_scores() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (data, run, sim, open) = (tmp.path().join("data"), tmp.path().join("run"), tmp.path().join("sim"), tmp.path().join("open"));
+    dataset(&data);
+    let cfg = tiny_config(tmp.path(), s(&data));
+    ok(&["train", "tracker", "--data", s(&data), "--out", s(&run), "--iterations", "1", "--envs", "2", "--config", &cfg]);
+    for f in ["tracker.safetensors", "policy.safetensors", "curves.json", "curves.mcap", "curves.png"] {
+        assert!(run.join(f).is_file(), "run folder has {f}");
+    }
+    let again = fails(&["train", "tracker", "--data", s(&data), "--out", s(&run), "--iterations", "2", "--envs", "2", "--config", &cfg]);
+    assert!(again.contains("--resume"), "{again}");
+    ok(&["train", "tracker", "--data", s(&data), "--out", s(&run), "--iterations", "2", "--resume"]);
+    let curves: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(run.join("curves.json")).unwrap()).unwrap();
+    assert_eq!(curves.len(), 2, "the resumed run continued to iteration 2");
+
+    let report: serde_json::Value = serde_json::from_str(&ok(&["track", "--policy", s(&run), "--ref", s(&data), "--out", s(&sim), "--json"])).unwrap();
+    let back = Dataset::open(&sim).expect("track output reads back as a dataset");
+    let reference = Dataset::open(&data).unwrap();
+    assert_eq!(back.test.sequences.iter().map(|m| &m.name).collect::<Vec<_>>(), reference.test.sequences.iter().map(|m| &m.name).collect::<Vec<_>>());
+    for (i, seq) in report["sequences"].as_array().unwrap().iter().enumerate() {
+        let tracked = seq["frames_tracked"].as_u64().unwrap() as usize;
+        let ended = usize::from(!seq["termination"].is_null());
+        assert_eq!(back.test.sequences[i].len, tracked + ended, "{seq}");
+        assert!(back.test.sequence_frames(i).len() == back.test.sequences[i].len * FRAME_DIM);
+    }
+    assert!(sim.join("tracking.json").is_file());
+    let eval: serde_json::Value = serde_json::from_str(&ok(&["eval", "track", "--sim", s(&sim), "--ref", s(&data), "--json"])).unwrap();
+    assert!(eval.get("summary").is_some(), "{eval}");
+
+    let open_report: serde_json::Value = serde_json::from_str(&ok(&["track", "--open-loop", "--ref", s(&data), "--out", s(&open), "--json"])).unwrap();
+    let seqs = open_report["sequences"].as_array().unwrap();
+    assert!(seqs[0]["termination"].is_null(), "PD alone follows the standing reference: {}", seqs[0]);
+    assert!(!seqs[1]["termination"].is_null(), "nobody follows a body flying up at 1.5 m/s: {}", seqs[1]);
+    ok(&["track", "--open-loop", "--ref", s(&data), "--out", s(&open), "--force", "--sequence", "sub16_smallbox_1", "--mcap", s(&tmp.path().join("ghost.mcap"))]);
+    assert!(tmp.path().join("ghost.mcap").is_file());
+
+    // A task with another observation layout does not fit the policy.
+    let task = tmp.path().join("task.json");
+    std::fs::write(&task, r#"{"obs": {"future_object_frames": 4}}"#).unwrap();
+    let err = fails(&["track", "--policy", s(&run), "--task", s(&task), "--ref", s(&data), "--out", s(&tmp.path().join("x"))]);
+    assert!(err.contains("trained on"), "{err}");
+
+    // A corrupt checkpoint is a clear error.
+    let broken = tmp.path().join("broken");
+    std::fs::create_dir_all(&broken).unwrap();
+    let bytes = std::fs::read(run.join("policy.safetensors")).unwrap();
+    std::fs::write(broken.join("policy.safetensors"), &bytes[..bytes.len() / 2]).unwrap();
+    let err = fails(&["track", "--policy", s(&broken), "--ref", s(&data), "--out", s(&tmp.path().join("y"))]);
+    assert!(err.contains("policy.safetensors"), "{err}");
+}
