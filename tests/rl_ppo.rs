@@ -205,3 +205,14 @@ fn a_tiny_policy_improves_its_return() {
 }
 
 
+
+#[test]
+fn a_non_finite_action_stops_training_with_a_clear_error() {
+    let (config, refs) = tiny_config();
+    let mut t = Trainer::new(gpu(), config, refs).unwrap();
+    let n = t.model.store.get(t.model.store.find("actor.4.bias").unwrap()).numel();
+    t.model.store.set("actor.4.bias", &vec![f32::NAN; n]).unwrap();
+    let err = format!("{:#}", t.iterate().expect_err("NaN actions must stop the run"));
+    assert!(err.contains("non-finite action mean") && err.contains("last checkpoint is kept"), "{err}");
+    assert_eq!(t.iteration, 0, "the failed iteration is not counted");
+}
