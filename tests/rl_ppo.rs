@@ -174,8 +174,12 @@ fn resume_from_a_checkpoint_equals_an_uninterrupted_run() {
         first.iterate().unwrap();
     }
     first.save(&path, true).unwrap();
+    let pf = params(&first);
+    let nf = first.norm.to_exact();
     drop(first);
     let mut resumed = Trainer::resume(gpu(), &path, refs, config.threads).unwrap();
+    assert!(pf == params(&resumed), "the networks load exactly");
+    assert!(nf == resumed.norm.to_exact(), "the normaliser's f64 statistics load exactly");
     assert_eq!(resumed.iteration, 2);
     for _ in 0..2 {
         resumed.iterate().unwrap();

@@ -11,31 +11,30 @@
 use super::gae::gae;
 use super::loss::{loss_gradients, ppo_loss, HostBatch, LossCoefs};
 use super::policy::{ActorCritic, PolicyConfig};
-use crate::gpu::{Gpu, HostTensor};
+use crate::gpu::{Checkpoint, Gpu, HostTensor};
 use crate::nn::params::Graph;
 use crate::nn::parity::read_f32;
 use anyhow::{ensure, Context, Result};
-use safetensors::SafeTensors;
 use std::path::Path;
 
-/// A parsed parity input file: its tensors by name and its metadata.
+/// A parity input file: its tensors and metadata.
 struct ParityFile {
-    bytes: Vec<u8>,
+    file: Checkpoint,
 }
 
 impl ParityFile {
     fn read(path: &Path) -> Result<ParityFile> {
-        Ok(ParityFile { bytes: std::fs::read(path).with_context(|| format!("cannot read parity input {}", path.display()))? })
+        let bytes = std::fs::read(path).with_context(|| format!("cannot read parity input {}", path.display()))?;
+        Ok(ParityFile { file: Checkpoint::from_bytes(&bytes, &path.display().to_string())? })
     }
 
-    fn tensors(&self) -> Result<SafeTensors<'_>> {
-        SafeTensors::deserialize(&self.bytes).context("not a valid safetensors file")
+    fn tensor(&self, name: &str) -> Result<HostTensor> {
+        read_f32(&self.file, name)
     }
 
     /// Metadata `key` as a number.
     fn number(&self, key: &str) -> Result<f32> {
-        let (_, header) = SafeTensors::read_metadata(&self.bytes).context("not a valid safetensors file")?;
-        let text = header.metadata().as_ref().and_then(|m| m.get(key)).with_context(|| format!("metadata `{key}` is missing"))?;
+        let text = self.file.metadata.get(key).with_context(|| format!("metadata `{key}` is missing"))?;
         let v: f32 = text.trim().parse().with_context(|| format!("metadata `{key}` = {text:?} is not a number"))?;
         ensure!(v.is_finite(), "metadata `{key}` = {v} must be finite");
         Ok(v)
@@ -44,18 +43,17 @@ impl ParityFile {
 
 /// Runs the PPO loss of a parity input on the GPU; outputs in the order of the module doc.
 pub fn run_ppo_loss(gpu: &Gpu, path: &Path) -> Result<Vec<(String, HostTensor)>> {
-    let file = ParityFile::read(path)?;
-    let t = file.tensors()?;
-    let coefs = LossCoefs { clip: file.number("clip")?, value_coef: file.number("value_coef")?, entropy_coef: file.number("entropy_coef")?, bound_coef: 0.0 };
-    let batch = HostBatch { obs: read_f32(&t, "obs")?, actions: read_f32(&t, "actions")?, old_logp: read_f32(&t, "old_logp")?, advantages: read_f32(&t, "advantages")?, returns: read_f32(&t, "returns")? };
+    let t = ParityFile::read(path)?;
+    let coefs = LossCoefs { clip: t.number("clip")?, value_coef: t.number("value_coef")?, entropy_coef: t.number("entropy_coef")?, bound_coef: 0.0 };
+    let batch = HostBatch { obs: t.tensor("obs")?, actions: t.tensor("actions")?, old_logp: t.tensor("old_logp")?, advantages: t.tensor("advantages")?, returns: t.tensor("returns")? };
     ensure!(batch.obs.shape.len() == 2 && batch.actions.shape.len() == 2, "`obs` must be [N, O] and `actions` [N, A]; got {:?} and {:?}", batch.obs.shape, batch.actions.shape);
     let (o, a) = (batch.obs.shape[1], batch.actions.shape[1]);
-    let h1 = read_f32(&t, "actor.0.weight")?.shape.first().copied().context("`actor.0.weight` is empty")?;
-    let h2 = read_f32(&t, "actor.2.weight")?.shape.first().copied().context("`actor.2.weight` is empty")?;
+    let h1 = t.tensor("actor.0.weight")?.shape.first().copied().context("`actor.0.weight` is empty")?;
+    let h2 = t.tensor("actor.2.weight")?.shape.first().copied().context("`actor.2.weight` is empty")?;
     let model = ActorCritic::new(gpu, &PolicyConfig { hidden: vec![h1, h2], init_log_std: 0.0, learn_log_std: true }, o, a, 0)?;
     let names: Vec<String> = model.store.named().map(|(n, _)| n.to_string()).collect();
     for name in &names {
-        let w = read_f32(&t, name)?;
+        let w = t.tensor(name)?;
         let want = model.store.get(model.store.find(name).context("own parameter")?).shape().to_vec();
         ensure!(w.shape == want, "tensor `{name}` has shape {:?} but {want:?} is expected (O = {o}, A = {a}, H1 = {h1}, H2 = {h2})", w.shape);
         model.store.set(name, &w.data)?;
@@ -77,13 +75,12 @@ pub fn run_ppo_loss(gpu: &Gpu, path: &Path) -> Result<Vec<(String, HostTensor)>>
 
 /// Runs GAE on a parity input; returns `advantages` and `returns`.
 pub fn run_gae(path: &Path) -> Result<Vec<(String, HostTensor)>> {
-    let file = ParityFile::read(path)?;
-    let t = file.tensors()?;
-    let (rewards, values, dones) = (read_f32(&t, "rewards")?, read_f32(&t, "values")?, read_f32(&t, "dones")?);
+    let t = ParityFile::read(path)?;
+    let (rewards, values, dones) = (t.tensor("rewards")?, t.tensor("values")?, t.tensor("dones")?);
     ensure!(rewards.shape.len() == 2, "`rewards` must be [T, N], got {:?}", rewards.shape);
     let (steps, envs) = (rewards.shape[0], rewards.shape[1]);
     ensure!(dones.shape == rewards.shape, "`dones` has shape {:?}, `rewards` {:?}", dones.shape, rewards.shape);
     ensure!(values.shape == [steps + 1, envs], "`values` has shape {:?}; [T + 1, N] = [{}, {envs}] is expected", values.shape, steps + 1);
-    let r = gae(&rewards.data, &values.data, &dones.data, envs, file.number("gamma")?, file.number("lambda")?)?;
+    let r = gae(&rewards.data, &values.data, &dones.data, envs, t.number("gamma")?, t.number("lambda")?)?;
     Ok(vec![("advantages".into(), HostTensor::new(&[steps, envs], r.advantages)?), ("returns".into(), HostTensor::new(&[steps, envs], r.returns)?)])
 }

@@ -415,7 +415,7 @@ impl Trainer {
             ("seconds".into(), self.seconds.to_string()),
             ("lr".into(), self.lr.to_string()),
             ("norm_count".into(), self.norm.count().to_string()),
-            ("norm_exact".into(), serde_json::to_string(&self.norm.to_exact())?),
+            ("norm_exact".into(), serde_json::to_string(&NormBits::of(&self.norm.to_exact()))?),
             ("actor_opt_steps".into(), self.actor_opt.steps().to_string()),
             ("critic_opt_steps".into(), self.critic_opt.steps().to_string()),
             ("history".into(), serde_json::to_string(&self.history)?),
@@ -428,9 +428,7 @@ impl Trainer {
         let mut config: TrainConfig = read_config(&ck).with_context(|| format!("checkpoint {}", path.display()))?;
         config.threads = threads;
         let mut t = Trainer::new(gpu, config, references)?;
-        let named: Vec<(String, Tensor)> = t.model.store.named().map(|(n, x)| (n.to_string(), x.clone())).collect();
-        let refs: Vec<(&str, &Tensor)> = named.iter().map(|(n, x)| (n.as_str(), x)).collect();
-        ck.load_into(&refs).with_context(|| format!("checkpoint {} does not fit this policy", path.display()))?;
+        load_networks(&ck, &t.model).with_context(|| format!("checkpoint {} does not fit this policy", path.display()))?;
         for (prefix, opt, key) in [("opt.actor", &mut t.actor_opt, "actor_opt_steps"), ("opt.critic", &mut t.critic_opt, "critic_opt_steps")] {
             let shapes: Vec<Vec<usize>> = opt.state().1.iter().map(|(m, _)| m.shape().to_vec()).collect();
             let moments = shapes.iter().enumerate().map(|(i, s)| {
@@ -468,9 +466,7 @@ impl TrainedPolicy {
         let layout_dim = ObsLayout::new(&config.task).dim;
         ensure!(obs_dim == layout_dim, "checkpoint {} says its observations have {obs_dim} floats but its task config lays out {layout_dim}", file.display());
         let model = ActorCritic::new(gpu, &config.policy, input_width(obs_dim), ACTION_DIM, 0)?;
-        let named: Vec<(String, Tensor)> = model.store.named().map(|(n, x)| (n.to_string(), x.clone())).collect();
-        let refs: Vec<(&str, &Tensor)> = named.iter().map(|(n, x)| (n.as_str(), x)).collect();
-        ck.load_into(&refs).with_context(|| format!("checkpoint {} does not fit the policy its config describes", file.display()))?;
+        load_networks(&ck, &model).with_context(|| format!("checkpoint {} does not fit the policy its config describes", file.display()))?;
         let norm = read_norm(&ck, obs_dim, config.task.obs.clip)?;
         Ok(TrainedPolicy { obs_dim, iteration: meta_parse(&ck, "iteration")?, policy_steps: meta_parse(&ck, "policy_steps")?, config, model, norm })
     }
@@ -488,6 +484,17 @@ impl TrainedPolicy {
     }
 }
 
+/// Copies the networks' tensors out of a checkpoint that also holds the normaliser and optimiser
+/// state; every name and shape is checked before anything is copied.
+fn load_networks(ck: &Checkpoint, model: &ActorCritic) -> Result<()> {
+    let problems: Vec<String> = model.store.named().filter_map(|(n, t)| ck.get(n, t.shape()).err().map(|e| e.to_string())).collect();
+    ensure!(problems.is_empty(), "{}", problems.join("; "));
+    for (name, t) in model.store.named() {
+        t.copy_from(&ck.get(name, t.shape())?.to_gpu(t.gpu())?)?;
+    }
+    Ok(())
+}
+
 fn meta<'a>(ck: &'a Checkpoint, key: &str) -> Result<&'a str> {
     ck.metadata.get(key).map(String::as_str).with_context(|| format!("checkpoint metadata has no `{key}`: not a tracker checkpoint?"))
 }
@@ -503,10 +510,30 @@ fn read_config(ck: &Checkpoint) -> Result<TrainConfig> {
     serde_json::from_str(meta(ck, "config")?).context("checkpoint config is not a valid tracker config")
 }
 
+/// The normaliser's f64 statistics as their bit patterns: JSON integers round-trip exactly, JSON
+/// floats need not (serde_json parses them exactly only with its `float_roundtrip` feature).
+#[derive(Serialize, Deserialize)]
+struct NormBits {
+    count: u64,
+    mean: Vec<u64>,
+    m2: Vec<u64>,
+}
+
+impl NormBits {
+    fn of(s: &ExactNormState) -> NormBits {
+        NormBits { count: s.count.to_bits(), mean: s.mean.iter().map(|v| v.to_bits()).collect(), m2: s.m2.iter().map(|v| v.to_bits()).collect() }
+    }
+
+    fn state(&self) -> ExactNormState {
+        ExactNormState { count: f64::from_bits(self.count), mean: self.mean.iter().map(|&b| f64::from_bits(b)).collect(), m2: self.m2.iter().map(|&b| f64::from_bits(b)).collect() }
+    }
+}
+
 /// The normaliser at full precision (the `norm_exact` metadata), else from the f32 tensors.
 fn read_norm(ck: &Checkpoint, dim: usize, clip: f32) -> Result<RunningNorm> {
     if let Some(text) = ck.metadata.get("norm_exact") {
-        let exact: ExactNormState = serde_json::from_str(text).context("checkpoint normaliser statistics")?;
+        let bits: NormBits = serde_json::from_str(text).context("checkpoint normaliser statistics")?;
+        let exact = bits.state();
         ensure!(exact.mean.len() == dim, "checkpoint normaliser has {} dimensions, the observations {dim}", exact.mean.len());
         return RunningNorm::from_exact(&exact, clip).context("checkpoint observation normaliser");
     }

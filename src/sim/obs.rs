@@ -373,7 +373,7 @@ pub struct NormState {
 
 /// A [`RunningNorm`]'s statistics at full precision (f64), so a resumed training run normalises
 /// exactly as an uninterrupted one.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ExactNormState {
     pub count: f64,
     pub mean: Vec<f64>,
