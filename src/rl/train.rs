@@ -415,7 +415,7 @@ impl Trainer {
             ("seconds".into(), self.seconds.to_string()),
             ("lr".into(), self.lr.to_string()),
             ("norm_count".into(), self.norm.count().to_string()),
-            ("norm_exact".into(), serde_json::to_string(&NormBits::of(&self.norm.to_exact()))?),
+            ("norm_bits".into(), serde_json::to_string(&NormBits::of(&self.norm.to_exact()))?),
             ("actor_opt_steps".into(), self.actor_opt.steps().to_string()),
             ("critic_opt_steps".into(), self.critic_opt.steps().to_string()),
             ("history".into(), serde_json::to_string(&self.history)?),
@@ -529,9 +529,9 @@ impl NormBits {
     }
 }
 
-/// The normaliser at full precision (the `norm_exact` metadata), else from the f32 tensors.
+/// The normaliser at full precision (the `norm_bits` metadata), else from the f32 tensors.
 fn read_norm(ck: &Checkpoint, dim: usize, clip: f32) -> Result<RunningNorm> {
-    if let Some(text) = ck.metadata.get("norm_exact") {
+    if let Some(text) = ck.metadata.get("norm_bits") {
         let bits: NormBits = serde_json::from_str(text).context("checkpoint normaliser statistics")?;
         let exact = bits.state();
         ensure!(exact.mean.len() == dim, "checkpoint normaliser has {} dimensions, the observations {dim}", exact.mean.len());
