@@ -3,36 +3,16 @@
 //! dataset with the references' names, open-loop tracking through the same path, and clear
 //! errors for a corrupt checkpoint and a policy/observation-layout mismatch.
 
-use glam::{Mat3, Quat, Vec3};
+mod sim_support;
+
 use hoi_gpu::data::dataset::{Dataset, DatasetInfo, SequenceMeta, Split};
 use hoi_gpu::geometry::objects;
-use hoi_gpu::motion::features::{Frame, FRAME_DIM};
-use hoi_gpu::motion::fk::forward;
-use hoi_gpu::motion::skeleton::{joint, Skeleton, NUM_ROT_JOINTS};
+use hoi_gpu::motion::features::FRAME_DIM;
 use std::path::Path;
 use std::process::{Command, Output};
 
-/// 45 frames at 30 fps: standing, left arm rising; the root rises `lift_m_per_s` (1.5 m/s is
-/// impossible to follow and terminates).
 fn frames(lift_m_per_s: f32) -> Vec<f32> {
-    let skel = Skeleton::neutral();
-    let smallbox = objects::object("smallbox").expect("catalogue");
-    (0..45)
-        .flat_map(|t| {
-            let mut local = [Quat::IDENTITY; NUM_ROT_JOINTS];
-            local[joint::LEFT_SHOULDER] = Quat::from_rotation_x(0.4 * t as f32 / 45.0);
-            let root = Vec3::Z * (skel.pelvis_rest_height() + lift_m_per_s * t as f32 / 30.0);
-            let pose = forward(&skel, root, &local);
-            Frame {
-                obj_pos: Vec3::new(0.7, 0.0, smallbox.rest_height()),
-                obj_rot: Mat3::IDENTITY,
-                joint_pos: pose.positions,
-                joint_rot: std::array::from_fn(|j| Mat3::from_quat(pose.rotations[j])),
-                contact: [0.0, 0.0, 1.0, 1.0],
-            }
-            .to_vector()
-        })
-        .collect()
+    sim_support::arm_raise_frames(45, lift_m_per_s)
 }
 
 fn dataset(dir: &Path) -> Dataset {
@@ -133,4 +113,17 @@ fn train_then_track_writes_a_dataset_that_eval_track_scores() {
     std::fs::write(broken.join("policy.safetensors"), &bytes[..bytes.len() / 2]).unwrap();
     let err = fails(&["track", "--policy", s(&broken), "--ref", s(&data), "--out", s(&tmp.path().join("y"))]);
     assert!(err.contains("policy.safetensors"), "{err}");
+}
+
+#[test]
+fn the_shipped_tracker_runs_without_policy() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (data, sim) = (tmp.path().join("data"), tmp.path().join("sim"));
+    dataset(&data);
+    let report: serde_json::Value = serde_json::from_str(&ok(&["track", "--ref", s(&data), "--out", s(&sim), "--sequence", "sub16_smallbox_0", "--json"])).unwrap();
+    let seqs = report["sequences"].as_array().unwrap();
+    assert_eq!(seqs.len(), 1);
+    assert!(seqs[0]["frames_tracked"].as_u64().unwrap() > 0, "{report}");
+    assert!(report["controller"].as_str().unwrap().contains("assets/models/tracker"), "{report}");
+    assert_eq!(Dataset::open(&sim).unwrap().test.sequences[0].name, "sub16_smallbox_0");
 }

@@ -1,34 +1,15 @@
 //! `hoi-gpu sim replay` end to end on a dataset written here: an FK reference the PD can follow
 //! survives to its end, an impossible one (the body flies up) terminates early; the MCAP is written.
 
-use glam::{Mat3, Quat, Vec3};
+mod sim_support;
+
 use hoi_gpu::data::dataset::{Dataset, DatasetInfo, SequenceMeta, Split};
 use hoi_gpu::geometry::objects;
-use hoi_gpu::motion::features::Frame;
-use hoi_gpu::motion::fk::forward;
-use hoi_gpu::motion::skeleton::{joint, Skeleton, NUM_ROT_JOINTS};
 use std::process::Command;
 
 /// 60 frames at 30 fps: standing, left arm rising slowly; the root rises `lift_m_per_s`.
 fn frames(lift_m_per_s: f32) -> Vec<f32> {
-    let skel = Skeleton::neutral();
-    let smallbox = objects::object("smallbox").expect("catalogue");
-    (0..60)
-        .flat_map(|t| {
-            let mut local = [Quat::IDENTITY; NUM_ROT_JOINTS];
-            local[joint::LEFT_SHOULDER] = Quat::from_rotation_x(0.4 * t as f32 / 60.0);
-            let root = Vec3::Z * (skel.pelvis_rest_height() + lift_m_per_s * t as f32 / 30.0);
-            let pose = forward(&skel, root, &local);
-            Frame {
-                obj_pos: Vec3::new(0.7, 0.0, smallbox.rest_height()),
-                obj_rot: Mat3::IDENTITY,
-                joint_pos: pose.positions,
-                joint_rot: std::array::from_fn(|j| Mat3::from_quat(pose.rotations[j])),
-                contact: [0.0, 0.0, 1.0, 1.0],
-            }
-            .to_vector()
-        })
-        .collect()
+    sim_support::arm_raise_frames(60, lift_m_per_s)
 }
 
 fn dataset(dir: &std::path::Path) -> Dataset {
