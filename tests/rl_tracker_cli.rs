@@ -69,7 +69,10 @@ fn train_then_track_writes_a_dataset_that_eval_track_scores() {
     let (data, run, sim, open) = (tmp.path().join("data"), tmp.path().join("run"), tmp.path().join("sim"), tmp.path().join("open"));
     dataset(&data);
     let cfg = tiny_config(tmp.path(), s(&data));
-    ok(&["train", "tracker", "--data", s(&data), "--out", s(&run), "--iterations", "1", "--envs", "2", "--config", &cfg]);
+    // --refs adds a prediction folder's test split (here the same folder's) to the references.
+    ok(&["train", "tracker", "--data", s(&data), "--out", s(&run), "--iterations", "1", "--envs", "2", "--config", &cfg, "--refs", s(&data)]);
+    let err = fails(&["train", "tracker", "--data", s(&data), "--out", s(&tmp.path().join("r2")), "--iterations", "1", "--refs", s(&tmp.path().join("nowhere"))]);
+    assert!(err.contains("--refs"), "{err}");
     for f in ["tracker.safetensors", "policy.safetensors", "curves.json", "curves.mcap", "curves.png"] {
         assert!(run.join(f).is_file(), "run folder has {f}");
     }
