@@ -9,6 +9,11 @@ pub(crate) const STORAGE_USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
     .union(wgpu::BufferUsages::COPY_SRC)
     .union(wgpu::BufferUsages::COPY_DST);
 
+/// Idle buffers kept per size class; more are released. Uploads (`Tensor::from_slice`) always
+/// create fresh buffers that come back here when dropped, so without a cap a loop that uploads
+/// every step (PPO rollouts) grew the pool without bound (12 GB after 40 minutes).
+const MAX_IDLE_PER_CLASS: usize = 32;
+
 /// Smallest buffer we create, in bytes.
 const MIN_BYTES: u64 = 256;
 
@@ -35,9 +40,13 @@ impl BufferPool {
         self.idle.get_mut(&class).and_then(Vec::pop)
     }
 
-    /// Returns a buffer to its class.
+    /// Returns a buffer to its class (or releases it when the class already holds
+    /// [`MAX_IDLE_PER_CLASS`] idle buffers).
     pub(crate) fn give_back(&mut self, buffer: wgpu::Buffer) {
-        self.idle.entry(buffer.size()).or_default().push(buffer);
+        let idle = self.idle.entry(buffer.size()).or_default();
+        if idle.len() < MAX_IDLE_PER_CLASS {
+            idle.push(buffer);
+        }
     }
 
     /// (idle buffers, idle bytes).
