@@ -1,6 +1,8 @@
 // Fused multi-head self-attention over a packed qkv tensor [B, T, 3D] laid out as [q | k | v],
 // each split into H heads of Dh = D / H consecutive features, with an optional key-padding mask
-// [B, T] (1 = attend, 0 = padding). The forward saves the attention probabilities P [B, H, T, T]
+// [B, T] (1 = attend, 0 = padding) and an optional causal mask (query i sees keys j <= i, as in
+// CLIP's text transformer). Masked keys get probability 0, so the backward needs no mask: the
+// probabilities carry it. The forward saves the attention probabilities P [B, H, T, T]
 // for the backward. One invocation per (batch, head, token) row: index ((b * H) + h) * T + i.
 // Short sequences (tens of tokens) keep each row's loops small; probabilities go through global
 // memory so any T works. Features move as vec4 (Dh % 4 == 0): on CPU adapters each load is a
@@ -13,8 +15,8 @@ struct Params {
     head_dim: u32,  // in vec4 units
     scale: f32,     // softmax scale, 1 / sqrt(head_dim)
     has_mask: u32,
+    causal: u32,
     _pad0: u32,
-    _pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -55,7 +57,8 @@ fn attention_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
     var mx = -3.4e38;
     for (var j = 0u; j < p.tokens; j++) {
         var s = -3.4e38;
-        if p.has_mask == 0u || in1[b * p.tokens + j] > 0.5 {
+        let visible = p.causal == 0u || j <= i;
+        if visible && (p.has_mask == 0u || in1[b * p.tokens + j] > 0.5) {
             let k = qkv_offset(b, j, 1u, h);
             var acc = vec4<f32>(0.0);
             for (var d = 0u; d < p.head_dim; d++) {

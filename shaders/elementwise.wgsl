@@ -10,6 +10,7 @@ const UNARY_ABS: u32 = 3u;
 const UNARY_SQUARE: u32 = 4u;
 const UNARY_AFFINE: u32 = 5u; // alpha * x + beta
 const UNARY_TANH: u32 = 6u;
+const UNARY_QUICK_GELU: u32 = 7u; // x * sigmoid(1.702 x), CLIP's MLP activation
 
 const BINARY_ADD: u32 = 0u;
 const BINARY_SUB: u32 = 1u;
@@ -21,6 +22,7 @@ const GELU_C: f32 = 0.7978845608028654;
 const GELU_A: f32 = 0.044715;
 // tanh saturates to +-1 in f32 well before this; clamping keeps exp() finite everywhere.
 const TANH_CLAMP: f32 = 15.0;
+const QUICK_GELU_K: f32 = 1.702;
 
 struct Params {
     n: u32,
@@ -62,6 +64,7 @@ fn unary_forward(op: u32, x: f32) -> f32 {
         case UNARY_SQUARE: { return x * x; }
         case UNARY_AFFINE: { return p.alpha * x + p.beta; }
         case UNARY_TANH: { return safe_tanh(x); }
+        case UNARY_QUICK_GELU: { return x * sigmoid(QUICK_GELU_K * x); }
         default: { return x; }
     }
 }
@@ -84,6 +87,10 @@ fn unary_derivative(op: u32, x: f32) -> f32 {
         case UNARY_TANH: {
             let t = safe_tanh(x);
             return 1.0 - t * t;
+        }
+        case UNARY_QUICK_GELU: {
+            let s = sigmoid(QUICK_GELU_K * x);
+            return s * (1.0 + QUICK_GELU_K * x * (1.0 - s));
         }
         default: { return 1.0; }
     }

@@ -1,7 +1,7 @@
 //! Every op on the GPU against its CPU reference on random inputs (relative error <= 1e-4).
 
 mod gpu_common;
-use gpu_common::{assert_close, gpu, Rng};
+use gpu_common::{assert_close, assert_close_tol, gpu, Rng};
 use hoi_gpu::gpu::ops::elementwise::{self as ew, Binary, Unary};
 use hoi_gpu::gpu::ops::matmul::{matmul_cpu, matmul_with};
 use hoi_gpu::gpu::{HostTensor, KernelFlavor};
@@ -52,7 +52,7 @@ fn unary_ops_and_their_backwards() {
     let mut rng = Rng::new(3);
     let x = rng.host(&[5, 67]).map(|v| v * 6.0);
     let dy = rng.host(&[5, 67]);
-    let ops = [Unary::Relu, Unary::Gelu, Unary::Silu, Unary::Abs, Unary::Square, Unary::Affine { alpha: -1.5, beta: 0.25 }, Unary::Tanh];
+    let ops = [Unary::Relu, Unary::Gelu, Unary::Silu, Unary::Abs, Unary::Square, Unary::Affine { alpha: -1.5, beta: 0.25 }, Unary::Tanh, Unary::QuickGelu];
     let (xg, dyg) = (x.to_gpu(g).unwrap(), dy.to_gpu(g).unwrap());
     for op in ops {
         let got = ew::unary(&xg, op).unwrap().to_vec().unwrap();
@@ -70,6 +70,16 @@ fn gelu_survives_extreme_inputs() {
     assert!(got.iter().all(|v| v.is_finite()), "{got:?}");
     assert_eq!(got[1], 0.0);
     assert_eq!(got[2], 50.0);
+}
+
+#[test]
+fn quick_gelu_golden_values() {
+    // x / (1 + exp(-1.702 x)), computed independently in Python (math.exp).
+    let x = HostTensor::new(&[4], vec![-3.0, -1.0, 0.5, 2.0]).unwrap();
+    let want = [-0.018_071_31, -0.154_204_23, 0.350_388_44, 1.935_658_6];
+    let got = ew::unary(&x.to_gpu(gpu()).unwrap(), Unary::QuickGelu).unwrap().to_vec().unwrap();
+    assert_close_tol("quick gelu gpu", &got, &want, 1e-6);
+    assert_close_tol("quick gelu cpu", &ew::unary_cpu(&x, Unary::QuickGelu).data, &want, 1e-6);
 }
 
 #[test]
@@ -161,6 +171,40 @@ fn attention_with_and_without_mask_matches_cpu() {
     assert_close("masked attention", &got, &attention::attention_cpu(&qkv, heads, Some(&mask)).unwrap().data);
     assert!(attention::attention(&qg, 5, None).is_err(), "12 features do not split into 5 heads");
     assert!(attention::attention(&qg, 2, None).is_err(), "heads of 6 features are not a multiple of 4");
+}
+
+#[test]
+fn causal_attention_matches_cpu_and_ignores_later_tokens() {
+    let g = gpu();
+    let mut rng = Rng::new(14);
+    let (b, t, d, heads) = (2, 6, 16, 2);
+    let qkv = rng.host(&[b, t, 3 * d]).map(|v| v * 2.0);
+    let mask = HostTensor::new(&[b, t], vec![1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0]).unwrap();
+    let causal = |x: &HostTensor, m: Option<&HostTensor>| {
+        let m = m.map(|m| m.to_gpu(g).unwrap());
+        attention::attention_with(&x.to_gpu(g).unwrap(), heads, m.as_ref(), true).unwrap().y.to_vec().unwrap()
+    };
+    let got = causal(&qkv, None);
+    assert_close("causal attention", &got, &attention::attention_with_cpu(&qkv, heads, None, true).unwrap().data);
+    let got_masked = causal(&qkv, Some(&mask));
+    assert_close("causal + key mask", &got_masked, &attention::attention_with_cpu(&qkv, heads, Some(&mask), true).unwrap().data);
+    // Token 0 sees only itself: its output is its own value vector.
+    for bi in 0..b {
+        let v0 = &qkv.data[bi * t * 3 * d + 2 * d..bi * t * 3 * d + 3 * d];
+        assert_close("token 0 = v0", &got[bi * t * d..bi * t * d + d], v0);
+    }
+    // Changing the last token changes nothing before it.
+    let mut later = qkv.clone();
+    for v in &mut later.data[(t - 1) * 3 * d..t * 3 * d] {
+        *v += 1.0;
+    }
+    let changed = causal(&later, None);
+    assert_eq!(&changed[..(t - 1) * d], &got[..(t - 1) * d], "outputs before the last token moved");
+    assert_ne!(&changed[(t - 1) * d..t * d], &got[(t - 1) * d..t * d]);
+    // Without the causal flag the first token sees the last one.
+    let full = attention::attention(&later.to_gpu(g).unwrap(), heads, None).unwrap().y.to_vec().unwrap();
+    let full0 = attention::attention(&qkv.to_gpu(g).unwrap(), heads, None).unwrap().y.to_vec().unwrap();
+    assert_ne!(&full[..d], &full0[..d]);
 }
 
 #[test]

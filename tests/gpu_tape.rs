@@ -85,7 +85,7 @@ fn unary_backward_matches_finite_differences() {
     let mut rng = Rng::new(7);
     // Keep inputs away from the kinks of relu and abs, where finite differences are meaningless.
     let x = rng.host(&[3, 7]).map(|v| if v.abs() < 0.05 { v + 0.1 } else { v } * 2.5);
-    for op in [Unary::Relu, Unary::Gelu, Unary::Silu, Unary::Abs, Unary::Square, Unary::Affine { alpha: 0.7, beta: -2.0 }, Unary::Tanh] {
+    for op in [Unary::Relu, Unary::Gelu, Unary::Silu, Unary::Abs, Unary::Square, Unary::Affine { alpha: 0.7, beta: -2.0 }, Unary::Tanh, Unary::QuickGelu] {
         check_grads(&format!("{op:?}"), std::slice::from_ref(&x), |t, v| t.unary(&v[0], op).unwrap(), |h| ew::unary_cpu(&h[0], op));
     }
 }
@@ -191,8 +191,14 @@ fn attention_backward_with_and_without_mask() {
     check_grads("attention", std::slice::from_ref(&qkv), |t, v| t.attention(&v[0], 2, None).unwrap(), |h| attention::attention_cpu(&h[0], 2, None).unwrap());
     let mask = HostTensor::new(&[2, 4], vec![1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0]).unwrap();
     let mg = mask.to_gpu(gpu()).unwrap();
-    check_grads("masked attention", &[qkv], |t, v| t.attention(&v[0], 1, Some(&mg)).unwrap(), |h| {
+    check_grads("masked attention", std::slice::from_ref(&qkv), |t, v| t.attention(&v[0], 1, Some(&mg)).unwrap(), |h| {
         attention::attention_cpu(&h[0], 1, Some(&mask)).unwrap()
+    });
+    check_grads("causal attention", std::slice::from_ref(&qkv), |t, v| t.attention_with(&v[0], 2, None, true).unwrap(), |h| {
+        attention::attention_with_cpu(&h[0], 2, None, true).unwrap()
+    });
+    check_grads("causal masked attention", &[qkv], |t, v| t.attention_with(&v[0], 1, Some(&mg), true).unwrap(), |h| {
+        attention::attention_with_cpu(&h[0], 1, Some(&mask), true).unwrap()
     });
 }
 

@@ -13,6 +13,7 @@ mod parity;
 mod pipeline;
 mod sim;
 mod task;
+mod text;
 mod viz;
 
 #[derive(Parser)]
@@ -61,6 +62,9 @@ enum Command {
     /// Performance benchmarks: GPU kernels and the DiT (`kernels`), physics (`physics`).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Text conditioning: CLIP token ids and text embeddings of a local CLIP folder (`text embed`).
+    #[command(subcommand)]
+    Text(text::TextCommand),
 }
 
 /// Which split of a dataset folder a command reads (`--split`).
@@ -96,6 +100,7 @@ pub fn run() -> std::process::ExitCode {
         Command::Sim(c) => sim::run_sim(c),
         Command::Export(c) => sim::run_export(c),
         Command::Bench(c) => bench::run(c),
+        Command::Text(c) => text::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

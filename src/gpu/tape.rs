@@ -52,7 +52,7 @@ enum Op {
     LayerNorm { x: Tensor, stats: Tensor, gamma: Option<Tensor> },
     /// Operands: x, scale, shift.
     Modulate { x: Tensor, scale: Tensor },
-    /// Operand: the packed qkv (the mask is a constant).
+    /// Operand: the packed qkv (masks are constants, and carried by the zero probabilities).
     Attention { qkv: Tensor, probs: Tensor, heads: usize },
     Slice { in_shape: Vec<usize>, axis: usize, start: usize },
     /// Operands: the parts, of these extents along `axis`.
@@ -268,7 +268,12 @@ impl Tape {
 
     /// Multi-head self-attention of a packed qkv `[B, T, 3D]`; see [`attention::attention`].
     pub fn attention(&mut self, qkv: &Var, heads: usize, key_mask: Option<&Tensor>) -> anyhow::Result<Var> {
-        let out = attention::attention(&qkv.value, heads, key_mask)?;
+        self.attention_with(qkv, heads, key_mask, false)
+    }
+
+    /// Attention with an optional causal mask; see [`attention::attention_with`].
+    pub fn attention_with(&mut self, qkv: &Var, heads: usize, key_mask: Option<&Tensor>, causal: bool) -> anyhow::Result<Var> {
+        let out = attention::attention_with(&qkv.value, heads, key_mask, causal)?;
         Ok(self.record(out.y, &[qkv], || Op::Attention { qkv: qkv.value.clone(), probs: out.probs, heads }))
     }
 

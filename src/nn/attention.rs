@@ -1,6 +1,6 @@
 //! Multi-head self-attention: qkv projection laid out [q | k | v], heads of D/n_heads
-//! consecutive features, softmax scale 1/√(D/n_heads), optional key-padding mask, output
-//! projection. The attention itself is the engine's fused kernel.
+//! consecutive features, softmax scale 1/√(D/n_heads), optional key-padding mask, optional causal
+//! mask (CLIP's text transformer), output projection. The attention itself is the engine's fused kernel.
 
 use super::init::Init;
 use super::linear::Linear;
@@ -14,6 +14,8 @@ pub struct MultiHeadAttention {
     pub proj: Linear,
     pub n_heads: usize,
     pub d_model: usize,
+    /// Token i attends only to tokens 0..=i.
+    pub causal: bool,
 }
 
 impl MultiHeadAttention {
@@ -22,14 +24,19 @@ impl MultiHeadAttention {
         ensure!(n_heads > 0 && d_model % n_heads == 0, "d_model {d_model} is not divisible by n_heads {n_heads}");
         let qkv = Linear::new(b, &join(name, "qkv"), d_model, 3 * d_model, true, init)?;
         let proj = Linear::new(b, &join(name, "proj"), d_model, d_model, true, init)?;
-        Ok(MultiHeadAttention { qkv, proj, n_heads, d_model })
+        Ok(MultiHeadAttention { qkv, proj, n_heads, d_model, causal: false })
+    }
+
+    /// The same layer with the causal mask on.
+    pub fn causal(self) -> Self {
+        MultiHeadAttention { causal: true, ..self }
     }
 
     /// x [B, T, D] → [B, T, D]. `key_valid` [B, T] holds 1 for real tokens and 0 for padding;
     /// padded keys get no attention weight.
     pub fn forward(&self, g: &mut Graph, x: &Var, key_valid: Option<&Tensor>) -> Result<Var> {
         let qkv = self.qkv.forward(g, x)?;
-        let heads = g.tape.attention(&qkv, self.n_heads, key_valid)?;
+        let heads = g.tape.attention_with(&qkv, self.n_heads, key_valid, self.causal)?;
         self.proj.forward(g, &heads)
     }
 }

@@ -6,15 +6,17 @@
 //! - [`builtin::BagOfWords`] (id `builtin`, the default): an L2-normalised count vector over the
 //!   words of the training prompts. Followed by the generator's learned projection this is an
 //!   embedding bag learned with the generator, so it needs no pre-trained weights.
-//! - CLIP (id `clip:<folder>`, issue 10): the projected text features of a local CLIP model.
+//! - [`clip::ClipEncoder`] (id `clip:<folder>`): the projected text features of a local CLIP
+//!   model folder, run on the GPU engine.
 //!
 //! A trained model stores [`TextEncoder::id`] and [`TextEncoder::state`]; loading it with another
 //! encoder is an error ([`check_same_encoder`]).
 
 pub mod builtin;
+pub mod clip;
 
 use crate::gpu::Gpu;
-use anyhow::{bail, Result};
+use anyhow::{bail, ensure, Result};
 
 /// Turns prompts into fixed-length vectors.
 pub trait TextEncoder {
@@ -46,7 +48,11 @@ pub fn check_same_encoder(trained_with: &str, in_use: &str) -> Result<()> {
 pub fn open_encoder(spec: &str, training_prompts: &[String]) -> Result<Box<dyn TextEncoder>> {
     match spec {
         "builtin" => Ok(Box::new(builtin::BagOfWords::from_prompts(training_prompts)?)),
-        s if s.starts_with("clip:") => bail!("the CLIP text encoder ({s}) is not available in this build; use --text-encoder builtin"),
+        s if s.starts_with("clip:") => {
+            let folder = &s["clip:".len()..];
+            ensure!(!folder.is_empty(), "--text-encoder clip: needs a folder, e.g. clip:models/clip-vit-base-patch32");
+            Ok(Box::new(clip::ClipEncoder::open(folder)?))
+        }
         other => bail!("unknown text encoder {other:?}: use `builtin` or `clip:<folder>`"),
     }
 }

@@ -1,6 +1,7 @@
 //! Fused multi-head self-attention on a packed `qkv` tensor `[B, T, 3D]` (`[q | k | v]`, each
 //! split into heads of `D / heads` consecutive features, as in the DiT reference), with an
-//! optional key-padding mask `[B, T]` (1 = attend, 0 = padding). Output `[B, T, D]`, heads
+//! optional key-padding mask `[B, T]` (1 = attend, 0 = padding) and an optional causal mask
+//! (token i attends to tokens 0..=i: CLIP's text transformer). Output `[B, T, D]`, heads
 //! concatenated. Softmax scale `1 / sqrt(D / heads)`. The head size must be a multiple of 4
 //! (the kernels move features as vec4).
 
@@ -18,7 +19,8 @@ struct Params {
     head_dim: u32,
     scale: f32,
     has_mask: u32,
-    _pad: [u32; 2],
+    causal: u32,
+    _pad: u32,
 }
 
 const FORWARD: Kernel = Kernel::new(&ATTENTION, "attention_forward", 2, 2);
@@ -43,7 +45,7 @@ fn dims(qkv: &[usize], heads: usize, mask: Option<&[usize]>) -> anyhow::Result<(
     Ok((b, t, d))
 }
 
-fn params(b: usize, t: usize, d: usize, heads: usize, has_mask: bool) -> Params {
+fn params(b: usize, t: usize, d: usize, heads: usize, has_mask: bool, causal: bool) -> Params {
     let head_dim = d / heads;
     Params {
         batch: b as u32,
@@ -52,30 +54,37 @@ fn params(b: usize, t: usize, d: usize, heads: usize, has_mask: bool) -> Params 
         head_dim: (head_dim / 4) as u32,
         scale: 1.0 / (head_dim as f32).sqrt(),
         has_mask: has_mask as u32,
-        _pad: [0; 2],
+        causal: causal as u32,
+        _pad: 0,
     }
 }
 
-/// Multi-head self-attention forward.
+/// Multi-head self-attention forward (every token may attend to every unpadded token).
 pub fn attention(qkv: &Tensor, heads: usize, mask: Option<&Tensor>) -> anyhow::Result<AttentionOut> {
+    attention_with(qkv, heads, mask, false)
+}
+
+/// Multi-head self-attention forward; with `causal`, token i attends only to tokens 0..=i.
+pub fn attention_with(qkv: &Tensor, heads: usize, mask: Option<&Tensor>, causal: bool) -> anyhow::Result<AttentionOut> {
     let (b, t, d) = dims(qkv.shape(), heads, mask.map(Tensor::shape))?;
     let gpu = qkv.gpu();
     let y = Tensor::uninit(gpu, &[b, t, d])?;
     let probs = Tensor::uninit(gpu, &[b, heads, t, t])?;
     let m = mask.map(Tensor::buffer).unwrap_or(qkv.buffer());
-    let p = params(b, t, d, heads, mask.is_some());
+    let p = params(b, t, d, heads, mask.is_some(), causal);
     gpu.launch(&FORWARD, &p, &[qkv.buffer(), m], &[y.buffer(), probs.buffer()], gpu.groups_1d(b * heads * t, 64));
     Ok(AttentionOut { y, probs })
 }
 
-/// Gradient of the packed `qkv` from the output gradient `dy` `[B, T, D]`.
+/// Gradient of the packed `qkv` from the output gradient `dy` `[B, T, D]`. Masks need not be
+/// passed: masked keys have probability 0 in `probs`, which zeroes their gradients.
 pub fn attention_backward(qkv: &Tensor, probs: &Tensor, dy: &Tensor, heads: usize) -> anyhow::Result<Tensor> {
     let (b, t, d) = dims(qkv.shape(), heads, None)?;
     ensure!(dy.shape() == [b, t, d], "attention backward: dy {:?} should be [{b}, {t}, {d}]", dy.shape());
     let gpu = qkv.gpu();
     let dqkv = Tensor::uninit(gpu, qkv.shape())?;
     let ds = Tensor::uninit(gpu, probs.shape())?;
-    let p = params(b, t, d, heads, false);
+    let p = params(b, t, d, heads, false, false);
     let groups = gpu.groups_1d(b * heads * t, 64);
     gpu.launch(&BACKWARD_Q, &p, &[qkv.buffer(), probs.buffer(), dy.buffer()], &[dqkv.buffer(), ds.buffer()], groups);
     gpu.launch(&BACKWARD_KV, &p, &[qkv.buffer(), probs.buffer(), dy.buffer(), ds.buffer()], &[dqkv.buffer()], groups);
@@ -84,6 +93,11 @@ pub fn attention_backward(qkv: &Tensor, probs: &Tensor, dy: &Tensor, heads: usiz
 
 /// CPU reference of [`attention`] (output only; f64 inside).
 pub fn attention_cpu(qkv: &HostTensor, heads: usize, mask: Option<&HostTensor>) -> anyhow::Result<HostTensor> {
+    attention_with_cpu(qkv, heads, mask, false)
+}
+
+/// CPU reference of [`attention_with`] (output only; f64 inside).
+pub fn attention_with_cpu(qkv: &HostTensor, heads: usize, mask: Option<&HostTensor>, causal: bool) -> anyhow::Result<HostTensor> {
     let (b, t, d) = dims(&qkv.shape, heads, mask.map(|m| &m.shape[..]))?;
     let dh = d / heads;
     let scale = 1.0 / (dh as f64).sqrt();
@@ -92,7 +106,7 @@ pub fn attention_cpu(qkv: &HostTensor, heads: usize, mask: Option<&HostTensor>) 
     for bi in 0..b {
         for h in 0..heads {
             for i in 0..t {
-                let keep: Vec<bool> = (0..t).map(|j| mask.is_none_or(|m| m.data[bi * t + j] > 0.5)).collect();
+                let keep: Vec<bool> = (0..t).map(|j| (!causal || j <= i) && mask.is_none_or(|m| m.data[bi * t + j] > 0.5)).collect();
                 let scores: Vec<f64> = (0..t).map(|j| (0..dh).map(|k| at(bi, i, 0, h, k) * at(bi, j, 1, h, k)).sum::<f64>() * scale).collect();
                 let mx = (0..t).filter(|&j| keep[j]).map(|j| scores[j]).fold(f64::NEG_INFINITY, f64::max);
                 let e: Vec<f64> = (0..t).map(|j| if keep[j] { (scores[j] - mx).exp() } else { 0.0 }).collect();

@@ -1,4 +1,4 @@
-//! Element-wise ops: activations (ReLU, GELU tanh form, SiLU, tanh), abs, square, affine
+//! Element-wise ops: activations (ReLU, GELU tanh form, SiLU, tanh, QuickGELU), abs, square, affine
 //! `alpha·x + beta`, and broadcasting add/sub/mul (numpy rules, up to 8 dimensions).
 
 use crate::gpu::host::HostTensor;
@@ -21,6 +21,8 @@ pub enum Unary {
     /// `alpha · x + beta`.
     Affine { alpha: f32, beta: f32 },
     Tanh,
+    /// QuickGELU `x·σ(1.702x)`, the MLP activation of OpenAI's CLIP.
+    QuickGelu,
 }
 
 impl Unary {
@@ -33,6 +35,7 @@ impl Unary {
             Unary::Square => (4, 0.0, 0.0),
             Unary::Affine { alpha, beta } => (5, alpha, beta),
             Unary::Tanh => (6, 0.0, 0.0),
+            Unary::QuickGelu => (7, 0.0, 0.0),
         }
     }
 
@@ -47,6 +50,7 @@ impl Unary {
             Unary::Square => xd * xd,
             Unary::Affine { alpha, beta } => alpha as f64 * xd + beta as f64,
             Unary::Tanh => xd.clamp(-TANH_CLAMP, TANH_CLAMP).tanh(),
+            Unary::QuickGelu => xd * sigmoid(QUICK_GELU_K * xd),
         };
         y as f32
     }
@@ -79,6 +83,10 @@ impl Unary {
                 let t = xd.clamp(-TANH_CLAMP, TANH_CLAMP).tanh();
                 1.0 - t * t
             }
+            Unary::QuickGelu => {
+                let s = sigmoid(QUICK_GELU_K * xd);
+                s * (1.0 + QUICK_GELU_K * xd * (1.0 - s))
+            }
         };
         d as f32
     }
@@ -87,6 +95,8 @@ impl Unary {
 const GELU_C: f64 = 0.7978845608028654;
 const GELU_A: f64 = 0.044715;
 const TANH_CLAMP: f64 = 15.0;
+/// The sigmoid's slope in QuickGELU (CLIP's constant).
+const QUICK_GELU_K: f64 = 1.702;
 
 fn sigmoid(x: f64) -> f64 {
     1.0 / (1.0 + (-x.clamp(-80.0, 80.0)).exp())

@@ -1,0 +1,135 @@
+//! The CLIP text encoder (id `clip:<folder>`): a local CLIP model folder in the layout of
+//! `openai/clip-vit-base-patch32` (`config.json`, `model.safetensors`, `vocab.json`,
+//! `merges.txt`), run on the GPU engine. The embedding of a prompt is what
+//! `CLIPModel.get_text_features` returns: the projected features of the end token, not normalised.
+//!
+//! Opening a folder reads the config and tokenizer and checks the weight file's tensor names and
+//! shapes (header only), so a wrong folder fails at once; the weights go to the GPU on the first
+//! [`TextEncoder::embed`]. Embeddings are cached per distinct prompt.
+
+pub mod config;
+pub mod model;
+pub mod tokenizer;
+pub mod weights;
+
+use super::TextEncoder;
+use crate::gpu::{Gpu, Tensor};
+use anyhow::{ensure, Context, Result};
+use config::ClipTextConfig;
+use model::ClipTextModel;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use tokenizer::ClipTokenizer;
+
+/// Prompts per forward pass.
+const BATCH: usize = 32;
+
+/// A CLIP text encoder over one model folder.
+pub struct ClipEncoder {
+    folder: String,
+    dir: PathBuf,
+    config: ClipTextConfig,
+    tokenizer: ClipTokenizer,
+    model: Option<ClipTextModel>,
+    cache: HashMap<String, Vec<f32>>,
+}
+
+/// Token ids and embedding of one prompt (what `hoi-gpu text embed` prints).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct TextEmbedding {
+    pub tokens: Vec<u32>,
+    pub embedding: Vec<f32>,
+}
+
+impl ClipEncoder {
+    /// Opens the CLIP folder `folder` (kept as given for [`TextEncoder::id`]).
+    pub fn open(folder: &str) -> Result<ClipEncoder> {
+        let dir = PathBuf::from(folder);
+        ensure!(dir.is_dir(), "CLIP folder {folder:?} does not exist (expected config.json, model.safetensors, vocab.json, merges.txt)");
+        let config = ClipTextConfig::from_folder(&dir)?;
+        let tokenizer = ClipTokenizer::from_folder(&dir, config.max_position_embeddings)?;
+        ensure!(
+            (tokenizer.max_id() as usize) < config.vocab_size,
+            "vocab.json has token ids up to {} but config.json's vocab_size is {}: vocabulary and model do not belong together",
+            tokenizer.max_id(),
+            config.vocab_size
+        );
+        check_weight_headers(&dir, &config)?;
+        Ok(ClipEncoder { folder: folder.to_string(), dir, config, tokenizer, model: None, cache: HashMap::new() })
+    }
+
+    pub fn config(&self) -> &ClipTextConfig {
+        &self.config
+    }
+
+    /// Token ids of a prompt, start and end tokens included, no padding.
+    pub fn tokens(&self, text: &str) -> Vec<u32> {
+        self.tokenizer.encode(text)
+    }
+
+    /// Token ids and embedding of each prompt, in order.
+    pub fn embed_with_tokens(&mut self, gpu: &Gpu, texts: &[String]) -> Result<Vec<TextEmbedding>> {
+        let embeddings = self.embed(gpu, texts)?;
+        Ok(texts.iter().zip(embeddings).map(|(t, embedding)| TextEmbedding { tokens: self.tokens(t), embedding }).collect())
+    }
+
+    fn model(&mut self, gpu: &Gpu) -> Result<&ClipTextModel> {
+        if self.model.is_none() {
+            let weights = weights::read_text_weights(&self.dir)?;
+            let loaded = ClipTextModel::load(gpu, &self.config, &weights).with_context(|| format!("loading the CLIP text model of {}", self.dir.display()))?;
+            self.model = Some(loaded);
+        }
+        Ok(self.model.as_ref().expect("loaded above"))
+    }
+
+    /// Runs the model on the prompts not cached yet.
+    fn fill_cache(&mut self, gpu: &Gpu, texts: &[String]) -> Result<()> {
+        let mut missing: Vec<&String> = texts.iter().filter(|t| !self.cache.contains_key(*t)).collect();
+        missing.sort();
+        missing.dedup();
+        if missing.is_empty() {
+            return Ok(());
+        }
+        let end_id = self.tokenizer.end_id();
+        let sequences: Vec<Vec<u32>> = missing.iter().map(|t| self.tokenizer.encode(t)).collect();
+        let pooled: Vec<usize> = sequences.iter().map(|s| s.iter().position(|&i| i == end_id).expect("encode ends with the end token")).collect();
+        let model = self.model(gpu)?;
+        let mut outputs = Vec::with_capacity(missing.len());
+        for (seqs, pools) in sequences.chunks(BATCH).zip(pooled.chunks(BATCH)) {
+            let features: Tensor = model.forward(seqs, pools)?;
+            outputs.extend(features.to_vec()?.chunks(model.config.projection_dim).map(<[f32]>::to_vec));
+        }
+        for (text, e) in missing.into_iter().zip(outputs) {
+            self.cache.insert(text.clone(), e);
+        }
+        Ok(())
+    }
+}
+
+impl TextEncoder for ClipEncoder {
+    fn id(&self) -> String {
+        format!("clip:{}", self.folder)
+    }
+
+    fn dim(&self) -> usize {
+        self.config.projection_dim
+    }
+
+    fn embed(&mut self, gpu: &Gpu, texts: &[String]) -> Result<Vec<Vec<f32>>> {
+        self.fill_cache(gpu, texts)?;
+        Ok(texts.iter().map(|t| self.cache[t].clone()).collect())
+    }
+
+    fn state(&self) -> String {
+        String::new()
+    }
+}
+
+/// Checks the weight files' tensor names and shapes against the config from their headers alone.
+fn check_weight_headers(dir: &Path, config: &ClipTextConfig) -> Result<()> {
+    let mut shapes = std::collections::BTreeMap::new();
+    for file in weights::weight_files(dir)? {
+        shapes.extend(weights::header_shapes(&file)?);
+    }
+    model::check_weights(config, &shapes)
+}
