@@ -82,7 +82,7 @@ impl ClipEncoder {
         Ok(self.model.as_ref().expect("loaded above"))
     }
 
-    /// Runs the model on the prompts not cached yet.
+    /// Runs the model on the prompts not cached yet, in batches of similar length.
     fn fill_cache(&mut self, gpu: &Gpu, texts: &[String]) -> Result<()> {
         let mut missing: Vec<&String> = texts.iter().filter(|t| !self.cache.contains_key(*t)).collect();
         missing.sort();
@@ -90,20 +90,46 @@ impl ClipEncoder {
         if missing.is_empty() {
             return Ok(());
         }
-        let end_id = self.tokenizer.end_id();
-        let sequences: Vec<Vec<u32>> = missing.iter().map(|t| self.tokenizer.encode(t)).collect();
-        let pooled: Vec<usize> = sequences.iter().map(|s| s.iter().position(|&i| i == end_id).expect("encode ends with the end token")).collect();
+        let mut todo: Vec<(&String, Vec<u32>)> = missing.into_iter().map(|t| (t, self.pooled_prefix(t))).collect();
+        todo.sort_by_key(|(_, s)| s.len());
         let model = self.model(gpu)?;
-        let mut outputs = Vec::with_capacity(missing.len());
-        for (seqs, pools) in sequences.chunks(BATCH).zip(pooled.chunks(BATCH)) {
-            let features: Tensor = model.forward(seqs, pools)?;
+        let mut outputs = Vec::with_capacity(todo.len());
+        for range in length_batches(&todo.iter().map(|(_, s)| s.len()).collect::<Vec<_>>()) {
+            let sequences: Vec<Vec<u32>> = todo[range].iter().map(|(_, s)| s.clone()).collect();
+            let features: Tensor = model.forward(&sequences)?;
             outputs.extend(features.to_vec()?.chunks(model.config.projection_dim).map(<[f32]>::to_vec));
         }
-        for (text, e) in missing.into_iter().zip(outputs) {
+        for ((text, _), e) in todo.into_iter().zip(outputs) {
             self.cache.insert(text.clone(), e);
         }
         Ok(())
     }
+
+    /// The tokens of `text` up to its first end token: the text's features are read there, and
+    /// under the causal mask no later token changes them.
+    fn pooled_prefix(&self, text: &str) -> Vec<u32> {
+        let mut ids = self.tokenizer.encode(text);
+        let end = ids.iter().position(|&i| i == self.tokenizer.end_id()).expect("encode ends with the end token");
+        ids.truncate(end + 1);
+        ids
+    }
+}
+
+/// Index ranges of `lengths` (sorted ascending) forming batches of at most [`BATCH`] sequences
+/// whose longest is at most 1.5 × the shortest + 4 tokens (padding is wasted work).
+fn length_batches(lengths: &[usize]) -> Vec<std::ops::Range<usize>> {
+    let mut batches = Vec::new();
+    let mut start = 0;
+    for (i, &len) in lengths.iter().enumerate() {
+        if i - start == BATCH || len > lengths[start] * 3 / 2 + 4 {
+            batches.push(start..i);
+            start = i;
+        }
+    }
+    if start < lengths.len() {
+        batches.push(start..lengths.len());
+    }
+    batches
 }
 
 impl TextEncoder for ClipEncoder {
@@ -132,4 +158,16 @@ fn check_weight_headers(dir: &Path, config: &ClipTextConfig) -> Result<()> {
         shapes.extend(weights::header_shapes(&file)?);
     }
     model::check_weights(config, &shapes)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn batches_bound_their_padding_and_size() {
+        use super::{length_batches, BATCH};
+        assert_eq!(length_batches(&[]), Vec::<std::ops::Range<usize>>::new());
+        assert_eq!(length_batches(&[5, 6, 11, 12, 30, 77]), [0..3, 3..4, 4..5, 5..6]);
+        let same = vec![10; BATCH + 3];
+        assert_eq!(length_batches(&same), [0..BATCH, BATCH..BATCH + 3]);
+    }
 }

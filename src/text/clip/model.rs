@@ -129,20 +129,19 @@ impl ClipTextModel {
         Ok(ClipTextModel { config: config.clone(), params, token_table, positions, layers, final_norm, projection })
     }
 
-    /// Projected text features `[B, projection_dim]` of token sequences (each at most
-    /// `max_position_embeddings` long), read at token `pooled[b]` of sequence b (the end token).
+    /// Projected text features `[B, projection_dim]` of token sequences (each 1 to
+    /// `max_position_embeddings` long), read at the last token of each (the end token).
     /// Sequences of different lengths share one batch: the causal mask keeps every token from
     /// seeing the padding after it.
-    pub fn forward(&self, sequences: &[Vec<u32>], pooled: &[usize]) -> Result<Tensor> {
+    pub fn forward(&self, sequences: &[Vec<u32>]) -> Result<Tensor> {
         let gpu = self.params.get(self.positions).gpu().clone();
-        ensure!(!sequences.is_empty() && sequences.len() == pooled.len(), "CLIP forward needs one pooled position per sequence");
         let t = sequences.iter().map(Vec::len).max().unwrap_or(0);
         let (vocab, h) = (self.config.vocab_size, self.config.hidden_size);
-        ensure!(t >= 1 && t <= self.config.max_position_embeddings, "token sequences must hold 1 to {} tokens, got {t}", self.config.max_position_embeddings);
+        ensure!(!sequences.is_empty() && sequences.iter().all(|s| !s.is_empty()), "CLIP forward of an empty batch or an empty token sequence");
+        ensure!(t <= self.config.max_position_embeddings, "token sequences must hold at most {} tokens, got {t}", self.config.max_position_embeddings);
         let mut embedded = Vec::with_capacity(sequences.len() * t * h);
-        for (s, &p) in sequences.iter().zip(pooled) {
-            ensure!(p < s.len(), "pooled position {p} is outside a sequence of {} tokens", s.len());
-            let last = *s.last().context("an empty token sequence")?;
+        for s in sequences {
+            let last = s[s.len() - 1];
             for &id in s.iter().chain(std::iter::repeat_n(&last, t - s.len())) {
                 ensure!((id as usize) < vocab, "token id {id} is outside the embedding table ({vocab} rows)");
                 embedded.extend_from_slice(&self.token_table.data[id as usize * h..(id as usize + 1) * h]);
@@ -158,7 +157,7 @@ impl ClipTextModel {
             x = layer.forward(&mut g, &x)?;
         }
         let x = self.final_norm.forward(&mut g, &x)?;
-        let rows: Vec<usize> = pooled.iter().enumerate().map(|(i, &p)| i * t + p).collect();
+        let rows: Vec<usize> = sequences.iter().enumerate().map(|(i, s)| i * t + s.len() - 1).collect();
         let flat = g.tape.reshape(&x, &[b * t, h])?;
         let pooled_features = g.tape.gather_rows(&flat, &rows)?;
         Ok(self.projection.forward(&mut g, &pooled_features)?.value().clone())
