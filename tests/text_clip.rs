@@ -103,22 +103,8 @@ fn other_activation_and_text_only_config_layout() {
 
 #[test]
 fn half_precision_weights_load() {
-    use safetensors::tensor::TensorView;
     let (_tmp, dir) = fixture_copy();
-    let bytes = std::fs::read(dir.join("model.safetensors")).unwrap();
-    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-    let halves: Vec<(String, Vec<usize>, Vec<u8>)> = st
-        .tensors()
-        .into_iter()
-        .map(|(name, v)| {
-            let f: Vec<f32> = v.data().chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().unwrap())).collect();
-            let h: Vec<u8> = f.iter().flat_map(|&x| f32_to_bf16(x).to_le_bytes()).collect();
-            (name, v.shape().to_vec(), h)
-        })
-        .collect();
-    let views: Vec<(String, TensorView)> =
-        halves.iter().map(|(n, s, d)| (n.clone(), TensorView::new(safetensors::Dtype::BF16, s.clone(), d).unwrap())).collect();
-    std::fs::write(dir.join("model.safetensors"), safetensors::tensor::serialize(views, None).unwrap()).unwrap();
+    write_weights(&dir, &read_weights(&dir), safetensors::Dtype::BF16);
     let want = expected();
     let got = ClipEncoder::open(dir.to_str().unwrap()).unwrap().embed(gpu(), &want.prompts[..2]).unwrap();
     for (g, w) in got.iter().zip(&want.embeddings) {
@@ -127,27 +113,44 @@ fn half_precision_weights_load() {
     }
 }
 
-/// Round to nearest even bf16 (the top 16 bits of an f32).
-fn f32_to_bf16(x: f32) -> u16 {
+/// (name, shape, values) of every tensor of a folder's F32 `model.safetensors`.
+fn read_weights(dir: &Path) -> Vec<(String, Vec<usize>, Vec<f32>)> {
+    let bytes = std::fs::read(dir.join("model.safetensors")).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    st.tensors()
+        .into_iter()
+        .map(|(n, v)| (n, v.shape().to_vec(), v.data().chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().unwrap())).collect()))
+        .collect()
+}
+
+/// Writes `model.safetensors` as F32 or BF16 (rounded to nearest even).
+fn write_weights(dir: &Path, tensors: &[(String, Vec<usize>, Vec<f32>)], dtype: safetensors::Dtype) {
+    let encode = |v: &[f32]| -> Vec<u8> {
+        match dtype {
+            safetensors::Dtype::BF16 => v.iter().flat_map(|x| bf16_bits(*x).to_le_bytes()).collect(),
+            _ => bytemuck::cast_slice(v).to_vec(),
+        }
+    };
+    let data: Vec<Vec<u8>> = tensors.iter().map(|(_, _, v)| encode(v)).collect();
+    let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
+        .iter()
+        .zip(&data)
+        .map(|((n, s, _), d)| (n.clone(), safetensors::tensor::TensorView::new(dtype, s.clone(), d).unwrap()))
+        .collect();
+    std::fs::write(dir.join("model.safetensors"), safetensors::tensor::serialize(views, None).unwrap()).unwrap();
+}
+
+/// The bf16 nearest to a finite f32 (ties to even): its top 16 bits after rounding.
+fn bf16_bits(x: f32) -> u16 {
     let b = x.to_bits();
     ((b + 0x7FFF + ((b >> 16) & 1)) >> 16) as u16
 }
 
-/// Rewrites the fixture's weights with `edit` applied to the list of (name, shape, f32 values).
+/// Rewrites a folder's weights (F32) with `edit` applied to the tensor list.
 fn rewrite_weights(dir: &Path, edit: impl FnOnce(&mut Vec<(String, Vec<usize>, Vec<f32>)>)) {
-    let bytes = std::fs::read(dir.join("model.safetensors")).unwrap();
-    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-    let mut tensors: Vec<(String, Vec<usize>, Vec<f32>)> = st
-        .tensors()
-        .into_iter()
-        .map(|(n, v)| (n, v.shape().to_vec(), v.data().chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().unwrap())).collect()))
-        .collect();
+    let mut tensors = read_weights(dir);
     edit(&mut tensors);
-    let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
-        .iter()
-        .map(|(n, s, d)| (n.clone(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), bytemuck::cast_slice(d)).unwrap()))
-        .collect();
-    std::fs::write(dir.join("model.safetensors"), safetensors::tensor::serialize(views, None).unwrap()).unwrap();
+    write_weights(dir, &tensors, safetensors::Dtype::F32);
 }
 
 #[test]

@@ -84,13 +84,13 @@ impl ClipTextConfig {
             ensure!(v > 0, "{name} must be positive");
         }
         ensure!(
-            self.hidden_size % self.num_attention_heads == 0,
+            self.hidden_size.is_multiple_of(self.num_attention_heads),
             "hidden_size {} does not divide into {} attention heads",
             self.hidden_size,
             self.num_attention_heads
         );
         ensure!(
-            self.head_dim() % 4 == 0,
+            self.head_dim().is_multiple_of(4),
             "attention head size {} is not a multiple of 4, which hoi-gpu's attention kernel needs",
             self.head_dim()
         );
