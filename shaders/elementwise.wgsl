@@ -11,6 +11,7 @@ const UNARY_SQUARE: u32 = 4u;
 const UNARY_AFFINE: u32 = 5u; // alpha * x + beta
 const UNARY_TANH: u32 = 6u;
 const UNARY_QUICK_GELU: u32 = 7u; // x * sigmoid(1.702 x), CLIP's MLP activation
+const UNARY_GELU_ERF: u32 = 8u;   // x * (1 + erf(x / sqrt(2))) / 2, the exact GELU
 
 const BINARY_ADD: u32 = 0u;
 const BINARY_SUB: u32 = 1u;
@@ -23,6 +24,16 @@ const GELU_A: f32 = 0.044715;
 // tanh saturates to +-1 in f32 well before this; clamping keeps exp() finite everywhere.
 const TANH_CLAMP: f32 = 15.0;
 const QUICK_GELU_K: f32 = 1.702;
+const FRAC_1_SQRT_2: f32 = 0.7071067811865476;
+const INV_SQRT_2PI: f32 = 0.3989422804014327;
+
+// erf by Abramowitz & Stegun 7.1.26 (absolute error below 1.5e-7); WGSL has no erf.
+fn erf(x: f32) -> f32 {
+    let t = 1.0 / (1.0 + 0.3275911 * abs(x));
+    let poly = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))));
+    let y = 1.0 - poly * exp(-x * x);
+    return select(y, -y, x < 0.0);
+}
 
 struct Params {
     n: u32,
@@ -65,6 +76,7 @@ fn unary_forward(op: u32, x: f32) -> f32 {
         case UNARY_AFFINE: { return p.alpha * x + p.beta; }
         case UNARY_TANH: { return safe_tanh(x); }
         case UNARY_QUICK_GELU: { return x * sigmoid(QUICK_GELU_K * x); }
+        case UNARY_GELU_ERF: { return 0.5 * x * (1.0 + erf(x * FRAC_1_SQRT_2)); }
         default: { return x; }
     }
 }
@@ -91,6 +103,9 @@ fn unary_derivative(op: u32, x: f32) -> f32 {
         case UNARY_QUICK_GELU: {
             let s = sigmoid(QUICK_GELU_K * x);
             return s * (1.0 + QUICK_GELU_K * x * (1.0 - s));
+        }
+        case UNARY_GELU_ERF: {
+            return 0.5 * (1.0 + erf(x * FRAC_1_SQRT_2)) + x * INV_SQRT_2PI * exp(-0.5 * x * x);
         }
         default: { return 1.0; }
     }

@@ -52,7 +52,7 @@ fn unary_ops_and_their_backwards() {
     let mut rng = Rng::new(3);
     let x = rng.host(&[5, 67]).map(|v| v * 6.0);
     let dy = rng.host(&[5, 67]);
-    let ops = [Unary::Relu, Unary::Gelu, Unary::Silu, Unary::Abs, Unary::Square, Unary::Affine { alpha: -1.5, beta: 0.25 }, Unary::Tanh, Unary::QuickGelu];
+    let ops = [Unary::Relu, Unary::Gelu, Unary::Silu, Unary::Abs, Unary::Square, Unary::Affine { alpha: -1.5, beta: 0.25 }, Unary::Tanh, Unary::QuickGelu, Unary::GeluErf];
     let (xg, dyg) = (x.to_gpu(g).unwrap(), dy.to_gpu(g).unwrap());
     for op in ops {
         let got = ew::unary(&xg, op).unwrap().to_vec().unwrap();
@@ -73,13 +73,16 @@ fn gelu_survives_extreme_inputs() {
 }
 
 #[test]
-fn quick_gelu_golden_values() {
-    // x / (1 + exp(-1.702 x)), computed independently in Python (math.exp).
+fn quick_gelu_and_exact_gelu_golden_values() {
+    // x / (1 + exp(-1.702 x)) and x (1 + erf(x / √2)) / 2, computed in Python (math.exp, math.erf).
     let x = HostTensor::new(&[4], vec![-3.0, -1.0, 0.5, 2.0]).unwrap();
-    let want = [-0.018_071_31, -0.154_204_23, 0.350_388_44, 1.935_658_6];
-    let got = ew::unary(&x.to_gpu(gpu()).unwrap(), Unary::QuickGelu).unwrap().to_vec().unwrap();
-    assert_close_tol("quick gelu gpu", &got, &want, 1e-6);
-    assert_close_tol("quick gelu cpu", &ew::unary_cpu(&x, Unary::QuickGelu).data, &want, 1e-6);
+    let quick = [-0.018_071_31, -0.154_204_23, 0.350_388_44, 1.935_658_6];
+    let exact = [-0.004_049_694, -0.158_655_25, 0.345_731_23, 1.954_499_7];
+    for (op, want) in [(Unary::QuickGelu, quick), (Unary::GeluErf, exact)] {
+        let got = ew::unary(&x.to_gpu(gpu()).unwrap(), op).unwrap().to_vec().unwrap();
+        assert_close_tol(&format!("{op:?} gpu"), &got, &want, 1e-6);
+        assert_close_tol(&format!("{op:?} cpu"), &ew::unary_cpu(&x, op).data, &want, 1e-6);
+    }
 }
 
 #[test]

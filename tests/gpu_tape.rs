@@ -85,7 +85,7 @@ fn unary_backward_matches_finite_differences() {
     let mut rng = Rng::new(7);
     // Keep inputs away from the kinks of relu and abs, where finite differences are meaningless.
     let x = rng.host(&[3, 7]).map(|v| if v.abs() < 0.05 { v + 0.1 } else { v } * 2.5);
-    for op in [Unary::Relu, Unary::Gelu, Unary::Silu, Unary::Abs, Unary::Square, Unary::Affine { alpha: 0.7, beta: -2.0 }, Unary::Tanh, Unary::QuickGelu] {
+    for op in [Unary::Relu, Unary::Gelu, Unary::Silu, Unary::Abs, Unary::Square, Unary::Affine { alpha: 0.7, beta: -2.0 }, Unary::Tanh, Unary::QuickGelu, Unary::GeluErf] {
         check_grads(&format!("{op:?}"), std::slice::from_ref(&x), |t, v| t.unary(&v[0], op).unwrap(), |h| ew::unary_cpu(&h[0], op));
     }
 }

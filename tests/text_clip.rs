@@ -81,24 +81,26 @@ fn gpu_model_matches_the_f64_reference_and_batching_changes_nothing() {
 }
 
 #[test]
-fn other_activation_and_text_only_config_layout() {
-    let (_tmp, dir) = fixture_copy();
-    let mut root: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
-    let mut text = root["text_config"].take();
-    text["hidden_act"] = "gelu_new".into();
-    text["projection_dim"] = root["projection_dim"].clone();
-    std::fs::write(dir.join("config.json"), text.to_string()).unwrap();
-    let config = ClipTextConfig::from_folder(&dir).unwrap();
-    assert_eq!((config.hidden_act.as_str(), config.projection_dim), ("gelu_new", 24));
-    let w = weights::read_text_weights(&dir).unwrap();
-    let mut enc = ClipEncoder::open(dir.to_str().unwrap()).unwrap();
+fn other_activations_and_text_only_config_layout() {
     let prompt = "push the large table".to_string();
-    let ids = enc.tokens(&prompt);
-    let got = enc.embed(gpu(), std::slice::from_ref(&prompt)).unwrap();
-    let reference: Vec<f64> = clip_support::text_features(&w, &config, &ids, ids.len() - 1).iter().map(|&v| v as f64).collect();
-    assert!(rel_err(&got[0], &reference) <= 1e-4);
     let quick = ClipEncoder::open(FIXTURE).unwrap().embed(gpu(), std::slice::from_ref(&prompt)).unwrap();
-    assert!(rel_err(&got[0], &quick[0].iter().map(|&v| v as f64).collect::<Vec<_>>()) > 1e-3, "the activation matters");
+    for act in ["gelu_new", "gelu"] {
+        let (_tmp, dir) = fixture_copy();
+        let mut root: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
+        let mut text = root["text_config"].take();
+        text["hidden_act"] = act.into();
+        text["projection_dim"] = root["projection_dim"].clone();
+        std::fs::write(dir.join("config.json"), text.to_string()).unwrap();
+        let config = ClipTextConfig::from_folder(&dir).unwrap();
+        assert_eq!((config.hidden_act.as_str(), config.projection_dim), (act, 24));
+        let w = weights::read_text_weights(&dir).unwrap();
+        let mut enc = ClipEncoder::open(dir.to_str().unwrap()).unwrap();
+        let ids = enc.tokens(&prompt);
+        let got = enc.embed(gpu(), std::slice::from_ref(&prompt)).unwrap();
+        let reference: Vec<f64> = clip_support::text_features(&w, &config, &ids, ids.len() - 1).iter().map(|&v| v as f64).collect();
+        assert!(rel_err(&got[0], &reference) <= 1e-4, "{act}");
+        assert!(rel_err(&got[0], &quick[0].iter().map(|&v| v as f64).collect::<Vec<_>>()) > 1e-3, "{act}: the activation matters");
+    }
 }
 
 #[test]

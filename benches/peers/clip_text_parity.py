@@ -122,7 +122,7 @@ SIZES = {
 }
 
 
-def make_random_clip(folder, seed, size):
+def make_random_clip(folder, seed, size, hidden_act):
     """A random CLIPModel with a text tower of `size` saved as a CLIP folder."""
     from transformers import CLIPConfig, CLIPModel
 
@@ -131,7 +131,7 @@ def make_random_clip(folder, seed, size):
     sizes = dict(SIZES[size])
     projection_dim = sizes.pop("projection_dim")
     text = dict(
-        vocab_size=len(vocab), max_position_embeddings=77, hidden_act="quick_gelu", layer_norm_eps=1e-5,
+        vocab_size=len(vocab), max_position_embeddings=77, hidden_act=hidden_act, layer_norm_eps=1e-5,
         bos_token_id=vocab["<|startoftext|>"], eos_token_id=vocab["<|endoftext|>"], pad_token_id=vocab["<|endoftext|>"],
     )
     text.update(sizes)
@@ -196,6 +196,7 @@ def main():
     ap.add_argument("--clip", help="an existing CLIP folder (default: make a random tiny one)")
     ap.add_argument("--write-fixture", help="make the random model in this folder and write expected.json there")
     ap.add_argument("--size", choices=sorted(SIZES), default="tiny", help="text tower of the random model")
+    ap.add_argument("--hidden-act", default="quick_gelu", help="MLP activation of the random model (quick_gelu, gelu, gelu_new)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--tol", type=float, default=1e-4, help="max allowed relative error (to max |ref|)")
     args = ap.parse_args()
@@ -204,7 +205,7 @@ def main():
     tmp = tempfile.TemporaryDirectory()
     folder = args.clip or args.write_fixture or os.path.join(tmp.name, "clip_tiny")
     if not args.clip:
-        make_random_clip(folder, args.seed, args.size)
+        make_random_clip(folder, args.seed, args.size, args.hidden_act)
     ref_tokens, ref_emb, torch_seconds = reference(folder, PROMPTS)
     if args.write_fixture:
         with open(os.path.join(folder, "expected.json"), "w", encoding="utf-8") as f:

@@ -37,9 +37,24 @@ fn layer_norm(x: &Rows, gamma: &HostTensor, beta: &HostTensor, eps: f64) -> Rows
         .collect()
 }
 
+/// erf by its Taylor series below |z| = 4 (f64 rounding error ~e^{z²}·1e-16 < 1e-8) and ±1 from
+/// there (1 - erf(4) = 1.5e-8).
+fn erf(z: f64) -> f64 {
+    if z.abs() >= 4.0 {
+        return z.signum();
+    }
+    let (mut term, mut sum) = (z, z);
+    for n in 1..200 {
+        term *= -z * z / n as f64;
+        sum += term / (2 * n + 1) as f64;
+    }
+    sum * 2.0 / std::f64::consts::PI.sqrt()
+}
+
 fn activation(name: &str, x: f64) -> f64 {
     match name {
         "quick_gelu" => x / (1.0 + (-1.702 * x).exp()),
+        "gelu" => 0.5 * x * (1.0 + erf(x / 2f64.sqrt())),
         "gelu_new" | "gelu_pytorch_tanh" => 0.5 * x * (1.0 + ((2.0 / std::f64::consts::PI).sqrt() * (x + 0.044715 * x.powi(3))).tanh()),
         other => panic!("reference has no activation {other}"),
     }

@@ -1,4 +1,5 @@
-//! Element-wise ops: activations (ReLU, GELU tanh form, SiLU, tanh, QuickGELU), abs, square, affine
+//! Element-wise ops: activations (ReLU, GELU tanh form and exact, SiLU, tanh, QuickGELU), abs,
+//! square, affine
 //! `alpha·x + beta`, and broadcasting add/sub/mul (numpy rules, up to 8 dimensions).
 
 use crate::gpu::host::HostTensor;
@@ -23,6 +24,9 @@ pub enum Unary {
     Tanh,
     /// QuickGELU `x·σ(1.702x)`, the MLP activation of OpenAI's CLIP.
     QuickGelu,
+    /// Exact GELU `x·Φ(x) = x·(1 + erf(x/√2))/2` (PyTorch's default `gelu`), erf to 1.5e-7
+    /// (Abramowitz & Stegun 7.1.26).
+    GeluErf,
 }
 
 impl Unary {
@@ -36,6 +40,7 @@ impl Unary {
             Unary::Affine { alpha, beta } => (5, alpha, beta),
             Unary::Tanh => (6, 0.0, 0.0),
             Unary::QuickGelu => (7, 0.0, 0.0),
+            Unary::GeluErf => (8, 0.0, 0.0),
         }
     }
 
@@ -51,6 +56,7 @@ impl Unary {
             Unary::Affine { alpha, beta } => alpha as f64 * xd + beta as f64,
             Unary::Tanh => xd.clamp(-TANH_CLAMP, TANH_CLAMP).tanh(),
             Unary::QuickGelu => xd * sigmoid(QUICK_GELU_K * xd),
+            Unary::GeluErf => 0.5 * xd * (1.0 + erf(xd * std::f64::consts::FRAC_1_SQRT_2)),
         };
         y as f32
     }
@@ -87,6 +93,10 @@ impl Unary {
                 let s = sigmoid(QUICK_GELU_K * xd);
                 s * (1.0 + QUICK_GELU_K * xd * (1.0 - s))
             }
+            Unary::GeluErf => {
+                let density = (-0.5 * xd * xd).exp() / (2.0 * std::f64::consts::PI).sqrt();
+                0.5 * (1.0 + erf(xd * std::f64::consts::FRAC_1_SQRT_2)) + xd * density
+            }
         };
         d as f32
     }
@@ -97,6 +107,17 @@ const GELU_A: f64 = 0.044715;
 const TANH_CLAMP: f64 = 15.0;
 /// The sigmoid's slope in QuickGELU (CLIP's constant).
 const QUICK_GELU_K: f64 = 1.702;
+
+/// Abramowitz & Stegun 7.1.26 coefficients (p, a1..a5) of erf; absolute error below 1.5e-7.
+const ERF_P: f64 = 0.3275911;
+const ERF_A: [f64; 5] = [0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429];
+
+/// erf(x) by Abramowitz & Stegun 7.1.26 (the shader uses the same formula in f32).
+fn erf(x: f64) -> f64 {
+    let t = 1.0 / (1.0 + ERF_P * x.abs());
+    let poly = ERF_A.iter().rev().fold(0.0, |acc, a| acc * t + a) * t;
+    (1.0 - poly * (-x * x).exp()).copysign(x)
+}
 
 fn sigmoid(x: f64) -> f64 {
     1.0 / (1.0 + (-x.clamp(-80.0, 80.0)).exp())

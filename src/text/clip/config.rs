@@ -108,8 +108,9 @@ impl ClipTextConfig {
     pub fn activation(&self) -> Result<Unary> {
         match self.hidden_act.as_str() {
             "quick_gelu" => Ok(Unary::QuickGelu),
+            "gelu" => Ok(Unary::GeluErf),
             "gelu_new" | "gelu_pytorch_tanh" => Ok(Unary::Gelu),
-            other => bail!("hidden_act {other:?} is not supported (supported: quick_gelu, gelu_new, gelu_pytorch_tanh)"),
+            other => bail!("hidden_act {other:?} is not supported (supported: quick_gelu, gelu, gelu_new, gelu_pytorch_tanh)"),
         }
     }
 }
@@ -136,7 +137,7 @@ mod tests {
         let err = |json: &str| format!("{:#}", ClipTextConfig::from_json(json).unwrap_err());
         assert!(err(r#"{"hidden_size": 30, "num_attention_heads": 4}"#).contains("does not divide"));
         assert!(err(r#"{"hidden_size": 12, "num_attention_heads": 2}"#).contains("multiple of 4"));
-        assert!(err(r#"{"hidden_act": "gelu"}"#).contains("not supported"));
+        assert!(err(r#"{"hidden_act": "relu"}"#).contains("not supported"));
         assert!(err(r#"{"hidden_size": "big"}"#).contains("bad text model config"));
         assert!(err("[1]").contains("not a JSON object"));
         assert!(err(r#"{"num_hidden_layers": 0}"#).contains("num_hidden_layers must be positive"));
