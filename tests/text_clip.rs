@@ -198,7 +198,10 @@ fn missing_or_mismatched_weights_are_clear_errors() {
 fn text_encoder_interface_ids_cache_and_restore() {
     let spec = format!("clip:{FIXTURE}");
     let mut enc = open_encoder(&spec, &[]).unwrap();
-    assert_eq!((enc.id(), enc.dim(), enc.state()), (spec.clone(), 24, String::new()));
+    assert_eq!((enc.id(), enc.dim()), (spec.clone(), 24));
+    let state: serde_json::Value = serde_json::from_str(&enc.state()).unwrap();
+    assert_eq!(state["config"]["hidden_size"], 32);
+    assert_eq!(state["weight_bytes"], std::fs::metadata(Path::new(FIXTURE).join("model.safetensors")).unwrap().len());
     let prompts: Vec<String> = ["lift the box", "push the chair", "lift the box"].map(String::from).to_vec();
     let e = enc.embed(gpu(), &prompts).unwrap();
     assert_eq!(e.len(), 3);
@@ -208,6 +211,14 @@ fn text_encoder_interface_ids_cache_and_restore() {
     let mut again = restore_encoder(&enc.id(), &enc.state()).unwrap();
     assert_eq!(again.embed(gpu(), &prompts[1..2]).unwrap()[0], e[1]);
     assert!(check_same_encoder(&enc.id(), "builtin").is_err());
+    // The same id over a changed folder is refused.
+    let (_tmp, dir) = fixture_copy();
+    let moved = format!("clip:{}", dir.display());
+    let trained_state = open_encoder(&moved, &[]).unwrap().state();
+    let config = std::fs::read_to_string(dir.join("config.json")).unwrap().replace("\"layer_norm_eps\": 1e-05", "\"layer_norm_eps\": 1e-06");
+    std::fs::write(dir.join("config.json"), config).unwrap();
+    let err = format!("{:#}", restore_encoder(&moved, &trained_state).err().expect("a changed folder is refused"));
+    assert!(err.contains("has changed since the model was trained"), "{err}");
     assert!(open_encoder("clip:", &[]).is_err());
     assert!(format!("{:#}", open_encoder("clip:/no/such/folder", &[]).err().unwrap()).contains("does not exist"));
 }

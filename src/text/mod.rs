@@ -28,7 +28,7 @@ pub trait TextEncoder {
     /// `gpu` runs encoders that are networks (CLIP); the bag of words ignores it.
     fn embed(&mut self, gpu: &Gpu, texts: &[String]) -> Result<Vec<Vec<f32>>>;
     /// What must be saved with a model to rebuild this encoder exactly (the built-in vocabulary;
-    /// empty for CLIP, whose weights stay in the user's folder).
+    /// for CLIP, whose weights stay in the user's folder, a fingerprint of that folder).
     fn state(&self) -> String;
 }
 
@@ -61,6 +61,11 @@ pub fn open_encoder(spec: &str, training_prompts: &[String]) -> Result<Box<dyn T
 pub fn restore_encoder(id: &str, state: &str) -> Result<Box<dyn TextEncoder>> {
     match id {
         "builtin" => Ok(Box::new(builtin::BagOfWords::from_state(state)?)),
+        other if other.starts_with("clip:") => {
+            let encoder = open_encoder(other, &[])?;
+            clip::check_fingerprint(&encoder.state(), state, other)?;
+            Ok(encoder)
+        }
         other => open_encoder(other, &[]),
     }
 }

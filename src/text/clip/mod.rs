@@ -32,6 +32,8 @@ pub struct ClipEncoder {
     tokenizer: ClipTokenizer,
     model: Option<ClipTextModel>,
     cache: HashMap<String, Vec<f32>>,
+    /// Total size of the weight files (part of the fingerprint in [`TextEncoder::state`]).
+    weight_bytes: u64,
 }
 
 /// Token ids and embedding of one prompt (what `hoi-gpu text embed` prints).
@@ -54,8 +56,8 @@ impl ClipEncoder {
             tokenizer.max_id(),
             config.vocab_size
         );
-        check_weight_headers(&dir, &config)?;
-        Ok(ClipEncoder { folder: folder.to_string(), dir, config, tokenizer, model: None, cache: HashMap::new() })
+        let weight_bytes = check_weight_headers(&dir, &config)?;
+        Ok(ClipEncoder { folder: folder.to_string(), dir, config, tokenizer, model: None, cache: HashMap::new(), weight_bytes })
     }
 
     pub fn config(&self) -> &ClipTextConfig {
@@ -146,18 +148,33 @@ impl TextEncoder for ClipEncoder {
         Ok(texts.iter().map(|t| self.cache[t].clone()).collect())
     }
 
+    /// The folder's fingerprint: its text-tower config and the size of its weight files.
     fn state(&self) -> String {
-        String::new()
+        serde_json::json!({ "config": self.config, "weight_bytes": self.weight_bytes }).to_string()
     }
 }
 
-/// Checks the weight files' tensor names and shapes against the config from their headers alone.
-fn check_weight_headers(dir: &Path, config: &ClipTextConfig) -> Result<()> {
+/// Errors when the CLIP folder behind `id` is not the one a model was trained with.
+pub fn check_fingerprint(now: &str, trained: &str, id: &str) -> Result<()> {
+    ensure!(
+        now == trained,
+        "the CLIP folder of `{id}` has changed since the model was trained with it (then: {trained}; now: {now}); \
+         point --text-encoder at the CLIP model used in training"
+    );
+    Ok(())
+}
+
+/// Checks the weight files' tensor names and shapes against the config from their headers
+/// alone; returns the files' total size.
+fn check_weight_headers(dir: &Path, config: &ClipTextConfig) -> Result<u64> {
     let mut shapes = std::collections::BTreeMap::new();
+    let mut bytes = 0;
     for file in weights::weight_files(dir)? {
         shapes.extend(weights::header_shapes(&file)?);
+        bytes += std::fs::metadata(&file).with_context(|| format!("cannot read {}", file.display()))?.len();
     }
-    model::check_weights(config, &shapes)
+    model::check_weights(config, &shapes)?;
+    Ok(bytes)
 }
 
 #[cfg(test)]
