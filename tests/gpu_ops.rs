@@ -5,7 +5,7 @@ mod gpu_common;
 use gpu_common::{assert_close, assert_close_tol, gpu, Rng};
 use hoi_gpu::gpu::ops::elementwise::{self as ew, Binary, Unary};
 use hoi_gpu::gpu::ops::matmul::{matmul_cpu, matmul_with};
-use hoi_gpu::gpu::{HostTensor, KernelFlavor};
+use hoi_gpu::gpu::{HostTensor, KernelFlavor, Tolerance};
 use hoi_gpu::nn::dit::DitConfig;
 
 #[test]
@@ -154,8 +154,9 @@ fn quick_gelu_and_exact_gelu_golden_values() {
     let exact = [-0.004_049_694, -0.158_655_25, 0.345_731_23, 1.954_499_7];
     for (op, want) in [(Unary::QuickGelu, quick), (Unary::GeluErf, exact)] {
         let got = ew::unary(&x.to_gpu(gpu()).unwrap(), op).unwrap().to_vec().unwrap();
-        assert_close_tol(&format!("{op:?} gpu"), &got, &want, 1e-6);
-        assert_close_tol(&format!("{op:?} cpu"), &ew::unary_cpu(&x, op).data, &want, 1e-6);
+        let tol = Tolerance::new(1e-6, 1e-6);
+        assert_close_tol(&format!("{op:?} gpu"), &got, &want, tol);
+        assert_close_tol(&format!("{op:?} cpu"), &ew::unary_cpu(&x, op).data, &want, tol);
     }
 }
 

@@ -26,9 +26,13 @@ fn expected() -> Expected {
     serde_json::from_str(&text).unwrap()
 }
 
-/// max |a - b| / max |b|: the error measure of the parity peer.
+/// max |a - b| / max |b|: the error measure of the parity peer; infinite when any value is not
+/// finite (a folded maximum would drop NaN).
 fn rel_err(ours: &[f32], reference: &[f64]) -> f64 {
     assert_eq!(ours.len(), reference.len());
+    if !ours.iter().all(|v| v.is_finite()) || !reference.iter().all(|v| v.is_finite()) {
+        return f64::INFINITY;
+    }
     let scale = reference.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     ours.iter().zip(reference).map(|(a, b)| (*a as f64 - b).abs()).fold(0.0, f64::max) / scale
 }

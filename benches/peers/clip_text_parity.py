@@ -20,6 +20,7 @@ next to the model, which is how tests/fixtures/clip_tiny was made.
 import argparse
 import collections
 import json
+import math
 import os
 import subprocess
 import sys
@@ -220,7 +221,8 @@ def main():
     for p, t, e, r in zip(PROMPTS, ref_tokens, ref_emb, rows):
         same = r["tokens"] == t
         scale = max(abs(v) for v in e)
-        err = max(abs(a - b) for a, b in zip(r["embedding"], e)) / scale
+        finite = all(math.isfinite(v) for v in r["embedding"])  # max() would silently skip NaN
+        err = max(abs(a - b) for a, b in zip(r["embedding"], e)) / scale if finite else math.inf
         worst = max(worst, err)
         failed |= (not same) or err > args.tol or len(r["embedding"]) != len(e)
         print(f"{'ok ' if same else 'TOKENS DIFFER'} {len(t):3d} tokens  rel err {err:.2e}  {p[:50]!r}")

@@ -102,6 +102,7 @@ impl ClipEncoder {
             outputs.extend(features.to_vec()?.chunks(model.config.projection_dim).map(<[f32]>::to_vec));
         }
         for ((text, _), e) in todo.into_iter().zip(outputs) {
+            ensure!(e.iter().all(|v| v.is_finite()), "the CLIP model gave non-finite features for {text:?} (do the weights hold NaN or inf?)");
             self.cache.insert(text.clone(), e);
         }
         Ok(())

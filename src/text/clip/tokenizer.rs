@@ -133,20 +133,21 @@ impl ClipTokenizer {
     /// Token ids of `text`: start token, the BPE tokens, end token, truncated to the context
     /// length by dropping text tokens from the end (the end token is kept). No padding.
     pub fn encode(&self, text: &str) -> Vec<u32> {
-        let body = self.text_ids(text);
-        let keep = body.len().min(self.context_length - 2);
-        let mut ids = Vec::with_capacity(keep + 2);
-        ids.push(self.start_id);
-        ids.extend_from_slice(&body[..keep]);
+        let mut ids = vec![self.start_id];
+        ids.extend(self.text_ids(text, self.context_length - 2));
         ids.push(self.end_id);
         ids
     }
 
-    /// The BPE token ids of `text` without start/end tokens or truncation.
-    pub fn text_ids(&self, text: &str) -> Vec<u32> {
+    /// The first `limit` BPE token ids of `text` (no start/end tokens). Stops tokenising once it
+    /// has them, so a huge prompt costs no more than its kept part.
+    pub fn text_ids(&self, text: &str, limit: usize) -> Vec<u32> {
         let cleaned = clean_text(text);
         let mut ids = Vec::new();
-        for piece in self.pieces(&cleaned) {
+        for piece in self.pattern.find_iter(&cleaned).map(|m| m.as_str()) {
+            if ids.len() >= limit {
+                break;
+            }
             if piece == START_TOKEN || piece == END_TOKEN {
                 ids.push(self.vocab[piece]);
                 continue;
@@ -155,6 +156,7 @@ impl ClipTokenizer {
             // and every merge result.
             ids.extend(self.bpe(piece).iter().map(|s| self.vocab[s]));
         }
+        ids.truncate(limit);
         ids
     }
 
