@@ -1,6 +1,5 @@
 //! Element-wise ops: activations (ReLU, GELU tanh form and exact, SiLU, tanh, QuickGELU), abs,
-//! square, affine
-//! `alpha·x + beta`, and broadcasting add/sub/mul (numpy rules, up to 8 dimensions).
+//! square, affine `alpha·x + beta`, and broadcasting add/sub/mul (numpy rules, up to 8 dimensions).
 
 use crate::gpu::host::HostTensor;
 use crate::gpu::shaders::{Kernel, ELEMENTWISE};
