@@ -14,6 +14,7 @@ mod pipeline;
 mod rl;
 mod sim;
 mod task;
+mod text;
 mod viz;
 
 #[derive(Parser)]
@@ -62,6 +63,9 @@ enum Command {
     /// Performance benchmarks: GPU kernels and the DiT (`kernels`), physics (`physics`).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Text conditioning: CLIP token ids and text embeddings of a local CLIP folder (`text embed`).
+    #[command(subcommand)]
+    Text(text::TextCommand),
     /// Train a learned part: `train tracker` (the contact-aware tracking policy, PPO).
     #[command(subcommand)]
     Train(rl::TrainCommand),
@@ -103,6 +107,7 @@ pub fn run() -> std::process::ExitCode {
         Command::Sim(c) => sim::run_sim(c),
         Command::Export(c) => sim::run_export(c),
         Command::Bench(c) => bench::run(c),
+        Command::Text(c) => text::run(c),
         Command::Train(c) => rl::train(c),
         Command::Track(a) => rl::track(a),
     };

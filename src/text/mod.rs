@@ -6,15 +6,17 @@
 //! - [`builtin::BagOfWords`] (id `builtin`, the default): an L2-normalised count vector over the
 //!   words of the training prompts. Followed by the generator's learned projection this is an
 //!   embedding bag learned with the generator, so it needs no pre-trained weights.
-//! - CLIP (id `clip:<folder>`, issue 10): the projected text features of a local CLIP model.
+//! - [`clip::ClipEncoder`] (id `clip:<folder>`): the projected text features of a local CLIP
+//!   model folder, run on the GPU engine.
 //!
 //! A trained model stores [`TextEncoder::id`] and [`TextEncoder::state`]; loading it with another
 //! encoder is an error ([`check_same_encoder`]).
 
 pub mod builtin;
+pub mod clip;
 
 use crate::gpu::Gpu;
-use anyhow::{bail, Result};
+use anyhow::{bail, ensure, Result};
 
 /// Turns prompts into fixed-length vectors.
 pub trait TextEncoder {
@@ -26,7 +28,7 @@ pub trait TextEncoder {
     /// `gpu` runs encoders that are networks (CLIP); the bag of words ignores it.
     fn embed(&mut self, gpu: &Gpu, texts: &[String]) -> Result<Vec<Vec<f32>>>;
     /// What must be saved with a model to rebuild this encoder exactly (the built-in vocabulary;
-    /// empty for CLIP, whose weights stay in the user's folder).
+    /// for CLIP, whose weights stay in the user's folder, a fingerprint of that folder).
     fn state(&self) -> String;
 }
 
@@ -46,7 +48,11 @@ pub fn check_same_encoder(trained_with: &str, in_use: &str) -> Result<()> {
 pub fn open_encoder(spec: &str, training_prompts: &[String]) -> Result<Box<dyn TextEncoder>> {
     match spec {
         "builtin" => Ok(Box::new(builtin::BagOfWords::from_prompts(training_prompts)?)),
-        s if s.starts_with("clip:") => bail!("the CLIP text encoder ({s}) is not available in this build; use --text-encoder builtin"),
+        s if s.starts_with("clip:") => {
+            let folder = &s["clip:".len()..];
+            ensure!(!folder.is_empty(), "--text-encoder clip: needs a folder, e.g. clip:models/clip-vit-base-patch32");
+            Ok(Box::new(clip::ClipEncoder::open(folder)?))
+        }
         other => bail!("unknown text encoder {other:?}: use `builtin` or `clip:<folder>`"),
     }
 }
@@ -55,6 +61,11 @@ pub fn open_encoder(spec: &str, training_prompts: &[String]) -> Result<Box<dyn T
 pub fn restore_encoder(id: &str, state: &str) -> Result<Box<dyn TextEncoder>> {
     match id {
         "builtin" => Ok(Box::new(builtin::BagOfWords::from_state(state)?)),
+        other if other.starts_with("clip:") => {
+            let encoder = open_encoder(other, &[])?;
+            clip::check_fingerprint(&encoder.state(), state, other)?;
+            Ok(encoder)
+        }
         other => open_encoder(other, &[]),
     }
 }
