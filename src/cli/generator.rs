@@ -2,7 +2,7 @@
 
 use super::SplitArg;
 use anyhow::Context;
-use clap::{Args, Subcommand};
+use clap::Args;
 use hoi_gpu::data::dataset::{Dataset, Split};
 use hoi_gpu::diffusion::generate::GenerateOptions;
 use hoi_gpu::diffusion::sampler::Sampler;
@@ -20,13 +20,6 @@ use hoi_gpu::pipeline::generate::{
 use hoi_gpu::pipeline::eval_generator::{evaluate_generator, EvalGeneratorOptions};
 use hoi_gpu::pipeline::train_generator::{train_generator, TrainOptions};
 use std::path::PathBuf;
-
-#[derive(Subcommand)]
-pub enum TrainCommand {
-    /// Train the key-action generator (conditioned DiT, DDPM x0-prediction, L1) on a dataset's
-    /// train split; checkpoints, curves and the model go to --out.
-    Generator(TrainGeneratorArgs),
-}
 
 #[derive(Args)]
 pub struct TrainGeneratorArgs {
@@ -86,13 +79,7 @@ pub struct TrainGeneratorArgs {
     quiet: bool,
 }
 
-pub fn train(command: TrainCommand) -> anyhow::Result<()> {
-    match command {
-        TrainCommand::Generator(a) => train_generator_cli(a),
-    }
-}
-
-fn train_generator_cli(a: TrainGeneratorArgs) -> anyhow::Result<()> {
+pub fn train_generator_cli(a: TrainGeneratorArgs) -> anyhow::Result<()> {
     let layout = if a.dense { TokenLayout::Dense } else { TokenLayout::Keys { tokens: a.tokens, weighted: !a.unweighted_keys } };
     let opts = TrainOptions {
         data: a.data, out: a.out, config: a.config, steps: a.steps, minutes: a.minutes, batch: a.batch, seed: a.seed, layout,

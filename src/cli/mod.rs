@@ -12,8 +12,10 @@ mod motion;
 mod omomo;
 mod parity;
 mod pipeline;
+mod rl;
 mod sim;
 mod task;
+mod text;
 mod viz;
 
 #[derive(Parser)]
@@ -59,15 +61,32 @@ enum Command {
     /// Generate interactions with the key-action generator: from a dataset split's conditions
     /// (--data) or from a task in a JSON file (--spec); writes a dataset folder.
     Generate(generator::GenerateArgs),
-    /// Train a model (`train generator`: the key-action generator).
-    #[command(subcommand)]
-    Train(generator::TrainCommand),
     /// Export models to other tools' formats (MJCF for MuJoCo).
     #[command(subcommand)]
     Export(sim::ExportCommand),
     /// Performance benchmarks: GPU kernels and the DiT (`kernels`), physics (`physics`).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Text conditioning: CLIP token ids and text embeddings of a local CLIP folder (`text embed`).
+    #[command(subcommand)]
+    Text(text::TextCommand),
+    /// Train a learned part: `train generator` (the key-action generator), `train tracker` (the
+    /// contact-aware tracking policy, PPO).
+    #[command(subcommand)]
+    Train(TrainCommand),
+    /// Track reference motions in physics with the trained policy (or `--open-loop`); writes the
+    /// simulated motions as a dataset folder.
+    Track(rl::TrackArgs),
+}
+
+/// `hoi-gpu train ...`: one subcommand per learned part.
+#[derive(Subcommand)]
+enum TrainCommand {
+    /// Train the key-action generator (conditioned DiT, DDPM x0-prediction, L1) on a dataset's
+    /// train split; checkpoints, curves and the model go to --out.
+    Generator(generator::TrainGeneratorArgs),
+    /// Train the contact-aware tracking policy with PPO on the train split's motions.
+    Tracker(rl::TrainTrackerArgs),
 }
 
 /// Which split of a dataset folder a command reads (`--split`).
@@ -102,9 +121,12 @@ pub fn run() -> std::process::ExitCode {
         Command::Parity(c) => parity::run(c),
         Command::Sim(c) => sim::run_sim(c),
         Command::Export(c) => sim::run_export(c),
-        Command::Train(c) => generator::train(c),
         Command::Generate(a) => generator::generate(a),
         Command::Bench(c) => bench::run(c),
+        Command::Text(c) => text::run(c),
+        Command::Train(TrainCommand::Generator(a)) => generator::train_generator_cli(a),
+        Command::Train(TrainCommand::Tracker(a)) => rl::train_tracker_cmd(a),
+        Command::Track(a) => rl::track(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

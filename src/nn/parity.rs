@@ -94,7 +94,8 @@ fn read_n_heads(file: &Checkpoint) -> Result<usize> {
     }
 }
 
-fn read_f32(file: &Checkpoint, name: &str) -> Result<HostTensor> {
+/// Tensor `name` of a parity file, with the names it has when missing.
+pub fn read_f32(file: &Checkpoint, name: &str) -> Result<HostTensor> {
     file.tensors.get(name).cloned().with_context(|| {
         let names: Vec<&String> = file.tensors.keys().collect();
         format!("tensor `{name}` is missing (the file has {names:?})")

@@ -1,5 +1,5 @@
-//! Element-wise ops: activations (ReLU, GELU tanh form, SiLU, tanh), abs, square, affine
-//! `alpha·x + beta`, and broadcasting add/sub/mul (numpy rules, up to 8 dimensions).
+//! Element-wise ops: activations (ReLU, GELU tanh form and exact, SiLU, tanh, QuickGELU), exp,
+//! abs, square, affine `alpha·x + beta`, and broadcasting add/sub/mul (numpy rules, up to 8 dimensions).
 
 use crate::gpu::host::HostTensor;
 use crate::gpu::shaders::{Kernel, ELEMENTWISE};
@@ -21,6 +21,14 @@ pub enum Unary {
     /// `alpha · x + beta`.
     Affine { alpha: f32, beta: f32 },
     Tanh,
+    /// QuickGELU `x·σ(1.702x)`, the MLP activation of OpenAI's CLIP.
+    QuickGelu,
+    /// Exact GELU `x·Φ(x) = x·(1 + erf(x/√2))/2` (PyTorch's default `gelu`), erf to 1.5e-7
+    /// (Abramowitz & Stegun 7.1.26).
+    GeluErf,
+    /// `exp(x)`, the argument clamped to at most 80 so the result stays finite in f32 (Gaussian
+    /// standard deviations, PPO probability ratios).
+    Exp,
 }
 
 impl Unary {
@@ -33,6 +41,9 @@ impl Unary {
             Unary::Square => (4, 0.0, 0.0),
             Unary::Affine { alpha, beta } => (5, alpha, beta),
             Unary::Tanh => (6, 0.0, 0.0),
+            Unary::QuickGelu => (7, 0.0, 0.0),
+            Unary::GeluErf => (8, 0.0, 0.0),
+            Unary::Exp => (9, 0.0, 0.0),
         }
     }
 
@@ -47,6 +58,9 @@ impl Unary {
             Unary::Square => xd * xd,
             Unary::Affine { alpha, beta } => alpha as f64 * xd + beta as f64,
             Unary::Tanh => xd.clamp(-TANH_CLAMP, TANH_CLAMP).tanh(),
+            Unary::QuickGelu => xd * sigmoid(QUICK_GELU_K * xd),
+            Unary::GeluErf => 0.5 * xd * (1.0 + erf(xd * std::f64::consts::FRAC_1_SQRT_2)),
+            Unary::Exp => xd.min(EXP_MAX).exp(),
         };
         y as f32
     }
@@ -79,6 +93,15 @@ impl Unary {
                 let t = xd.clamp(-TANH_CLAMP, TANH_CLAMP).tanh();
                 1.0 - t * t
             }
+            Unary::QuickGelu => {
+                let s = sigmoid(QUICK_GELU_K * xd);
+                s * (1.0 + QUICK_GELU_K * xd * (1.0 - s))
+            }
+            Unary::GeluErf => {
+                let density = (-0.5 * xd * xd).exp() / (2.0 * std::f64::consts::PI).sqrt();
+                0.5 * (1.0 + erf(xd * std::f64::consts::FRAC_1_SQRT_2)) + xd * density
+            }
+            Unary::Exp => xd.min(EXP_MAX).exp(),
         };
         d as f32
     }
@@ -87,6 +110,21 @@ impl Unary {
 const GELU_C: f64 = 0.7978845608028654;
 const GELU_A: f64 = 0.044715;
 const TANH_CLAMP: f64 = 15.0;
+/// The sigmoid's slope in QuickGELU (CLIP's constant).
+const QUICK_GELU_K: f64 = 1.702;
+
+/// Abramowitz & Stegun 7.1.26 coefficients (p, a1..a5) of erf; absolute error below 1.5e-7.
+const ERF_P: f64 = 0.3275911;
+const ERF_A: [f64; 5] = [0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429];
+
+/// erf(x) by Abramowitz & Stegun 7.1.26 (the shader uses the same formula in f32).
+fn erf(x: f64) -> f64 {
+    let t = 1.0 / (1.0 + ERF_P * x.abs());
+    let poly = ERF_A.iter().rev().fold(0.0, |acc, a| acc * t + a) * t;
+    (1.0 - poly * (-x * x).exp()).copysign(x)
+}
+/// Largest argument of [`Unary::Exp`] (exp(80) ≈ 5.5e34 is finite in f32).
+const EXP_MAX: f64 = 80.0;
 
 fn sigmoid(x: f64) -> f64 {
     1.0 / (1.0 + (-x.clamp(-80.0, 80.0)).exp())
