@@ -131,7 +131,7 @@ fn a_tiny_model_overfits_a_few_windows_and_sampling_reproduces_them() {
             let spread: f32 = s.tokens.iter().map(|v| v.abs()).sum::<f32>() / got.len() as f32;
             assert!(err < 0.4 * cross && err < 0.2 * spread, "{sampler:?}, window {k}: mean token error {err}, windows differ by {cross}, mean |token| {spread}");
             // The free tokens' times come back (the model was never told them): within ~20 frames
-            // on average after 400 steps (measured 0.14-0.28; a model that ignores them scores ~0.5).
+            // on average after 400 steps (measured: up to 0.28 of the [-1, 1] range).
             let time_err: f32 = (5..25).map(|t| (got[t * TOKEN_DIM + 220] - s.tokens[t * TOKEN_DIM + 220]).abs()).sum::<f32>() / 20.0;
             assert!(time_err < 0.35, "{sampler:?}, window {k}: mean time error {time_err} (of the [-1, 1] range)");
         }
