@@ -8,6 +8,7 @@ mod data;
 mod eval;
 mod generator;
 mod gpu;
+mod infer;
 mod motion;
 mod omomo;
 mod parity;
@@ -77,6 +78,9 @@ enum Command {
     /// Track reference motions in physics with the trained policy (or `--open-loop`); writes the
     /// simulated motions as a dataset folder.
     Track(rl::TrackArgs),
+    /// Generate a task from SPEC.json and execute it in physics with the tracker (Algorithm 1);
+    /// writes the executed motion as a dataset folder with its figures.
+    Infer(infer::InferArgs),
 }
 
 /// `hoi-gpu train ...`: one subcommand per learned part.
@@ -127,6 +131,7 @@ pub fn run() -> std::process::ExitCode {
         Command::Train(TrainCommand::Generator(a)) => generator::train_generator_cli(a),
         Command::Train(TrainCommand::Tracker(a)) => rl::train_tracker_cmd(a),
         Command::Track(a) => rl::track(a),
+        Command::Infer(a) => infer::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

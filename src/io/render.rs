@@ -37,6 +37,13 @@ impl Image {
         })
     }
 
+    /// `images` one above the other (all of the same width), e.g. two filmstrips to compare.
+    pub fn stacked(images: &[Image]) -> Result<Image> {
+        let first = images.first().context("no image to stack")?;
+        ensure!(images.iter().all(|i| i.width == first.width), "stacked images must share a width ({:?})", images.iter().map(|i| i.width).collect::<Vec<_>>());
+        Ok(Image { width: first.width, height: images.iter().map(|i| i.height).sum(), rgb: images.iter().flat_map(|i| i.rgb.iter().copied()).collect() })
+    }
+
     /// PNG bytes.
     pub fn encode_png(&self) -> Result<Vec<u8>> {
         let mut out = Vec::new();

@@ -4,6 +4,7 @@ pub mod baseline;
 pub mod demo;
 pub mod eval_generator;
 pub mod generate;
+pub mod infer;
 pub mod physics;
 pub mod report;
 pub mod train_generator;

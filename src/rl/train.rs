@@ -259,7 +259,6 @@ impl Trainer {
             rewards: Vec::with_capacity(steps * n),
             dones: Vec::with_capacity(steps * n),
         };
-        let mut lengths = vec![0u64; n];
         for _ in 0..steps {
             self.norm.update(self.env.observations())?;
             let obs = self.normalised(self.env.observations())?;
@@ -273,13 +272,12 @@ impl Trainer {
             self.env.step(&actions)?;
             let mut rewards = self.env.rewards().to_vec();
             self.bootstrap_cut_episodes(&mut rewards, gamma)?;
-            for (e, len) in lengths.iter_mut().enumerate() {
-                *len += 1;
-                if self.env.dones()[e] > 0.5 {
+            // Lengths from the environments: an episode may have started in an earlier iteration.
+            for (e, end) in self.env.last_episode_ends().into_iter().enumerate() {
+                if let (true, Some(end)) = (self.env.dones()[e] > 0.5, end) {
                     tally.ended += 1;
-                    tally.length_sum += *len;
-                    tally.tracked += u64::from(self.env.terminated()[e] < 0.5);
-                    *len = 0;
+                    tally.length_sum += end.steps as u64;
+                    tally.tracked += u64::from(end.termination.is_none());
                 }
             }
             r.obs.extend_from_slice(&obs);
