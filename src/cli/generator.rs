@@ -233,16 +233,11 @@ pub struct EvalGeneratorArgs {
     out: Option<PathBuf>,
 }
 
-fn sampler_arg(s: &str) -> anyhow::Result<Sampler> {
-    let (kind, steps) = s.split_once(':').with_context(|| format!("sampler {s:?} must look like ddpm:200 or ddim:50"))?;
-    Sampler::parse(kind, steps.parse().with_context(|| format!("sampler {s:?}: steps must be a number"))?)
-}
-
 pub fn eval_generator(a: EvalGeneratorArgs) -> anyhow::Result<()> {
     let gpu = Gpu::new()?;
     let opts = EvalGeneratorOptions {
         model: a.model.unwrap_or_else(default_model_dir), data: a.data, unweighted: a.unweighted, dense: a.dense, seeds: a.seeds,
-        seeds_1000: a.seeds_1000, ablation_sampler: sampler_arg(&a.ablation_sampler)?, long_sampler: sampler_arg(&a.long_sampler)?,
+        seeds_1000: a.seeds_1000, ablation_sampler: Sampler::parse_pair(&a.ablation_sampler)?, long_sampler: Sampler::parse_pair(&a.long_sampler)?,
         batch: a.batch, speed: !a.no_speed, skip_long: a.no_long,
     };
     let e = evaluate_generator(&gpu, &opts)?;

@@ -66,7 +66,7 @@ pub fn run(a: InferArgs) -> Result<()> {
         println!("wrote {} (executed motion, {REPORT_FILE}) and {}", opts.out.display(), opts.out.join(REFERENCE_FOLDER).display());
     }
     for p in [&opts.mcap, &opts.png].into_iter().flatten() {
-        println!("wrote {}", p.display());
+        eprintln!("wrote {}", p.display());
     }
     Ok(())
 }

@@ -9,6 +9,7 @@ mod eval;
 mod generator;
 mod gpu;
 mod infer;
+mod method;
 mod motion;
 mod omomo;
 mod parity;
@@ -71,16 +72,25 @@ enum Command {
     /// Text conditioning: CLIP token ids and text embeddings of a local CLIP folder (`text embed`).
     #[command(subcommand)]
     Text(text::TextCommand),
-    /// Train a learned part: `train generator` (the key-action generator), `train tracker` (the
-    /// contact-aware tracking policy, PPO).
-    #[command(subcommand)]
-    Train(TrainCommand),
+    /// Train the whole method (`train --out RUN`: data, generator, tracker, rounds of mutual
+    /// fine-tuning, report), or one learned part: `train generator`, `train tracker`.
+    Train(TrainArgs),
     /// Track reference motions in physics with the trained policy (or `--open-loop`); writes the
     /// simulated motions as a dataset folder.
     Track(rl::TrackArgs),
     /// Generate a task from SPEC.json and execute it in physics with the tracker (Algorithm 1);
     /// writes the executed motion as a dataset folder with its figures.
     Infer(infer::InferArgs),
+}
+
+/// `hoi-gpu train`: the whole method, or one learned part with a subcommand.
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
+struct TrainArgs {
+    #[command(subcommand)]
+    part: Option<TrainCommand>,
+    #[command(flatten)]
+    method: method::MethodArgs,
 }
 
 /// `hoi-gpu train ...`: one subcommand per learned part.
@@ -128,8 +138,9 @@ pub fn run() -> std::process::ExitCode {
         Command::Generate(a) => generator::generate(a),
         Command::Bench(c) => bench::run(c),
         Command::Text(c) => text::run(c),
-        Command::Train(TrainCommand::Generator(a)) => generator::train_generator_cli(a),
-        Command::Train(TrainCommand::Tracker(a)) => rl::train_tracker_cmd(a),
+        Command::Train(TrainArgs { part: Some(TrainCommand::Generator(a)), .. }) => generator::train_generator_cli(a),
+        Command::Train(TrainArgs { part: Some(TrainCommand::Tracker(a)), .. }) => rl::train_tracker_cmd(a),
+        Command::Train(TrainArgs { part: None, method: a }) => method::run(a),
         Command::Track(a) => rl::track(a),
         Command::Infer(a) => infer::run(a),
     };

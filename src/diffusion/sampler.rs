@@ -35,6 +35,14 @@ impl Sampler {
         }
     }
 
+    /// From `kind:steps`, e.g. `ddpm:200` or `ddim:50` (configs and CLI flags).
+    pub fn parse_pair(s: &str) -> Result<Sampler> {
+        let (kind, steps) = s.split_once(':').with_context(|| format!("sampler {s:?} must look like ddpm:200 or ddim:50"))?;
+        let steps: usize = steps.parse().with_context(|| format!("sampler {s:?}: steps must be a number"))?;
+        anyhow::ensure!(steps > 0, "sampler {s:?}: at least one step");
+        Sampler::parse(kind, steps)
+    }
+
     pub fn steps(&self) -> usize {
         match *self {
             Sampler::Ddpm { steps } | Sampler::Ddim { steps } => steps,

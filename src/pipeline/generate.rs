@@ -67,7 +67,8 @@ pub fn generate_from_dataset(gpu: &Gpu, model: &Generator, gt: &Dataset, split: 
     Ok(out)
 }
 
-fn run_tasks(gpu: &Gpu, model: &Generator, geometry: &ObjectGeometry, tasks: &[Task], opts: GenerateOptions) -> Result<Vec<Vec<f32>>> {
+/// Generates `tasks` with `model` (its text encoder embeds their prompts): dense world frames per task.
+pub fn run_tasks(gpu: &Gpu, model: &Generator, geometry: &ObjectGeometry, tasks: &[Task], opts: GenerateOptions) -> Result<Vec<Vec<f32>>> {
     let mut encoder = model.spec.text_encoder()?;
     let prompts: Vec<String> = tasks.iter().map(|t| t.text.clone()).collect();
     let text = TextTable::new(gpu, encoder.as_mut(), &prompts)?;

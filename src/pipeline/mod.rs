@@ -3,8 +3,10 @@
 pub mod baseline;
 pub mod demo;
 pub mod eval_generator;
+pub mod finetune;
 pub mod generate;
 pub mod infer;
+pub mod method;
 pub mod physics;
 pub mod report;
 pub mod train_generator;

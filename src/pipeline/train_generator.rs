@@ -267,6 +267,15 @@ fn save_run(run: &Run, opts: &TrainOptions) -> Result<()> {
     write_curves(&opts.out, &run.curves)
 }
 
+/// Optimiser steps the run in `run_dir` has checkpointed.
+pub fn checkpointed_steps(run_dir: &Path) -> Result<usize> {
+    let path = run_dir.join(CHECKPOINT_FILE);
+    let ckpt = Checkpoint::load(&path)?;
+    let state: TrainState = serde_json::from_str(ckpt.metadata.get("train_state").with_context(|| format!("{} has no training state", path.display()))?)
+        .with_context(|| format!("{}: bad training state", path.display()))?;
+    Ok(state.step)
+}
+
 fn resume_run(gpu: &Gpu, opts: &TrainOptions) -> Result<Run> {
     let path = opts.out.join(CHECKPOINT_FILE);
     ensure!(path.is_file(), "--resume: {} has no {CHECKPOINT_FILE} (start without --resume)", opts.out.display());

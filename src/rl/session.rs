@@ -105,6 +105,14 @@ pub fn train_tracker(gpu: &Gpu, opts: &SessionOptions) -> Result<Trainer> {
     Ok(trainer)
 }
 
+/// Iterations the run in `run_dir` has checkpointed.
+pub fn checkpointed_iterations(run_dir: &Path) -> Result<u64> {
+    let path = run_dir.join(CHECKPOINT_FILE);
+    let ck = crate::gpu::Checkpoint::load(&path)?;
+    let it = ck.metadata.get("iteration").with_context(|| format!("{} has no iteration count", path.display()))?;
+    it.parse().with_context(|| format!("{}: iteration {it:?} is not a number", path.display()))
+}
+
 /// The task a checkpoint was trained with (its references must be built with it).
 fn peek_task(path: &Path) -> Result<TaskConfig> {
     let ck = crate::gpu::Checkpoint::load(path)?;
