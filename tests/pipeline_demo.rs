@@ -29,7 +29,7 @@ fn quick_demo_reports_every_stage_and_resumes() {
     let run = demo(&out, &[]);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "{stderr}");
-    for stage in ["gpu", "data", "check", "keyactions", "baseline", "views", "physics"] {
+    for stage in ["gpu", "data", "check", "keyactions", "baseline", "views", "physics", "models"] {
         assert!(stderr.contains(&format!("{stage} done")), "progress names stage {stage}: {stderr}");
     }
 
@@ -43,6 +43,8 @@ fn quick_demo_reports_every_stage_and_resumes() {
         "## 4. Lin baseline", "| T_s (mm) | T_e (mm) | T_xy (mm) |", "| Lin (GT keys, threshold 0.05 m) |", "| ground truth |",
         "## 5. Views", "_gt.png)", "_lin.png)", ".mcap",
         "## 6. Physics", "| survived (frames) |", "_sim.png)",
+        "## 7. The shipped models", "| shipped generator, DDIM 50 |", "| shipped tracker, ground-truth references |", "| open-loop PD, ground-truth references |",
+        "| shipped tracker executing the generated motions |", "_tracked.png)", "| `assets/specs/carry_smallbox.json` |", "spec_carry_smallbox_long.png)",
         "## Timings",
     ] {
         assert!(md.contains(needle), "report.md lacks `{needle}`:\n{md}");
@@ -75,6 +77,18 @@ fn quick_demo_reports_every_stage_and_resumes() {
         assert_eq!(r["termination"].is_null(), survived == total, "a replay ends early only by a termination rule: {r}");
     }
     assert!(out.join(json["physics"]["sim_png"].as_str().expect("path")).is_file());
+    let models = &json["models"];
+    for row in models["tracking"].as_array().expect("tracking rows") {
+        assert_eq!(row[1]["sequences"], 4, "every test sequence is executed: {row}");
+    }
+    let specs = models["specs"].as_array().expect("spec runs");
+    assert_eq!(specs.len(), 2, "both built-in specs run");
+    for r in specs {
+        let (asked, executed) = (r["report"]["frames"].as_u64().expect("frames"), r["report"]["simulated"]["frames"].as_u64().expect("frames"));
+        assert!(executed >= 1 && executed <= asked && r["report"]["generated"]["frames"] == asked, "{r}");
+        assert!(out.join(r["png"].as_str().expect("path")).is_file());
+    }
+    assert!(out.join(models["tracked_png"].as_str().expect("path")).is_file());
 
     // Resume: the dataset is reused, not rewritten.
     let data_file = out.join("data/test.safetensors");

@@ -66,7 +66,7 @@ fn lin(a: LinArgs) -> anyhow::Result<()> {
 
 #[derive(Args)]
 pub struct DemoArgs {
-    /// Output folder: data/, lin/, lin_conditions/, viz/, report.md, report.json.
+    /// Output folder: data/, lin/, lin_conditions/, viz/, models/, report.md, report.json.
     #[arg(long)]
     out: PathBuf,
     /// Sequences to generate (default: the embedded default dataset; 17 with --quick).
@@ -81,11 +81,16 @@ pub struct DemoArgs {
     /// Regenerate OUT/data even if it already holds a dataset (default: reuse it).
     #[arg(long)]
     fresh: bool,
+    /// Models of the learned stage: a folder with `generator/` and `tracker/` (default: the
+    /// shipped ones in assets/models; `hoi-gpu train` writes RUN/models).
+    #[arg(long)]
+    models: Option<PathBuf>,
 }
 
 /// `hoi-gpu demo`: every stage, then the report on stdout.
 pub fn demo(a: DemoArgs) -> anyhow::Result<()> {
-    let opts = DemoOptions { out: a.out, sequences: a.sequences, seed: a.seed, quick: a.quick, fresh: a.fresh };
+    let models = a.models.unwrap_or_else(hoi_gpu::pipeline::infer::default_models_dir);
+    let opts = DemoOptions { out: a.out, sequences: a.sequences, seed: a.seed, quick: a.quick, fresh: a.fresh, models };
     let report = run_demo(&opts)?;
     print!("{}", report.markdown()?);
     eprintln!("wrote {} and {}", opts.out.join("report.md").display(), opts.out.join("report.json").display());

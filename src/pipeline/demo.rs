@@ -2,13 +2,15 @@
 //! data. Stages, in order: the compute adapter (first, so a machine without one fails fast), the
 //! procedural dataset, its quality check, key-action statistics, the Lin baseline with its
 //! generation table, a filmstrip and an MCAP of one test sequence, and open-loop PD replay of the
-//! test sequences in physics (with the same views of one). Every number lands in `OUT/report.md`
-//! and `OUT/report.json`.
+//! test sequences in physics (with the same views of one), and the shipped models: the generator
+//! on the test split, the tracker on ground-truth and generated motions, and the built-in specs
+//! through `infer` (`demo_models`). Every number lands in `OUT/report.md` and `OUT/report.json`.
 //!
 //! Re-running with an existing `OUT/data` reuses it (resume) unless `fresh` is set; the other
 //! stages are cheap and always rerun. A failing stage's error names the stage.
 
 use super::baseline::{check_output_folder, split_label, write_lin, LinOptions, CONDITION_FRAMES};
+use super::demo_models::models_stage;
 use super::physics::replay_sequences;
 use super::report::{DataSummary, DemoReport, KeyActionRow, LinRun, PhysicsStage, QualitySummary, StageTiming, ViewFiles};
 use crate::data::dataset::{Dataset, Split, SplitName, WINDOW_LEN};
@@ -44,6 +46,8 @@ pub struct DemoOptions {
     pub quick: bool,
     /// Regenerate `out/data` even when it already holds a dataset.
     pub fresh: bool,
+    /// Folder with the models of the learned stage (`generator/`, `tracker/`).
+    pub models: PathBuf,
 }
 
 impl DemoOptions {
@@ -60,7 +64,7 @@ impl DemoOptions {
 pub const VIZ_FOLDER: &str = "viz";
 
 /// Names of the stages, in the order they run.
-pub const STAGES: [&str; 7] = ["gpu", "data", "check", "keyactions", "baseline", "views", "physics"];
+pub const STAGES: [&str; 8] = ["gpu", "data", "check", "keyactions", "baseline", "views", "physics", "models"];
 
 /// Runs one stage: announces it, times it, and names it in any error.
 struct StageRunner {
@@ -93,6 +97,7 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport> {
     let baseline = stages.run("baseline", || baseline_stage(&ds, &opts.out))?;
     let views = stages.run("views", || views_stage(&ds, &opts.out))?;
     let physics = stages.run("physics", || physics_stage(&ds, &opts.out))?;
+    let models = stages.run("models", || models_stage(&ds, &opts.out, &opts.models))?;
     let report = DemoReport {
         version: env!("CARGO_PKG_VERSION"),
         out: opts.out.display().to_string(),
@@ -104,6 +109,7 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport> {
         baseline,
         views,
         physics,
+        models,
         timings: stages.timings,
         total_seconds: started.elapsed().as_secs_f64(),
     };
@@ -258,7 +264,7 @@ mod tests {
         let is_test = |i: usize| plan(i).subject >= 16;
         assert!((0..MIN_SEQUENCES_WITH_TEST - 1).all(|i| !is_test(i)) && is_test(MIN_SEQUENCES_WITH_TEST - 1));
         assert_eq!((0..QUICK_SEQUENCES).filter(|&i| is_test(i)).count(), 4, "--quick has 4 test sequences");
-        let opts = DemoOptions { out: PathBuf::from("x"), sequences: None, seed: 0, quick: true, fresh: false };
+        let opts = DemoOptions { out: PathBuf::from("x"), sequences: None, seed: 0, quick: true, fresh: false, models: PathBuf::from("m") };
         assert_eq!(opts.sequence_count(), QUICK_SEQUENCES);
         assert_eq!(DemoOptions { quick: false, ..opts.clone() }.sequence_count(), DEFAULT_SEQUENCES);
         assert_eq!(DemoOptions { sequences: Some(5), ..opts }.sequence_count(), 5);

@@ -17,7 +17,7 @@ use crate::eval::metrics::tracking::{hand_contacts_from_labels, tracking_metrics
 use crate::geometry::objects::object;
 use crate::gpu::Gpu;
 use crate::io::render::{filmstrip, FilmstripOptions, Image};
-use crate::io::view::LoadedSequence;
+use crate::io::view::{LoadedSequence, Waypoint};
 use crate::motion::features::Frame;
 use crate::rl::session::split_references;
 use crate::rl::track::{track_references, write_ghost_mcap, write_tracks, Controller};
@@ -161,7 +161,7 @@ pub fn infer(gpu: &Gpu, opts: &InferOptions) -> Result<InferReport> {
     };
     crate::atomic_file::write_atomic(&opts.out.join(REPORT_FILE), serde_json::to_string_pretty(&report)?.as_bytes())?;
     if let Some(path) = &opts.png {
-        comparison_filmstrip(&reference_ds, &sim_ds, &spec)?.write_png(path)?;
+        comparison_filmstrip(&reference_ds, &sim_ds, &spec.name, Some(spec_waypoints(&spec)))?.write_png(path)?;
     }
     Ok(report)
 }
@@ -189,14 +189,16 @@ pub fn condition_figures(spec: &SpecTask, frames: &[Frame], physical: PhysicalMe
     }
 }
 
-/// The generated reference's filmstrip above the simulated motion's, conditions drawn on both;
-/// each strip spans its own motion (the simulated one ends where a rule stopped it).
-fn comparison_filmstrip(reference: &Dataset, simulated: &Dataset, spec: &SpecTask) -> Result<Image> {
-    let strip = |ds: &Dataset| -> Result<Image> {
-        let seq = LoadedSequence::load(ds, &spec.name)?;
+/// The reference's filmstrip above the simulated motion's (sequence `name` in both folders),
+/// with `waypoints` drawn on both (None: the reference's own condition frames); each strip spans
+/// its own motion (the simulated one ends where a rule stopped it).
+pub fn comparison_filmstrip(reference: &Dataset, simulated: &Dataset, name: &str, waypoints: Option<Vec<Waypoint>>) -> Result<Image> {
+    let reference_seq = LoadedSequence::load(reference, name)?;
+    let marks = waypoints.unwrap_or_else(|| crate::io::view::waypoints(&reference_seq.frames));
+    let strip = |seq: &LoadedSequence| -> Result<Image> {
         let mut view = seq.view();
-        view.waypoints = spec_waypoints(spec);
+        view.waypoints = marks.clone();
         Ok(filmstrip(&view, FilmstripOptions::default())?.image)
     };
-    Image::stacked(&[strip(reference)?, strip(simulated)?])
+    Image::stacked(&[strip(&reference_seq)?, strip(&LoadedSequence::load(simulated, name)?)?])
 }

@@ -16,20 +16,21 @@
 //! never wall time, for the same reason.
 
 use super::finetune::{copies_for_share, generate_round, round_tasks, write_mixed, KeepRule, TaskPlan};
-use super::generate::{generate_from_dataset, load_model, objects_of, write_generated, Span};
+use super::generate::{load_model, objects_of, write_generated};
+use super::pair::{execute_test_split, fresh_dir, generate_test_split};
 use super::train_generator::{checkpointed_steps, train_generator, TrainOptions, MODEL_FILE};
-use crate::data::dataset::{Dataset, Split, SplitName};
+use crate::data::dataset::{Dataset, Split};
 use crate::data::synth::{write_dataset, DEFAULT_SEQUENCES};
 use crate::diffusion::generate::GenerateOptions;
 use crate::diffusion::sampler::Sampler;
 use crate::diffusion::tokens::TokenLayout;
-use crate::eval::dataset_eval::{evaluate_motion, evaluate_tracking, Window};
+use crate::eval::dataset_eval::TrackingEvaluation;
 use crate::eval::metrics::{GenerationMetrics, PhysicalMetrics, TrackingSummary};
 use crate::eval::report::{generation_table, tracking_table};
 use crate::gpu::Gpu;
 use crate::rl::policy::PolicyConfig;
-use crate::rl::session::{checkpointed_iterations, split_references, train_tracker, Budget, SessionOptions};
-use crate::rl::track::{track_references, write_tracks, Controller};
+use crate::rl::session::{checkpointed_iterations, train_tracker, Budget, SessionOptions};
+use crate::rl::track::Controller;
 use crate::rl::train::{TrainConfig, TrainedPolicy, CHECKPOINT_FILE as TRACKER_CHECKPOINT, POLICY_FILE};
 use anyhow::{bail, ensure, Context, Result};
 use serde::{Deserialize, Serialize};
@@ -68,6 +69,10 @@ pub struct GeneratorPlan {
     pub eval_every: usize,
     /// `builtin` or `clip:DIR`.
     pub text_encoder: String,
+    /// Continue this `train generator` run (its folder is copied; its options must match these)
+    /// instead of starting from scratch; `steps` counts its steps too.
+    #[serde(default)]
+    pub init_from: Option<PathBuf>,
 }
 
 /// The tracker's training on ground truth.
@@ -75,6 +80,10 @@ pub struct GeneratorPlan {
 #[serde(deny_unknown_fields)]
 pub struct TrackerPlan {
     pub iterations: u64,
+    /// Continue this `train tracker` run (its folder is copied; its own config then applies)
+    /// instead of starting from scratch; `iterations` counts its iterations too.
+    #[serde(default)]
+    pub init_from: Option<PathBuf>,
     /// PPO, network and task config (`threads` is replaced by the machine's core count).
     pub train: TrainConfig,
 }
@@ -120,8 +129,8 @@ impl Default for MethodConfig {
     fn default() -> Self {
         MethodConfig {
             data: DataPlan { sequences: None, seed: 0 },
-            generator: GeneratorPlan { config: "d128".into(), steps: 3000, batch: 32, lr: 2e-4, seed: 0, checkpoint_every: 100, eval_every: 100, text_encoder: "builtin".into() },
-            tracker: TrackerPlan { iterations: 500, train: TrainConfig::default() },
+            generator: GeneratorPlan { config: "d128".into(), steps: 3000, batch: 32, lr: 2e-4, seed: 0, checkpoint_every: 100, eval_every: 100, text_encoder: "builtin".into(), init_from: None },
+            tracker: TrackerPlan { iterations: 500, init_from: None, train: TrainConfig::default() },
             finetune: FinetunePlan {
                 rounds: 2,
                 tasks: TaskPlan { max_tasks: None, perturbed_copies: 1, perturb_m: 0.1 },
@@ -152,7 +161,7 @@ impl MethodConfig {
         MethodConfig {
             data: DataPlan { sequences: Some(super::demo::QUICK_SEQUENCES), seed: 0 },
             generator: GeneratorPlan { config: "d32".into(), steps: 30, batch: 4, checkpoint_every: 10, eval_every: 10, ..d.generator },
-            tracker: TrackerPlan { iterations: 4, train },
+            tracker: TrackerPlan { iterations: 4, init_from: None, train },
             finetune: FinetunePlan {
                 rounds: 1,
                 tasks: TaskPlan { max_tasks: Some(4), perturbed_copies: 1, perturb_m: 0.1 },
@@ -382,14 +391,6 @@ fn stage_data(ctx: &Ctx) -> Result<Value> {
     Ok(json!({"data": dir.display().to_string(), "train": ds.train.len(), "test": ds.test.len()}))
 }
 
-/// Removes what an interrupted attempt of a non-training stage left, and creates the folder.
-fn fresh_dir(dir: &Path) -> Result<()> {
-    if dir.exists() {
-        std::fs::remove_dir_all(dir).with_context(|| format!("cannot clear {}", dir.display()))?;
-    }
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))
-}
-
 fn generator_options(ctx: &Ctx, data: PathBuf, out: PathBuf, steps: usize) -> TrainOptions {
     let g = &ctx.config.generator;
     TrainOptions {
@@ -412,7 +413,12 @@ fn generator_options(ctx: &Ctx, data: PathBuf, out: PathBuf, steps: usize) -> Tr
 
 fn stage_generator(ctx: &Ctx) -> Result<Value> {
     let out = ctx.generator_dir(0);
-    let resume = out.join(super::train_generator::CHECKPOINT_FILE).is_file();
+    let ck = super::train_generator::CHECKPOINT_FILE;
+    if let Some(from) = &ctx.config.generator.init_from {
+        ensure!(from.join(ck).is_file(), "generator.init_from: {} holds no `train generator` checkpoint ({ck})", from.display());
+        seed_run_folder(from, &out, ck)?;
+    }
+    let resume = out.join(ck).is_file();
     let s = train_generator(ctx.gpu, &generator_options(ctx, ctx.data_dir(), out, ctx.config.generator.steps), resume, ctx.progress)?;
     Ok(serde_json::to_value(s)?)
 }
@@ -425,6 +431,10 @@ fn tracker_session(ctx: &Ctx, out: PathBuf, refs: Option<PathBuf>, iterations: u
 }
 
 fn stage_tracker(ctx: &Ctx) -> Result<Value> {
+    if let Some(from) = &ctx.config.tracker.init_from {
+        ensure!(from.join(TRACKER_CHECKPOINT).is_file(), "tracker.init_from: {} holds no `train tracker` checkpoint ({TRACKER_CHECKPOINT})", from.display());
+        seed_run_folder(from, &ctx.tracker_dir(0), TRACKER_CHECKPOINT)?;
+    }
     let t = train_tracker(ctx.gpu, &tracker_session(ctx, ctx.tracker_dir(0), None, ctx.config.tracker.iterations))?;
     Ok(json!({"iterations": t.iteration, "policy_steps": t.policy_steps, "seconds": t.seconds}))
 }
@@ -443,22 +453,16 @@ fn stage_generate(ctx: &Ctx, r: usize, out: &Path, salt: u64) -> Result<Value> {
     Ok(json!({"tasks": tasks.len(), "generator": ctx.generator_dir(source).display().to_string()}))
 }
 
-/// Executes `generated` (its test split) with the policy in `tracker_dir`; writes `out`.
-fn execute(ctx: &Ctx, tracker_dir: &Path, generated: &Dataset, out: &Path) -> Result<Dataset> {
+/// Executes `generated` (its test split) with the policy in `tracker_dir` into `out`.
+fn execute(ctx: &Ctx, tracker_dir: &Path, generated: &Dataset, out: &Path) -> Result<(Dataset, TrackingEvaluation)> {
     let policy = TrainedPolicy::load(ctx.gpu, tracker_dir)?;
-    let task = policy.config.task.clone();
-    let refs = split_references(generated, SplitName::Test, &task)?;
-    let tracks = track_references(&Controller::Policy(&policy), &refs, &task, refs.len().min(64), machine_threads())?;
-    fresh_dir(out)?;
-    let picked: Vec<usize> = (0..refs.len()).collect();
-    write_tracks(generated, SplitName::Test, &picked, tracks, &format!("policy {}", tracker_dir.display()), out)?;
-    Dataset::open(out)
+    let label = format!("policy {}", tracker_dir.display());
+    execute_test_split(&Controller::Policy(&policy), &label, &policy.config.task.clone(), generated, machine_threads(), out)
 }
 
 fn stage_execute(ctx: &Ctx, r: usize, rdir: &Path) -> Result<Value> {
     let generated = Dataset::open(&rdir.join("generated"))?;
-    let executed = execute(ctx, &ctx.tracker_dir(r - 1), &generated, &rdir.join("executed"))?;
-    let eval = evaluate_tracking(&executed, &generated, SplitName::Test)?;
+    let (_, eval) = execute(ctx, &ctx.tracker_dir(r - 1), &generated, &rdir.join("executed"))?;
     let reference_frames = |name: &str| generated.test.find(name).map_or(0, |i| generated.test.sequences[i].len);
     let kept: Vec<String> = eval.sequences.iter().filter(|s| ctx.config.finetune.keep.keeps(&s.metrics, reference_frames(&s.name))).map(|s| s.name.clone()).collect();
     Ok(json!({"executed": eval.sequences.len(), "kept": kept, "tracking": eval.summary, "executed_physical": eval.sim_physical}))
@@ -530,14 +534,10 @@ fn evaluate_pair(ctx: &Ctx, r: usize, out: &Path) -> Result<PairEvaluation> {
     let gt = Dataset::open(&ctx.data_dir())?;
     let model = load_model(ctx.gpu, &ctx.generator_dir(r))?;
     let opts = ctx.sampling(&ctx.config.eval.sampler, ctx.config.eval.seed)?;
-    let generated = generate_from_dataset(ctx.gpu, &model, &gt, SplitName::Test, Span::Window, opts)?;
     fresh_dir(out)?;
-    let gen_dir = out.join("generated");
-    let gen_ds = write_generated(&gen_dir, &generated, &objects_of(&gt, &generated)?, format!("test-split conditions generated by {}", ctx.generator_dir(r).display()), opts.seed)?;
-    let generation = evaluate_motion(&gen_ds, &gt, SplitName::Test, Window::default())?.mean;
-    let executed = execute(ctx, &ctx.tracker_dir(r), &gen_ds, &out.join("executed"))?;
-    let tracking = evaluate_tracking(&executed, &gen_ds, SplitName::Test)?;
-    Ok(PairEvaluation { generation, tracking: tracking.summary, executed_physical: tracking.sim_physical })
+    let (generated, generation) = generate_test_split(ctx.gpu, &model, &ctx.generator_dir(r).display().to_string(), &gt, opts, &out.join("generated"))?;
+    let (_, tracking) = execute(ctx, &ctx.tracker_dir(r), &generated, &out.join("executed"))?;
+    Ok(PairEvaluation { generation: generation.mean, tracking: tracking.summary, executed_physical: tracking.sim_physical })
 }
 
 /// `report.md`, `report.json` and `models/` (the last round's generator model and tracker policy).

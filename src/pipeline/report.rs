@@ -2,12 +2,14 @@
 //! `report.json` and rendered as `report.md` (markdown tables, units in the headers).
 
 use super::baseline::{key_count_table, KeyCountStats, LinOptions};
+use super::demo_models::ModelsStage;
 use super::physics::ReplaySummary;
 use crate::atomic_file::write_atomic;
 use crate::data::dataset::Dataset;
 use crate::eval::dataset_quality::DatasetQuality;
 use crate::eval::dataset_eval::MotionEvaluation;
-use crate::eval::report::generation_table;
+use crate::eval::metrics::TrackingSummary;
+use crate::eval::report::{generation_table, physical_table, tracking_table};
 use crate::gpu::AdapterSummary;
 use crate::motion::keyactions::KeyActionSummary;
 use crate::motion::skeleton::JOINT_NAMES;
@@ -34,6 +36,7 @@ pub struct DemoReport {
     pub baseline: Vec<LinRun>,
     pub views: ViewFiles,
     pub physics: PhysicsStage,
+    pub models: ModelsStage,
     pub timings: Vec<StageTiming>,
     pub total_seconds: f64,
 }
@@ -149,6 +152,7 @@ impl DemoReport {
         self.baseline_section(&mut s)?;
         self.views_section(&mut s)?;
         self.physics_section(&mut s)?;
+        self.models_section(&mut s)?;
         writeln!(s, "## Timings\n\n| stage | seconds |\n|---|---|")?;
         for t in &self.timings {
             writeln!(s, "| {} | {:.2} |", t.stage, t.seconds)?;
@@ -242,6 +246,35 @@ impl DemoReport {
         writeln!(s, "Lin baseline (first 120 frames):\n\n![Lin baseline]({})\n", v.lin_png)?;
         writeln!(s, "MCAP for Foxglove: `{}` ({} scenes on /scene, {:.1} MB); open it in Foxglove (Open local file) and add a 3D panel.\n",
             v.mcap, v.mcap_scenes, v.mcap_bytes as f64 / 1e6)?;
+        Ok(())
+    }
+
+    fn models_section(&self, s: &mut String) -> Result<()> {
+        let m = &self.models;
+        writeln!(s, "## 7. The shipped models (`{}`; generator sampled with {})\n", m.models, m.sampler)?;
+        writeln!(s, "Table 1, the generator on the test split (first 120 frames; `models/generated`):\n")?;
+        let gen_rows = vec![(format!("shipped generator, {}", m.sampler), serde_json::to_value(&m.generation)?), ("ground truth".to_string(), serde_json::to_value(&m.ground_truth_physical)?)];
+        writeln!(s, "{}", generation_table(&gen_rows))?;
+        writeln!(s, "Table 3, tracking from frame 0 under the evaluation rules (METRICS.md):\n")?;
+        let track_rows: Vec<(String, &TrackingSummary)> = m.tracking.iter().map(|(l, t)| (l.clone(), t)).collect();
+        writeln!(s, "{}", tracking_table(&track_rows))?;
+        writeln!(s, "Table 2, how physical each motion is:\n")?;
+        let phys_rows: Vec<(String, serde_json::Value)> = m.physical.iter().map(|(l, p)| Ok((l.clone(), serde_json::to_value(p)?))).collect::<Result<_>>()?;
+        writeln!(s, "{}", physical_table(&phys_rows))?;
+        writeln!(s, "{}: the ground truth (top) and the shipped tracker executing it (bottom):\n\n![tracked]({})\n", m.tracked_sequence, m.tracked_png)?;
+        writeln!(s, "Built-in specs through `hoi-gpu infer` (generated reference on top, its execution in physics below):\n")?;
+        writeln!(s, "| spec | frames | executed | ended | waypoint err gen / sim (mm, waypoints reached) | goal err gen / sim (mm) | Succ_tgt sim | Succ_cont | TTR | FS sim (mm) | P_hand sim (mm) |\n|---|---|---|---|---|---|---|---|---|---|---|")?;
+        let mm = |v: Option<f32>| v.map_or("–".to_string(), |x| format!("{:.0}", x * 1000.0));
+        for r in &m.specs {
+            let (g, x) = (&r.report.generated, &r.report.simulated);
+            writeln!(s, "| `{}` | {} | {} | {} | {} / {} | {} / {} | {} | {} | {:.1} % | {:.2} | {:.3} |", r.spec, r.report.frames, x.frames,
+                r.report.termination.as_deref().unwrap_or("reached the end"), mm(g.mean_waypoint_error_m), mm(x.mean_waypoint_error_m),
+                mm(Some(g.goal_error_m)), mm(Some(x.goal_error_m)), x.succ_tgt, r.report.tracking.succ_cont, 100.0 * r.report.tracking.ttr, x.physical.fs_mm, x.physical.p_hand_mm)?;
+        }
+        writeln!(s)?;
+        for r in &m.specs {
+            writeln!(s, "`{}`:\n\n![{}]({})\n", r.spec, r.spec, r.png)?;
+        }
         Ok(())
     }
 
