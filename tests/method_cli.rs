@@ -146,6 +146,26 @@ fn quick_run_killed_twice_and_resumed_ends_with_the_same_models() {
     assert!(String::from_utf8_lossy(&refused.stderr).contains("not empty"), "{}", String::from_utf8_lossy(&refused.stderr));
 
     infer_on_the_quick_models(tmp.path(), &a.join("models"));
+    ablation_table_of_the_quick_run(tmp.path(), &a);
+}
+
+/// `eval ablation` on the quick run: one row per pair given, each scored on every test sequence.
+fn ablation_table_of_the_quick_run(tmp: &Path, run: &Path) {
+    let out = tmp.join("table4");
+    let o = run_ok(hoi().args(["eval", "ablation", "--all-objects", "--sampler", "ddim:4", "--run"]).arg(run).arg("--data").arg(run.join("data"))
+        .arg("--no-contact-guidance").arg(run.join("tracker")).arg("--out").arg(&out));
+    let md = String::from_utf8_lossy(&o.stdout);
+    for needle in ["| Succ | E_pos^obj (mm) | E_rot^obj (rad) | E_pos (mm) |", "| Full |", "| w.o. contact guidance |", "| w.o. fine-tune |"] {
+        assert!(md.contains(needle), "Table 4 lacks `{needle}`:\n{md}");
+    }
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap()).unwrap();
+    let rows = json["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 3);
+    for r in rows {
+        assert_eq!(r["summary"]["sequences"], 4, "{r}");
+    }
+    let missing = hoi().args(["eval", "ablation", "--object", "nosuchobject", "--run"]).arg(run).arg("--data").arg(run.join("data")).output().unwrap();
+    assert!(!missing.status.success() && String::from_utf8_lossy(&missing.stderr).contains("no sequence of nosuchobject"));
 }
 
 /// `infer` with the quick run's models: a dataset folder with the executed motion, the reference,

@@ -23,6 +23,42 @@ enum EvalCommand {
     /// Table 1 of the key-action generator (with baselines and oracles), the long-horizon table
     /// and the sampling speed.
     Generator(super::generator::EvalGeneratorArgs),
+    /// Table 4, the ablation: Full / w.o. key action / w.o. contact guidance / w.o. fine-tune,
+    /// each pair generating and executing one object's test windows.
+    Ablation(AblationArgs),
+}
+
+#[derive(Args)]
+struct AblationArgs {
+    /// A `hoi-gpu train` run: its models/ (Full) and generator/ + tracker/ (w.o. fine-tune).
+    #[arg(long)]
+    run: PathBuf,
+    /// Dataset folder whose test split is used.
+    #[arg(long)]
+    data: PathBuf,
+    /// A generator trained with `train generator --dense` (row w.o. key action).
+    #[arg(long)]
+    dense: Option<PathBuf>,
+    /// A tracker trained with `train tracker --no-contact-guidance` (row w.o. contact guidance).
+    #[arg(long)]
+    no_contact_guidance: Option<PathBuf>,
+    /// Objects whose test sequences are used (the paper: smallbox).
+    #[arg(long, default_values_t = vec!["smallbox".to_string()], conflicts_with = "all_objects")]
+    object: Vec<String>,
+    /// Every test sequence instead.
+    #[arg(long)]
+    all_objects: bool,
+    /// Sampler of the generated motions, e.g. ddim:50 or ddpm:200.
+    #[arg(long, default_value = "ddim:50")]
+    sampler: String,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Also write the table to FILE.md and FILE.json.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Working folder for the generated and executed motions (default: RUN/ablation).
+    #[arg(long)]
+    work: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -64,7 +100,29 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         EvalCommand::Motion(m) => motion(m),
         EvalCommand::Track(t) => track(t),
         EvalCommand::Generator(g) => super::generator::eval_generator(g),
+        EvalCommand::Ablation(a) => ablation(a),
     }
+}
+
+fn ablation(a: AblationArgs) -> anyhow::Result<()> {
+    use hoi_gpu::pipeline::ablation::{ablation_table, rows_of_run, AblationOptions};
+    let gpu = hoi_gpu::gpu::Gpu::new()?;
+    let opts = AblationOptions {
+        data: a.data,
+        objects: if a.all_objects { Vec::new() } else { a.object },
+        rows: rows_of_run(&a.run, a.dense.as_deref(), a.no_contact_guidance.as_deref()),
+        sampling: hoi_gpu::diffusion::generate::GenerateOptions { sampler: hoi_gpu::diffusion::sampler::Sampler::parse_pair(&a.sampler)?, seed: a.seed, batch: 32 },
+        threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        work: a.work.unwrap_or_else(|| a.run.join("ablation")),
+    };
+    let table = ablation_table(&gpu, &opts)?;
+    let md = table.markdown();
+    print!("{md}");
+    if let Some(out) = &a.out {
+        hoi_gpu::atomic_file::write_atomic(&out.with_extension("md"), md.as_bytes())?;
+        hoi_gpu::atomic_file::write_atomic(&out.with_extension("json"), serde_json::to_string_pretty(&table)?.as_bytes())?;
+    }
+    Ok(())
 }
 
 fn motion(a: MotionArgs) -> anyhow::Result<()> {

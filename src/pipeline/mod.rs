@@ -1,5 +1,6 @@
 //! End-to-end runs built from the other stages: baselines, the demo pipeline, generator training.
 
+pub mod ablation;
 pub mod baseline;
 pub mod demo;
 pub mod demo_models;
