@@ -4,6 +4,7 @@
 
 pub mod kernels;
 pub mod ppo;
+pub mod profile;
 
 /// Wall-clock seconds of `f`.
 pub fn time_s<T>(f: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<(T, f64)> {

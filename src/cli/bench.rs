@@ -17,6 +17,25 @@ pub enum BenchCommand {
     Physics(sim::BenchPhysicsArgs),
     /// PPO: rollout policy steps/s, update seconds and end-to-end training policy steps/s.
     Ppo(PpoArgs),
+    /// Where a DiT step's time goes: ms, share, GFLOPS and GB/s per op kind and per layer shape,
+    /// with dispatch counts (every dispatch timed alone).
+    Profile(ProfileArgs),
+}
+
+#[derive(clap::Args)]
+pub struct ProfileArgs {
+    /// DiT size: d512, d256, d128, d32.
+    #[arg(long, default_value = "d512")]
+    config: String,
+    /// train (one training step) or sample (one denoising step).
+    #[arg(long, default_value = "train")]
+    mode: String,
+    /// Windows per step.
+    #[arg(long, default_value_t = hoi_gpu::bench::kernels::TRAIN_BATCH)]
+    batch: usize,
+    /// One JSON object per line instead of tables.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -60,6 +79,16 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             }
             Ok(())
         }
+        BenchCommand::Profile(a) => {
+            let gpu = Gpu::new()?;
+            anyhow::ensure!(a.batch > 0, "--batch must be at least 1");
+            let mode = hoi_gpu::bench::profile::ProfileMode::parse(&a.mode)?;
+            let lines = hoi_gpu::bench::profile::profile(&gpu, &a.config, mode, a.batch)?;
+            for line in &lines {
+                println!("{}", if a.json { line.to_string() } else { profile_row(line, gpu.adapter_info().name.as_str()) });
+            }
+            Ok(())
+        }
         BenchCommand::Kernels(a) => {
             let gpu = Gpu::new()?;
             if !a.json {
@@ -78,6 +107,19 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
 }
 
 /// `bench key=value ...` without the adapter (printed once above).
+/// One readable line of a profile: the summary, or an op kind / shape row.
+fn profile_row(line: &Value, adapter: &str) -> String {
+    if line.get("bench").is_some() {
+        return format!("profile {} {} batch {} on {adapter}: {} dispatches, unprofiled step {:.1} ms, profiled sum {:.1} ms\n{:<34} {:>22} {:>6} {:>9} {:>6} {:>8} {:>7}",
+            line["config"].as_str().unwrap_or("?"), line["mode"].as_str().unwrap_or("?"), line["batch"], line["dispatches"], line["unprofiled_step_ms"].as_f64().unwrap_or(0.0), line["profiled_sum_ms"].as_f64().unwrap_or(0.0),
+            "op", "shape (first params)", "calls", "ms", "share", "GFLOPS", "GB/s");
+    }
+    let shape = line.get("params").map_or("(all shapes)".to_string(), |p| p.to_string());
+    let gflops = line["gflops"].as_f64().map_or("-".to_string(), |g| format!("{g:.1}"));
+    format!("{:<34} {:>22} {:>6} {:>9.2} {:>5.1}% {:>8} {:>7.1}", line["op"].as_str().unwrap_or("?"), shape, line["dispatches"],
+        line["ms"].as_f64().unwrap_or(0.0), 100.0 * line["share"].as_f64().unwrap_or(0.0), gflops, line["gb_per_s"].as_f64().unwrap_or(0.0))
+}
+
 fn readable(line: &Value) -> String {
     let Some(obj) = line.as_object() else { return line.to_string() };
     let mut parts = vec![obj.get("bench").and_then(Value::as_str).unwrap_or("?").to_string()];

@@ -2,6 +2,7 @@
 //! buffer pool, pending command encoder) that every tensor and op goes through.
 
 use super::pool::BufferPool;
+use super::profile::{DispatchRecord, PendingRecord, Profile};
 use super::recorder::Recorder;
 use super::shaders::{Kernel, PipelineCache, FIRST_OUTPUT_BINDING};
 use anyhow::{bail, Context};
@@ -54,6 +55,8 @@ pub(crate) struct GpuInner {
     pub(crate) pipelines: PipelineCache,
     pub(crate) pool: Arc<Mutex<BufferPool>>,
     pub(crate) recorder: Mutex<Recorder>,
+    /// Open while `hoi-gpu bench profile` times dispatches one by one.
+    pub(crate) profile: Mutex<Option<Profile>>,
 }
 
 impl Gpu {
@@ -93,6 +96,7 @@ impl Gpu {
                 pipelines: PipelineCache::default(),
                 pool: Arc::new(Mutex::new(BufferPool::default())),
                 recorder: Mutex::new(recorder),
+                profile: Mutex::new(None),
             }),
         })
     }
@@ -171,13 +175,19 @@ impl Gpu {
     /// Records one dispatch of `kernel` with `params` (a Pod struct matching the shader's uniform,
     /// padded to 16 bytes) bound at binding 0, `reads` (read-only storage) at bindings 1.. and
     /// `writes` (read-write storage) at bindings 8...
-    pub(crate) fn launch<P: bytemuck::Pod>(
+    pub(crate) fn launch<P: bytemuck::Pod>(&self, kernel: &Kernel, params: &P, reads: &[&wgpu::Buffer], writes: &[&wgpu::Buffer], workgroups: [u32; 3]) {
+        self.launch_counted(kernel, params, reads, writes, workgroups, None);
+    }
+
+    /// [`Gpu::launch`] for an op that knows its floating-point operation count (for profiles).
+    pub(crate) fn launch_counted<P: bytemuck::Pod>(
         &self,
         kernel: &Kernel,
         params: &P,
         reads: &[&wgpu::Buffer],
         writes: &[&wgpu::Buffer],
         workgroups: [u32; 3],
+        flops: Option<f64>,
     ) {
         debug_assert!(reads.len() < FIRST_OUTPUT_BINDING as usize, "at most 7 inputs per kernel");
         assert_eq!(reads.len(), kernel.reads as usize, "{}: wrong number of inputs", kernel.entry);
@@ -189,7 +199,38 @@ impl Gpu {
         assert!(workgroups.iter().all(|&g| g <= max), "{}: dispatch {workgroups:?} exceeds {max} per dimension", kernel.entry);
         let device = &self.inner.device;
         let (pipeline, layout) = self.inner.pipelines.get(device, kernel);
+        let profiling = self.profile().is_some();
+        if !profiling {
+            self.recorder().dispatch(device, &pipeline, &layout, bytemuck::bytes_of(params), reads, writes, workgroups);
+            return;
+        }
+        // Flush earlier work untimed, then time this dispatch alone.
+        self.sync().expect("the device failed while profiling");
+        let bytes = reads.iter().chain(writes).map(|b| b.size()).sum();
+        let pending = PendingRecord::new(kernel.entry, bytemuck::bytes_of(params), workgroups, bytes, flops);
         self.recorder().dispatch(device, &pipeline, &layout, bytemuck::bytes_of(params), reads, writes, workgroups);
+        self.sync().expect("the device failed while profiling");
+        let record = pending.finish();
+        if let Some(p) = self.profile().as_mut() {
+            p.records.push(record);
+        }
+    }
+
+    /// Starts timing every dispatch one by one (slow: each is submitted and waited for alone).
+    pub fn start_profile(&self) -> anyhow::Result<()> {
+        self.sync()?;
+        *self.profile() = Some(Profile::default());
+        Ok(())
+    }
+
+    /// Ends the profile; the dispatches timed since [`Gpu::start_profile`] (none if none is open).
+    pub fn finish_profile(&self) -> anyhow::Result<Vec<DispatchRecord>> {
+        self.sync()?;
+        Ok(self.profile().take().map(|p| p.records).unwrap_or_default())
+    }
+
+    fn profile(&self) -> MutexGuard<'_, Option<Profile>> {
+        self.inner.profile.lock().expect("GPU profile mutex poisoned by an earlier panic")
     }
 
     /// Workgroup counts for `threads` invocations in groups of `group_size`, split over x and y

@@ -37,6 +37,7 @@ pub mod host;
 pub mod ops;
 pub mod optim;
 mod pool;
+pub mod profile;
 mod recorder;
 pub mod rng;
 mod shaders;

@@ -107,7 +107,8 @@ pub fn matmul_with(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, flavor:
         KernelFlavor::Gpu => (&TILED[which], [s.n.div_ceil(64) as u32, m.div_ceil(64) as u32, batch as u32]),
     };
     ensure!(s.k > 0 || numel(&s.out_shape) == 0, "matmul with an empty inner dimension (K = 0)");
-    gpu.launch(kernel, &params, &[a.buffer(), b.buffer()], &[out.buffer()], groups);
+    let flops = 2.0 * (batch * m * s.n * s.k) as f64;
+    gpu.launch_counted(kernel, &params, &[a.buffer(), b.buffer()], &[out.buffer()], groups, Some(flops));
     Ok(out)
 }
 
