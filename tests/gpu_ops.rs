@@ -164,7 +164,13 @@ fn quick_gelu_and_exact_gelu_golden_values() {
 fn broadcasting_binary_ops() {
     let g = gpu();
     let mut rng = Rng::new(4);
-    let shapes: [(&[usize], &[usize]); 4] = [(&[4, 5, 6], &[4, 5, 6]), (&[4, 5, 6], &[6]), (&[4, 1, 6], &[5, 1]), (&[1], &[3, 2])];
+    // Every path of the kernel: same shape (whole invocations and a partial last one), a last
+    // dimension that is a multiple of 4 (strided straight-line path, with stride 1 and 0), and
+    // the element-by-element loop.
+    let shapes: [(&[usize], &[usize]); 8] = [
+        (&[4, 5, 6], &[4, 5, 6]), (&[7, 5], &[7, 5]), (&[3, 8], &[8]), (&[2, 4, 8], &[2, 1, 8]), (&[2, 3, 4], &[3, 1]),
+        (&[4, 5, 6], &[6]), (&[4, 1, 6], &[5, 1]), (&[1], &[3, 2]),
+    ];
     for (sa, sb) in shapes {
         let (a, b) = (rng.host(sa), rng.host(sb));
         for op in [Binary::Add, Binary::Sub, Binary::Mul] {
