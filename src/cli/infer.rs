@@ -2,8 +2,6 @@
 
 use anyhow::Result;
 use clap::Args;
-use hoi_gpu::diffusion::generate::GenerateOptions;
-use hoi_gpu::diffusion::sampler::Sampler;
 use hoi_gpu::gpu::Gpu;
 use hoi_gpu::pipeline::infer::{default_models_dir, infer, InferOptions, InferReport, REFERENCE_FOLDER, REPORT_FILE};
 use std::path::PathBuf;
@@ -30,14 +28,8 @@ pub struct InferArgs {
     /// Print the figures as JSON.
     #[arg(long)]
     json: bool,
-    /// Sampler: ddpm (fewer steps than 1000 = respaced) or ddim.
-    #[arg(long, default_value = "ddpm")]
-    sampler: String,
-    #[arg(long, default_value_t = 200)]
-    steps: usize,
-    /// Seed of the sampling noise.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[command(flatten)]
+    sampling: super::generator::SamplingArgs,
     /// Physics worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -52,7 +44,7 @@ pub fn run(a: InferArgs) -> Result<()> {
         spec: a.spec,
         models: a.models.unwrap_or_else(default_models_dir),
         out: a.out,
-        sampling: GenerateOptions { sampler: Sampler::parse(&a.sampler, a.steps)?, seed: a.seed, batch: 1 },
+        sampling: a.sampling.options(1)?,
         threads: a.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
         mcap: a.mcap,
         png: a.png,
