@@ -195,6 +195,22 @@ fn infer_on_the_quick_models(tmp: &Path, models: &Path) {
 
     let again = hoi().args(["infer", "--spec"]).arg(&spec).arg("--models").arg(models).arg("--out").arg(&out).output().unwrap();
     assert!(!again.status.success(), "infer must not overwrite its output without --force");
+
+    // A mesh outside the catalogue is executed too (one box over its bounds).
+    let dir = tmp.join("objspec");
+    std::fs::create_dir_all(&dir).unwrap();
+    let corners: Vec<String> = (0..8).map(|i| format!("v {} {} {}", if i & 4 == 0 { -0.15 } else { 0.15 }, if i & 2 == 0 { -0.15 } else { 0.15 }, if i & 1 == 0 { -0.1 } else { 0.1 })).collect();
+    let faces = ["1 2 4 3", "5 7 8 6", "1 5 6 2", "3 4 8 7", "1 3 7 5", "2 6 8 4"];
+    let obj = corners.join("\n") + "\n" + &faces.iter().map(|f| format!("f {f}")).collect::<Vec<_>>().join("\n") + "\n";
+    std::fs::write(dir.join("crate.obj"), obj).unwrap();
+    let mut spec_json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&spec).unwrap()).unwrap();
+    spec_json["object"] = "crate.obj".into();
+    spec_json["mass"] = 3.0.into();
+    std::fs::write(dir.join("spec.json"), spec_json.to_string()).unwrap();
+    let o = run_ok(hoi().args(["infer", "--sampler", "ddim", "--steps", "4", "--json", "--spec"]).arg(dir.join("spec.json")).arg("--models").arg(models).arg("--out").arg(dir.join("out")));
+    let figures: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(figures["object"], "crate");
+    assert!(figures["simulated"]["frames"].as_u64().unwrap() >= 1);
 }
 
 #[test]

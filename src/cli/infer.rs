@@ -8,7 +8,8 @@ use std::path::PathBuf;
 
 #[derive(Args)]
 pub struct InferArgs {
-    /// The task (fields: see README, "Generating a task"); its object must be a catalogue object.
+    /// The task (fields: see README, "Generating a task"); an .obj object collides as one box over
+    /// its bounds (catalogue objects have their own collision parts).
     #[arg(long)]
     spec: PathBuf,
     /// Folder with `generator/` and `tracker/` (run folders or the shipped models); default:

@@ -19,10 +19,13 @@ use crate::gpu::Gpu;
 use crate::io::render::{filmstrip, FilmstripOptions, Image};
 use crate::io::view::{LoadedSequence, Waypoint};
 use crate::motion::features::Frame;
-use crate::rl::session::split_references;
+use crate::sim::runs::{reference_from_sequence, reference_with_object};
+use crate::sim::vec_env::Reference;
+use crate::sim::world::ObjectDesc;
 use crate::rl::track::{track_references, write_ghost_mcap, write_tracks, Controller};
 use crate::rl::train::TrainedPolicy;
-use anyhow::{ensure, Context, Result};
+use anyhow::{Context, Result};
+use std::sync::Arc;
 use glam::{Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -109,11 +112,6 @@ pub fn infer(gpu: &Gpu, opts: &InferOptions) -> Result<InferReport> {
     let spec_text = std::fs::read_to_string(&opts.spec).with_context(|| format!("cannot read the spec {}", opts.spec.display()))?;
     let base = opts.spec.parent().unwrap_or(Path::new("."));
     let spec = parse_spec(&spec_text, base, &generator).with_context(|| format!("spec {}", opts.spec.display()))?;
-    ensure!(
-        object(&spec.object_name).is_ok(),
-        "spec {}: object `{}` is not a catalogue object; physics needs one's collision parts (an .obj can be generated with `hoi-gpu generate --spec`, not executed)",
-        opts.spec.display(), spec.object_name
-    );
 
     eprintln!("[1/2] generating `{}` ({} frames, {}) ...", spec.name, spec.task.frames, opts.sampling.sampler.label());
     let started = Instant::now();
@@ -128,7 +126,7 @@ pub fn infer(gpu: &Gpu, opts: &InferOptions) -> Result<InferReport> {
     eprintln!("[2/2] executing it in physics with the tracker ...");
     let started = Instant::now();
     let task = policy.config.task.clone();
-    let references = split_references(&reference_ds, SplitName::Test, &task)?;
+    let references = vec![Arc::new(spec_reference(&reference_ds, &spec, &task)?)];
     let mut tracks = track_references(&Controller::Policy(&policy), &references, &task, 1, opts.threads)?;
     let tracking_seconds = started.elapsed().as_secs_f64();
     let termination = tracks[0].0.termination.clone();
@@ -164,6 +162,18 @@ pub fn infer(gpu: &Gpu, opts: &InferOptions) -> Result<InferReport> {
         comparison_filmstrip(&reference_ds, &sim_ds, &spec.name, Some(spec_waypoints(&spec)))?.write_png(path)?;
     }
     Ok(report)
+}
+
+/// The simulator's view of the generated spec motion: a catalogue object with its collision
+/// parts, or an .obj as one box over its bounds (documented approximation).
+fn spec_reference(reference_ds: &Dataset, spec: &SpecTask, task: &crate::sim::config::TaskConfig) -> Result<Reference> {
+    let split = reference_ds.split(SplitName::Test);
+    let frames = decode_frames(split.sequence_frames(0))?;
+    let meta = &split.sequences[0];
+    if object(&spec.object_name).is_ok() {
+        return reference_from_sequence(meta, &frames, task);
+    }
+    Ok(reference_with_object(meta, &frames, task, ObjectDesc::bounding_box(&spec.mesh, spec.mass_kg)))
 }
 
 /// How `frames` (starting at the spec's frame 0) meet the spec's waypoints and goal.

@@ -142,15 +142,21 @@ fn with_object(mut s: SimState, reference: &Reference, t: usize) -> SimState {
 /// subject's humanoid, and the catalogue object of the same name (physics needs one).
 pub fn reference_from_sequence(meta: &SequenceMeta, frames: &[Frame], task: &TaskConfig) -> Result<Reference> {
     let catalogue = object(&meta.object).with_context(|| format!("object of sequence {} (physics needs a catalogue object)", meta.name))?;
+    Ok(reference_with_object(meta, frames, task, ObjectDesc::from(&catalogue)))
+}
+
+/// [`reference_from_sequence`] with the object's physics model given (a mesh that is not in the
+/// catalogue, e.g. [`ObjectDesc::bounding_box`]).
+pub fn reference_with_object(meta: &SequenceMeta, frames: &[Frame], task: &TaskConfig, object: ObjectDesc) -> Reference {
     let skel = meta.skeleton();
-    Ok(Reference {
+    Reference {
         name: meta.name.clone(),
         states: frames_to_states(frames, meta.fps),
         humanoid: Arc::new(HumanoidDesc::from_skeleton(&skel)),
         body_shape: skel.shape,
-        object: Some(Arc::new(ObjectDesc::from(&catalogue))),
+        object: Some(Arc::new(object)),
         geometry_code: vec![0.0; task.obs.geometry_code_dim],
-    })
+    }
 }
 
 /// A reference standing still in the rest pose for `frames` frames, with the object (if any)

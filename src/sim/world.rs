@@ -11,6 +11,7 @@ use super::mjcf::{FRICTION, TIMESTEP_S};
 use super::obs::Contacts;
 use super::pd::{self, PdMode};
 use super::termination::state_is_finite;
+use crate::geometry::mesh::TriMesh;
 use crate::geometry::objects::{CatalogueObject, Primitive, Shape};
 use crate::motion::kinematics::{BodyState, SimState};
 use crate::motion::skeleton::NUM_JOINTS;
@@ -51,6 +52,14 @@ impl From<&CatalogueObject> for ObjectDesc {
 }
 
 impl ObjectDesc {
+    /// One box over the axis-aligned bounds of `mesh` (rest frame) with `mass_kg`: the collision
+    /// model of a mesh that is not in the catalogue (no hand-made parts for it).
+    pub fn bounding_box(mesh: &TriMesh, mass_kg: f32) -> ObjectDesc {
+        let (lo, hi) = mesh.aabb();
+        let part = Primitive { shape: Shape::Cuboid { half_extents: (hi - lo) * 0.5 }, center: (lo + hi) * 0.5, rotation: Quat::IDENTITY };
+        ObjectDesc { parts: vec![part], mass_kg }
+    }
+
     fn compound(&self) -> Result<SharedShape> {
         ensure!(!self.parts.is_empty(), "object has no primitives to collide with");
         ensure!(self.mass_kg.is_finite() && self.mass_kg > 0.0, "object mass {} kg must be positive", self.mass_kg);
