@@ -365,11 +365,11 @@ fn run_stage(ctx: &Ctx, id: &str, state: &RunState) -> Result<Value> {
             let r: usize = round.parse().with_context(|| format!("unknown stage {id}"))?;
             let rdir = ctx.dir(&format!("round{r}"));
             match step {
-                "generate" => stage_generate(ctx, r, &rdir.join("generated"), 2 * r as u64),
+                "generate" => stage_generate(ctx, r, r - 1, &rdir.join("generated"), 2 * r as u64),
                 "execute" => stage_execute(ctx, r, &rdir),
                 "mix" => stage_mix(ctx, r, &rdir, state),
                 "generator" => stage_finetune_generator(ctx, r, state),
-                "regenerate" => stage_generate(ctx, r, &rdir.join("regenerated"), 2 * r as u64 + 1),
+                "regenerate" => stage_generate(ctx, r, r, &rdir.join("regenerated"), 2 * r as u64 + 1),
                 "tracker" => stage_finetune_tracker(ctx, r),
                 "eval" => Ok(serde_json::to_value(evaluate_pair(ctx, r, &rdir.join("eval"))?)?),
                 _ => bail!("unknown stage {id}"),
@@ -439,11 +439,10 @@ fn stage_tracker(ctx: &Ctx) -> Result<Value> {
     Ok(json!({"iterations": t.iteration, "policy_steps": t.policy_steps, "seconds": t.seconds}))
 }
 
-/// Round `r`'s motions for train-split conditions, with the generator of round `r − 1`
-/// (`generate`) or of round `r` (`regenerate`), into the dataset folder `out`.
-fn stage_generate(ctx: &Ctx, r: usize, out: &Path, salt: u64) -> Result<Value> {
+/// Round `r`'s motions for train-split conditions, with the generator of round `source` (`r − 1`
+/// for `generate`, `r` for `regenerate`), into the dataset folder `out`.
+fn stage_generate(ctx: &Ctx, r: usize, source: usize, out: &Path, salt: u64) -> Result<Value> {
     let gt = Dataset::open(&ctx.data_dir())?;
-    let source = if out.ends_with("regenerated") { r } else { r - 1 };
     let model = load_model(ctx.gpu, &ctx.generator_dir(source))?;
     let seed = ctx.config.eval.seed ^ salt.wrapping_mul(0x9E37_79B9);
     let tasks = round_tasks(&gt.train, &ctx.config.finetune.tasks, seed)?;
