@@ -4,7 +4,7 @@
 mod gpu_common;
 use gpu_common::{assert_close, assert_close_tol, gpu, Rng};
 use hoi_gpu::gpu::ops::elementwise::{self as ew, Binary, Unary};
-use hoi_gpu::gpu::ops::matmul::{matmul_cpu, matmul_with};
+use hoi_gpu::gpu::ops::matmul::{matmul_cpu, matmul_using, matmul_with, MatmulKernel};
 use hoi_gpu::gpu::{HostTensor, KernelFlavor, Tolerance};
 use hoi_gpu::nn::dit::DitConfig;
 
@@ -34,6 +34,33 @@ fn matmul_all_transposes_both_variants_batched_and_shared() {
             }
         }
     }
+}
+
+#[test]
+fn texture_matmul_at_every_transpose_and_ragged_shape() {
+    // The texture kernel takes any shape of one product: K, M and N neither multiples of 4 nor
+    // of the 32 x 256 workgroup block (so the last block row and column are partial, and the
+    // zero padding along K matters), and a batched A times a shared B folded into one product.
+    let g = gpu();
+    let mut rng = Rng::new(11);
+    for (m, n, k) in [(70, 261, 221), (33, 5, 3), (1, 1, 1), (64, 300, 516)] {
+        for (ta, tb) in [(false, false), (false, true), (true, false), (true, true)] {
+            let a = rng.host(&if ta { [k, m] } else { [m, k] });
+            let b = rng.host(&if tb { [n, k] } else { [k, n] });
+            let want = matmul_cpu(&a, &b, ta, tb).unwrap();
+            let got = matmul_using(&a.to_gpu(g).unwrap(), &b.to_gpu(g).unwrap(), ta, tb, MatmulKernel::Texture).unwrap();
+            assert_eq!(got.shape(), &want.shape[..]);
+            assert_close(&format!("texture {m}x{n}x{k} ta={ta} tb={tb}"), &got.to_vec().unwrap(), &want.data);
+        }
+    }
+    let (a, b) = (rng.host(&[3, 25, 221]), rng.host(&[512, 221]));
+    let want = matmul_cpu(&a, &b, false, true).unwrap();
+    let got = matmul_using(&a.to_gpu(g).unwrap(), &b.to_gpu(g).unwrap(), false, true, MatmulKernel::Texture).unwrap();
+    assert_eq!(got.shape(), &[3, 25, 512]);
+    assert_close("texture, batch folded into M", &got.to_vec().unwrap(), &want.data);
+    // A batched B cannot be folded: the texture kernel refuses it, naming itself.
+    let err = matmul_using(&a.to_gpu(g).unwrap(), &rng.host(&[3, 221, 8]).to_gpu(g).unwrap(), false, false, MatmulKernel::Texture).unwrap_err();
+    assert!(err.to_string().contains("Texture matmul kernel cannot take"), "{err}");
 }
 
 #[test]

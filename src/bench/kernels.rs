@@ -96,11 +96,11 @@ pub fn run(gpu: &Gpu, opts: &KernelBenchOptions, emit: &mut dyn FnMut(Value)) ->
         [("d512", DitConfig::D512), ("d256", DitConfig::D256), ("d128", DitConfig::D128)].into_iter().filter(|(n, _)| opts.wants_config(n)).collect();
     if opts.wants("matmul") {
         for n in [256, 512, 1024] {
-            out(bench_matmul(gpu, n, n, n, false, "square", opts)?);
+            bench_matmul(gpu, n, n, n, false, "square", opts)?.into_iter().for_each(&mut out);
         }
         for (name, cfg) in &configs {
             for (m, n, k, label) in dit_matmul_shapes(name, cfg) {
-                out(bench_matmul(gpu, m, n, k, true, &label, opts)?);
+                bench_matmul(gpu, m, n, k, true, &label, opts)?.into_iter().for_each(&mut out);
             }
         }
     }
@@ -126,23 +126,32 @@ fn random_tensor(gpu: &Gpu, rng: &mut Rng, shape: &[usize]) -> Result<Tensor> {
     init_tensor(rng, gpu, shape, Init::Normal { std: 1.0 })
 }
 
-/// GFLOPS of `reps` matmuls A [m, k] · B (B [k, n], or [n, k] with `trans_b`) in one submit.
-pub fn bench_matmul(gpu: &Gpu, m: usize, n: usize, k: usize, trans_b: bool, label: &str, opts: &KernelBenchOptions) -> Result<Value> {
+/// GFLOPS of `reps` matmuls A [m, k] · B (B [k, n], or [n, k] with `trans_b`) in one submit,
+/// with the kernel `matmul` chooses and, where that is the texture kernel, once more with the
+/// storage-buffer kernel it replaces (`"kernel"` names each; `"chosen"` marks the first).
+pub fn bench_matmul(gpu: &Gpu, m: usize, n: usize, k: usize, trans_b: bool, label: &str, opts: &KernelBenchOptions) -> Result<Vec<Value>> {
     let mut rng = Rng::new(1);
     let a = random_tensor(gpu, &mut rng, &[m, k])?;
     let b = random_tensor(gpu, &mut rng, &if trans_b { [n, k] } else { [k, n] })?;
     let flops = 2.0 * (m * n * k) as f64;
     let reps = ((opts.matmul_flops() / flops).ceil() as usize).clamp(3, 1000);
-    matmul::matmul(&a, &b, false, trans_b)?;
-    gpu.sync()?;
-    let (_, secs) = time_s(|| {
-        for _ in 0..reps {
-            matmul::matmul(&a, &b, false, trans_b)?;
-        }
-        gpu.sync()
-    })?;
-    Ok(json!({"bench": "matmul", "shape": label, "m": m, "n": n, "k": k, "trans_b": trans_b,
-              "reps": reps, "ms_per_call": secs * 1e3 / reps as f64, "gflops": flops * reps as f64 / secs / 1e9}))
+    let (chosen, buffer_kernel) = matmul::kernel_choice(gpu, a.shape(), b.shape(), false, trans_b)?;
+    let kernels = if chosen == buffer_kernel { vec![chosen] } else { vec![chosen, buffer_kernel] };
+    let mut lines = Vec::new();
+    for kernel in kernels {
+        matmul::matmul_using(&a, &b, false, trans_b, kernel)?;
+        gpu.sync()?;
+        let (_, secs) = time_s(|| {
+            for _ in 0..reps {
+                matmul::matmul_using(&a, &b, false, trans_b, kernel)?;
+            }
+            gpu.sync()
+        })?;
+        lines.push(json!({"bench": "matmul", "shape": label, "m": m, "n": n, "k": k, "trans_b": trans_b,
+                          "kernel": format!("{kernel:?}"), "chosen": kernel == chosen,
+                          "reps": reps, "ms_per_call": secs * 1e3 / reps as f64, "gflops": flops * reps as f64 / secs / 1e9}));
+    }
+    Ok(lines)
 }
 
 /// Fused attention at the training batch: forward and forward + backward, ms per call.

@@ -5,6 +5,7 @@ use super::pool::BufferPool;
 use super::profile::{DispatchRecord, PendingRecord, Profile};
 use super::recorder::Recorder;
 use super::shaders::{Kernel, PipelineCache, FIRST_OUTPUT_BINDING};
+use super::texture::TexturePool;
 use anyhow::{bail, Context};
 use std::sync::{Arc, Mutex, MutexGuard};
 
@@ -54,6 +55,7 @@ pub(crate) struct GpuInner {
     pub(crate) flavor: KernelFlavor,
     pub(crate) pipelines: PipelineCache,
     pub(crate) pool: Arc<Mutex<BufferPool>>,
+    pub(crate) textures: Mutex<TexturePool>,
     pub(crate) recorder: Mutex<Recorder>,
     /// Open while `hoi-gpu bench profile` times dispatches one by one.
     pub(crate) profile: Mutex<Option<Profile>>,
@@ -95,6 +97,7 @@ impl Gpu {
                 flavor,
                 pipelines: PipelineCache::default(),
                 pool: Arc::new(Mutex::new(BufferPool::default())),
+                textures: Mutex::new(TexturePool::default()),
                 recorder: Mutex::new(recorder),
                 profile: Mutex::new(None),
             }),
@@ -159,9 +162,10 @@ impl Gpu {
         self.inner.pipelines.len()
     }
 
-    /// Frees every idle pooled buffer (e.g. between training and sampling phases).
+    /// Frees every idle pooled buffer and texture (e.g. between training and sampling phases).
     pub fn trim_pool(&self) {
         self.pool().clear();
+        self.textures().clear();
     }
 
     pub(crate) fn wait(&self) -> anyhow::Result<()> {
@@ -189,6 +193,23 @@ impl Gpu {
         workgroups: [u32; 3],
         flops: Option<f64>,
     ) {
+        let bytes = reads.iter().chain(writes).map(|b| b.size()).sum();
+        let reads: Vec<_> = reads.iter().map(|b| b.as_entire_binding()).collect();
+        let writes: Vec<_> = writes.iter().map(|b| b.as_entire_binding()).collect();
+        self.launch_bound(kernel, params, &reads, &writes, workgroups, Cost { flops, bytes });
+    }
+
+    /// Records one dispatch with any bindings (buffers or texture views, as `kernel.io` says);
+    /// `cost` is what a profile reports for it.
+    pub(crate) fn launch_bound<P: bytemuck::Pod>(
+        &self,
+        kernel: &Kernel,
+        params: &P,
+        reads: &[wgpu::BindingResource],
+        writes: &[wgpu::BindingResource],
+        workgroups: [u32; 3],
+        cost: Cost,
+    ) {
         debug_assert!(reads.len() < FIRST_OUTPUT_BINDING as usize, "at most 7 inputs per kernel");
         assert_eq!(reads.len(), kernel.reads as usize, "{}: wrong number of inputs", kernel.entry);
         assert_eq!(writes.len(), kernel.writes as usize, "{}: wrong number of outputs", kernel.entry);
@@ -199,17 +220,25 @@ impl Gpu {
         assert!(workgroups.iter().all(|&g| g <= max), "{}: dispatch {workgroups:?} exceeds {max} per dimension", kernel.entry);
         let device = &self.inner.device;
         let (pipeline, layout) = self.inner.pipelines.get(device, kernel);
-        let profiling = self.profile().is_some();
-        if !profiling {
+        if !self.profiling() {
             self.recorder().dispatch(device, &pipeline, &layout, bytemuck::bytes_of(params), reads, writes, workgroups);
             return;
         }
         // Flush earlier work untimed, then time this dispatch alone.
         self.sync().expect("the device failed while profiling");
-        let bytes = reads.iter().chain(writes).map(|b| b.size()).sum();
-        let pending = PendingRecord::new(kernel.entry, bytemuck::bytes_of(params), workgroups, bytes, flops);
+        let pending = PendingRecord::new(kernel.entry, bytemuck::bytes_of(params), workgroups, cost.bytes, cost.flops);
         self.recorder().dispatch(device, &pipeline, &layout, bytemuck::bytes_of(params), reads, writes, workgroups);
         self.sync().expect("the device failed while profiling");
+        self.record_profiled(pending);
+    }
+
+    /// Whether a profile is open (every dispatch and copy timed alone).
+    pub(crate) fn profiling(&self) -> bool {
+        self.profile().is_some()
+    }
+
+    /// Ends the timing of work submitted and waited for alone while profiling.
+    pub(crate) fn record_profiled(&self, pending: PendingRecord) {
         let record = pending.finish();
         if let Some(p) = self.profile().as_mut() {
             p.records.push(record);
@@ -255,9 +284,21 @@ impl Gpu {
         self.inner.recorder.lock().expect("GPU recorder mutex poisoned by an earlier panic")
     }
 
+    pub(crate) fn textures(&self) -> MutexGuard<'_, TexturePool> {
+        self.inner.textures.lock().expect("GPU texture pool mutex poisoned by an earlier panic")
+    }
+
     pub(crate) fn pool(&self) -> MutexGuard<'_, BufferPool> {
         self.inner.pool.lock().expect("GPU buffer pool mutex poisoned by an earlier panic")
     }
+}
+
+/// What a profile records of a dispatch: its floating-point operations, where the op knows them,
+/// and the bytes of the resources it binds.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Cost {
+    pub(crate) flops: Option<f64>,
+    pub(crate) bytes: u64,
 }
 
 /// Limits we ask for: everything the adapter offers (big batches need big storage bindings).

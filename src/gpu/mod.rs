@@ -43,6 +43,7 @@ pub mod rng;
 mod shaders;
 pub mod tape;
 mod tensor;
+mod texture;
 
 pub use checkpoint::Checkpoint;
 pub use device::{list_adapters, AdapterSummary, Gpu, KernelFlavor, ADAPTER_ENV};

@@ -98,6 +98,16 @@ impl Recorder {
         }
     }
 
+    /// Records the copy of `buffer`'s first `size.width * size.height` texels (rows of
+    /// `bytes_per_row`, a multiple of 256) into `texture`.
+    pub(crate) fn copy_to_texture(&mut self, device: &wgpu::Device, buffer: &wgpu::Buffer, bytes_per_row: u32, texture: &wgpu::Texture, size: wgpu::Extent3d) {
+        self.encoder(device).copy_buffer_to_texture(
+            wgpu::TexelCopyBufferInfo { buffer, layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(bytes_per_row), rows_per_image: None } },
+            wgpu::TexelCopyTextureInfo { texture, mip_level: 0, origin: wgpu::Origin3d::ZERO, aspect: wgpu::TextureAspect::All },
+            size,
+        );
+    }
+
     /// Records zeroing of the first `bytes` (a multiple of 4) of `buffer`.
     pub(crate) fn clear(&mut self, device: &wgpu::Device, buffer: &wgpu::Buffer, bytes: u64) {
         if bytes > 0 {
@@ -124,8 +134,8 @@ impl Recorder {
         pipeline: &wgpu::ComputePipeline,
         layout: &wgpu::BindGroupLayout,
         params: &[u8],
-        reads: &[&wgpu::Buffer],
-        writes: &[&wgpu::Buffer],
+        reads: &[wgpu::BindingResource],
+        writes: &[wgpu::BindingResource],
         workgroups: [u32; 3],
     ) {
         let (arena, offset) = self.arena.push(device, params);
@@ -135,11 +145,11 @@ impl Recorder {
             binding: 0,
             resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: &arena, offset, size }),
         });
-        for (i, b) in reads.iter().enumerate() {
-            entries.push(wgpu::BindGroupEntry { binding: 1 + i as u32, resource: b.as_entire_binding() });
+        for (i, r) in reads.iter().enumerate() {
+            entries.push(wgpu::BindGroupEntry { binding: 1 + i as u32, resource: r.clone() });
         }
-        for (i, b) in writes.iter().enumerate() {
-            entries.push(wgpu::BindGroupEntry { binding: FIRST_OUTPUT_BINDING + i as u32, resource: b.as_entire_binding() });
+        for (i, w) in writes.iter().enumerate() {
+            entries.push(wgpu::BindGroupEntry { binding: FIRST_OUTPUT_BINDING + i as u32, resource: w.clone() });
         }
         let group = device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout, entries: &entries });
         let pass = self.pass(device);

@@ -2,7 +2,7 @@
 //! Every kernel uses the same binding convention: binding 0 is the file's uniform parameter block,
 //! bindings 1..=7 the read-only storage inputs, bindings 8.. the read-write outputs (so that
 //! entry points of one file never declare one binding with two different access modes); layouts
-//! are keyed by the two counts.
+//! are keyed by the two counts and by [`Io`] (a few kernels read or write textures instead).
 
 use std::collections::HashMap;
 use std::sync::Mutex;
@@ -31,10 +31,23 @@ shader!(SHAPE, "shape.wgsl");
 shader!(ATTENTION, "attention.wgsl");
 shader!(RNG, "rng.wgsl");
 shader!(OPTIM, "optim.wgsl");
+shader!(MATMUL_TEXTURE, "matmul_texture.wgsl");
+shader!(MATMUL_PACK, "matmul_pack.wgsl");
 
 /// Every shader file, for validation.
 #[cfg(test)]
-pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &REDUCE, &NORM, &SHAPE, &ATTENTION, &RNG, &OPTIM];
+pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &REDUCE, &NORM, &SHAPE, &ATTENTION, &RNG, &OPTIM, &MATMUL_TEXTURE, &MATMUL_PACK];
+
+/// What a kernel's inputs and outputs are bound as.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub(crate) enum Io {
+    /// Storage buffers in and out (almost every kernel).
+    Buffers,
+    /// Inputs are rgba32float textures read with `textureLoad`, outputs storage buffers.
+    TexturesIn,
+    /// Inputs are storage buffers, outputs write-only rgba32float storage textures.
+    TexturesOut,
+}
 
 /// A compute entry point with its binding counts and pipeline-overridable constants.
 pub(crate) struct Kernel {
@@ -43,19 +56,23 @@ pub(crate) struct Kernel {
     pub reads: u32,
     pub writes: u32,
     pub constants: &'static [(&'static str, f64)],
+    pub io: Io,
 }
 
 impl Kernel {
     pub(crate) const fn new(shader: &'static Shader, entry: &'static str, reads: u32, writes: u32) -> Kernel {
-        Kernel { shader, entry, reads, writes, constants: &[] }
+        Kernel { shader, entry, reads, writes, constants: &[], io: Io::Buffers }
     }
 }
+
+/// (inputs, outputs, what they are bound as): what a pipeline layout depends on.
+type LayoutKey = (u32, u32, Io);
 
 /// Pipelines are created on first use (about 0.15 s each on lavapipe) and kept.
 #[derive(Default)]
 pub(crate) struct PipelineCache {
     modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
-    layouts: Mutex<HashMap<(u32, u32), (wgpu::BindGroupLayout, wgpu::PipelineLayout)>>,
+    layouts: Mutex<HashMap<LayoutKey, (wgpu::BindGroupLayout, wgpu::PipelineLayout)>>,
     pipelines: Mutex<HashMap<String, (wgpu::ComputePipeline, wgpu::BindGroupLayout)>>,
 }
 
@@ -68,7 +85,7 @@ impl PipelineCache {
             return p.clone();
         }
         let module = self.module(device, kernel.shader);
-        let (group_layout, layout) = self.layout(device, kernel.reads, kernel.writes);
+        let (group_layout, layout) = self.layout(device, kernel.reads, kernel.writes, kernel.io);
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(kernel.entry),
             layout: Some(&layout),
@@ -99,24 +116,32 @@ impl PipelineCache {
             .clone()
     }
 
-    fn layout(&self, device: &wgpu::Device, reads: u32, writes: u32) -> (wgpu::BindGroupLayout, wgpu::PipelineLayout) {
+    fn layout(&self, device: &wgpu::Device, reads: u32, writes: u32, io: Io) -> (wgpu::BindGroupLayout, wgpu::PipelineLayout) {
         let mut layouts = self.layouts.lock().expect("layout cache mutex poisoned");
         layouts
-            .entry((reads, writes))
+            .entry((reads, writes, io))
             .or_insert_with(|| {
-                let buffer = |binding: u32, ty: wgpu::BufferBindingType| wgpu::BindGroupLayoutEntry {
-                    binding,
-                    visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Buffer { ty, has_dynamic_offset: false, min_binding_size: None },
-                    count: None,
+                let entry = |binding: u32, ty: wgpu::BindingType| wgpu::BindGroupLayoutEntry { binding, visibility: wgpu::ShaderStages::COMPUTE, ty, count: None };
+                let buffer = |ty| wgpu::BindingType::Buffer { ty, has_dynamic_offset: false, min_binding_size: None };
+                let read = match io {
+                    Io::TexturesIn => wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
+                    },
+                    Io::Buffers | Io::TexturesOut => buffer(wgpu::BufferBindingType::Storage { read_only: true }),
                 };
-                let mut entries = vec![buffer(0, wgpu::BufferBindingType::Uniform)];
-                for i in 0..reads {
-                    entries.push(buffer(1 + i, wgpu::BufferBindingType::Storage { read_only: true }));
-                }
-                for i in 0..writes {
-                    entries.push(buffer(FIRST_OUTPUT_BINDING + i, wgpu::BufferBindingType::Storage { read_only: false }));
-                }
+                let write = match io {
+                    Io::TexturesOut => wgpu::BindingType::StorageTexture {
+                        access: wgpu::StorageTextureAccess::WriteOnly,
+                        format: wgpu::TextureFormat::Rgba32Float,
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                    },
+                    Io::Buffers | Io::TexturesIn => buffer(wgpu::BufferBindingType::Storage { read_only: false }),
+                };
+                let mut entries = vec![entry(0, buffer(wgpu::BufferBindingType::Uniform))];
+                entries.extend((0..reads).map(|i| entry(1 + i, read)));
+                entries.extend((0..writes).map(|i| entry(FIRST_OUTPUT_BINDING + i, write)));
                 let group = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: None, entries: &entries });
                 let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                     label: None,

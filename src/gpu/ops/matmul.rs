@@ -3,10 +3,11 @@
 //! `[..., N, K]`); leading dimensions are batch dimensions, equal on both sides or absent on one
 //! side (that operand is shared by every batch, as a weight matrix is).
 
-use crate::gpu::device::KernelFlavor;
+use crate::gpu::device::{Cost, Gpu, KernelFlavor};
 use crate::gpu::host::HostTensor;
-use crate::gpu::shaders::{Kernel, MATMUL, MATMUL_VEC4};
+use crate::gpu::shaders::{Io, Kernel, MATMUL, MATMUL_PACK, MATMUL_TEXTURE, MATMUL_VEC4};
 use crate::gpu::tensor::{numel, Tensor};
+use crate::gpu::texture::ScratchTexture;
 use anyhow::{bail, ensure};
 
 #[repr(C)]
@@ -67,11 +68,108 @@ const fn kernels(shader: &'static crate::gpu::shaders::Shader, entry: &'static s
     const TF: &[(&str, f64)] = &[("TRANS_A", 1.0), ("TRANS_B", 0.0)];
     const TT: &[(&str, f64)] = &[("TRANS_A", 1.0), ("TRANS_B", 1.0)];
     [
-        Kernel { shader, entry, reads: 2, writes: 1, constants: FF },
-        Kernel { shader, entry, reads: 2, writes: 1, constants: FT },
-        Kernel { shader, entry, reads: 2, writes: 1, constants: TF },
-        Kernel { shader, entry, reads: 2, writes: 1, constants: TT },
+        Kernel { shader, entry, reads: 2, writes: 1, constants: FF, io: Io::Buffers },
+        Kernel { shader, entry, reads: 2, writes: 1, constants: FT, io: Io::Buffers },
+        Kernel { shader, entry, reads: 2, writes: 1, constants: TF, io: Io::Buffers },
+        Kernel { shader, entry, reads: 2, writes: 1, constants: TT, io: Io::Buffers },
     ]
+}
+
+const TEXTURE: [Kernel; 4] = [texture_kernel("matmul_texture_nn"), texture_kernel("matmul_texture_nt"), texture_kernel("matmul_texture_tn"), texture_kernel("matmul_texture_tt")];
+const PACK: Kernel = Kernel { shader: &MATMUL_PACK, entry: "matmul_pack", reads: 1, writes: 1, constants: &[], io: Io::TexturesOut };
+
+const fn texture_kernel(entry: &'static str) -> Kernel {
+    Kernel { shader: &MATMUL_TEXTURE, entry, reads: 2, writes: 1, constants: &[], io: Io::TexturesIn }
+}
+
+/// Rows of C per invocation of the texture kernel (matmul_codegen.rs writes it); the row block is
+/// the same for the whole workgroup, so llvmpipe loads A once for all its lanes.
+pub(crate) const TEXTURE_ROWS: usize = 32;
+/// vec4 column groups of C per invocation, `TEXTURE_GROUP` groups apart so that neighbouring
+/// invocations read neighbouring texels of B.
+pub(crate) const TEXTURE_COL4: usize = 4;
+/// Invocations per workgroup of the texture kernel (along the columns of C).
+pub(crate) const TEXTURE_GROUP: usize = 16;
+
+/// Fewest rows of C for which lavapipe takes the texture kernel: below it, copying the operands
+/// into textures (B especially, a whole weight matrix) costs more than the faster product saves.
+const TEXTURE_MIN_ROWS: usize = 64;
+
+/// The matmul kernels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MatmulKernel {
+    /// CPU adapters: operands read from rgba32float textures (any shape of one matrix product;
+    /// batched products only when they fold into one).
+    Texture,
+    /// CPU adapters: 16x16 register blocks from storage buffers (K % 4 == 0, and M % 4 == 0
+    /// when A is transposed, N % 4 == 0 when B is not).
+    Vec4,
+    /// As `Vec4` with 4x16 blocks, for few rows.
+    Vec4Rows4,
+    /// CPU adapters: 4x8 blocks, any shape.
+    Blocked,
+    /// GPUs: 64x64 workgroup-memory tiles, any shape.
+    Tiled,
+}
+
+/// A product's shape, with a batched, untransposed A times a shared B folded into one product of
+/// batch · M rows.
+struct Folded {
+    s: MatmulShape,
+    batch: usize,
+    m: usize,
+    a_batched: bool,
+}
+
+impl Folded {
+    fn new(s: MatmulShape, trans_a: bool) -> Folded {
+        let (batch, m, a_batched) = if s.a_batched && !s.b_batched && !trans_a { (1, s.batch * s.m, false) } else { (s.batch, s.m, s.a_batched) };
+        Folded { s, batch, m, a_batched }
+    }
+
+    fn params(&self) -> Params {
+        let s = &self.s;
+        Params {
+            m: self.m as u32,
+            n: s.n as u32,
+            k: s.k as u32,
+            batch: self.batch as u32,
+            a_batch_stride: if self.a_batched { (s.m * s.k) as u32 } else { 0 },
+            b_batch_stride: if s.b_batched { (s.k * s.n) as u32 } else { 0 },
+            c_batch_stride: (self.m * s.n) as u32,
+            _pad: 0,
+        }
+    }
+
+    fn flops(&self) -> f64 {
+        2.0 * (self.batch * self.m * self.s.n * self.s.k) as f64
+    }
+
+    /// Whether `kernel` can compute this product on `gpu`.
+    fn fits(&self, kernel: MatmulKernel, trans_a: bool, trans_b: bool, gpu: &Gpu) -> bool {
+        let (m, n, k) = (self.m, self.s.n, self.s.k);
+        let vec4_aligned = k % 4 == 0 && (!trans_a || m % 4 == 0) && (trans_b || n % 4 == 0);
+        let max = gpu.limits().max_texture_dimension_2d as usize;
+        match kernel {
+            MatmulKernel::Texture => self.batch == 1 && m.max(n).max(4 * k.div_ceil(4)) <= max,
+            MatmulKernel::Vec4 | MatmulKernel::Vec4Rows4 => vec4_aligned,
+            MatmulKernel::Blocked | MatmulKernel::Tiled => true,
+        }
+    }
+
+    /// The fastest kernel of the adapter's family that can compute this product (of the
+    /// storage-buffer kernels only, without `textures`).
+    fn choose(&self, trans_a: bool, trans_b: bool, gpu: &Gpu, flavor: KernelFlavor, textures: bool) -> MatmulKernel {
+        let fits = |k| self.fits(k, trans_a, trans_b, gpu);
+        match flavor {
+            KernelFlavor::Gpu => MatmulKernel::Tiled,
+            KernelFlavor::Cpu if textures && self.m >= TEXTURE_MIN_ROWS && fits(MatmulKernel::Texture) => MatmulKernel::Texture,
+            // Few rows (one window's conditioning vector): 4-row blocks waste less.
+            KernelFlavor::Cpu if self.m <= 8 && fits(MatmulKernel::Vec4Rows4) => MatmulKernel::Vec4Rows4,
+            KernelFlavor::Cpu if fits(MatmulKernel::Vec4) => MatmulKernel::Vec4,
+            KernelFlavor::Cpu => MatmulKernel::Blocked,
+        }
+    }
 }
 
 /// `op(A) · op(B)` on the GPU with the kernel variant suited to the adapter.
@@ -79,37 +177,90 @@ pub fn matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool) -> anyhow::R
     matmul_with(a, b, trans_a, trans_b, a.gpu().flavor())
 }
 
-/// `op(A) · op(B)` with an explicit kernel variant (tests exercise both on any adapter).
+/// `op(A) · op(B)` with the kernel the given family would choose (tests exercise both families
+/// on any adapter).
 pub fn matmul_with(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, flavor: KernelFlavor) -> anyhow::Result<Tensor> {
-    let s = matmul_shape(a.shape(), b.shape(), trans_a, trans_b)?;
+    let f = Folded::new(matmul_shape(a.shape(), b.shape(), trans_a, trans_b)?, trans_a);
+    let kernel = f.choose(trans_a, trans_b, a.gpu(), flavor, true);
+    run(a, b, trans_a, trans_b, f, kernel)
+}
+
+/// The kernel [`matmul`] runs for operands of these shapes on `gpu`, and the storage-buffer
+/// kernel it would run without the texture path (the two are the same on GPUs), for benchmarks.
+pub fn kernel_choice(gpu: &Gpu, a: &[usize], b: &[usize], trans_a: bool, trans_b: bool) -> anyhow::Result<(MatmulKernel, MatmulKernel)> {
+    let f = Folded::new(matmul_shape(a, b, trans_a, trans_b)?, trans_a);
+    let choose = |textures| f.choose(trans_a, trans_b, gpu, gpu.flavor(), textures);
+    Ok((choose(true), choose(false)))
+}
+
+/// `op(A) · op(B)` with one named kernel (for tests and benchmarks); an error when that kernel
+/// cannot take the shapes.
+pub fn matmul_using(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, kernel: MatmulKernel) -> anyhow::Result<Tensor> {
+    let f = Folded::new(matmul_shape(a.shape(), b.shape(), trans_a, trans_b)?, trans_a);
+    ensure!(f.fits(kernel, trans_a, trans_b, a.gpu()), "the {kernel:?} matmul kernel cannot take {:?}{} x {:?}{}",
+        a.shape(), if trans_a { "ᵀ" } else { "" }, b.shape(), if trans_b { "ᵀ" } else { "" });
+    run(a, b, trans_a, trans_b, f, kernel)
+}
+
+fn run(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: Folded, kernel: MatmulKernel) -> anyhow::Result<Tensor> {
     let gpu = a.gpu();
-    let out = Tensor::uninit(gpu, &s.out_shape)?;
-    // A batched, untransposed A times a shared B is one big matrix: fold the batch into M.
-    let (batch, m, a_batched) = if s.a_batched && !s.b_batched && !trans_a { (1, s.batch * s.m, false) } else { (s.batch, s.m, s.a_batched) };
-    let params = Params {
-        m: m as u32,
-        n: s.n as u32,
-        k: s.k as u32,
-        batch: batch as u32,
-        a_batch_stride: if a_batched { (s.m * s.k) as u32 } else { 0 },
-        b_batch_stride: if s.b_batched { (s.k * s.n) as u32 } else { 0 },
-        c_batch_stride: (m * s.n) as u32,
-        _pad: 0,
-    };
+    let out = Tensor::uninit(gpu, &f.s.out_shape)?;
+    ensure!(f.s.k > 0 || numel(&f.s.out_shape) == 0, "matmul with an empty inner dimension (K = 0)");
+    let (m, n, batch) = (f.m, f.s.n, f.batch as u32);
     let which = 2 * trans_a as usize + trans_b as usize;
-    // The vec4 kernel loads 4 consecutive values along each operand's contiguous axis.
-    let vec4_aligned = s.k % 4 == 0 && (!trans_a || m % 4 == 0) && (trans_b || s.n % 4 == 0);
-    let (kernel, groups) = match flavor {
-        // Few rows (one window's conditioning vector): 4-row blocks waste less.
-        KernelFlavor::Cpu if vec4_aligned && m <= 8 => (&VEC4_ROWS4[which], [s.n.div_ceil(16 * 16) as u32, m.div_ceil(4 * 2) as u32, batch as u32]),
-        KernelFlavor::Cpu if vec4_aligned => (&VEC4[which], [s.n.div_ceil(16 * 16) as u32, m.div_ceil(16 * 2) as u32, batch as u32]),
-        KernelFlavor::Cpu => (&BLOCKED[which], [s.n.div_ceil(8 * 16) as u32, m.div_ceil(4 * 4) as u32, batch as u32]),
-        KernelFlavor::Gpu => (&TILED[which], [s.n.div_ceil(64) as u32, m.div_ceil(64) as u32, batch as u32]),
+    let (kernel, groups) = match kernel {
+        MatmulKernel::Texture => {
+            texture_matmul(gpu, a, b, trans_a, trans_b, &f, &out);
+            return Ok(out);
+        }
+        MatmulKernel::Vec4Rows4 => (&VEC4_ROWS4[which], [n.div_ceil(16 * 16) as u32, m.div_ceil(4 * 2) as u32, batch]),
+        MatmulKernel::Vec4 => (&VEC4[which], [n.div_ceil(16 * 16) as u32, m.div_ceil(16 * 2) as u32, batch]),
+        MatmulKernel::Blocked => (&BLOCKED[which], [n.div_ceil(8 * 16) as u32, m.div_ceil(4 * 4) as u32, batch]),
+        MatmulKernel::Tiled => (&TILED[which], [n.div_ceil(64) as u32, m.div_ceil(64) as u32, batch]),
     };
-    ensure!(s.k > 0 || numel(&s.out_shape) == 0, "matmul with an empty inner dimension (K = 0)");
-    let flops = 2.0 * (batch * m * s.n * s.k) as f64;
-    gpu.launch_counted(kernel, &params, &[a.buffer(), b.buffer()], &[out.buffer()], groups, Some(flops));
+    gpu.launch_counted(kernel, &f.params(), &[a.buffer(), b.buffer()], &[out.buffer()], groups, Some(f.flops()));
     Ok(out)
+}
+
+/// [`MatmulKernel::Texture`]: A and B as stored, in textures (copies where their rows allow),
+/// then one product; the kernel reads whichever texel holds each op(A), op(B) value.
+fn texture_matmul(gpu: &Gpu, a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Folded, out: &Tensor) {
+    let (m, n, k) = (f.m, f.s.n, f.s.k);
+    // Along K the textures run to a multiple of 4, zero-padded.
+    let k_rows = 4 * k.div_ceil(4);
+    let a_tex = if trans_a { stored_texture(gpu, a, (k, m), k_rows) } else { stored_texture(gpu, a, (m, k), m) };
+    let b_tex = if trans_b { stored_texture(gpu, b, (n, k), n) } else { stored_texture(gpu, b, (k, n), k_rows) };
+    let groups = [n.div_ceil(4 * TEXTURE_COL4 * TEXTURE_GROUP) as u32, m.div_ceil(TEXTURE_ROWS) as u32, 1];
+    let reads = [wgpu::BindingResource::TextureView(a_tex.view()), wgpu::BindingResource::TextureView(b_tex.view())];
+    let cost = Cost { flops: Some(f.flops()), bytes: a_tex.bytes() + b_tex.bytes() + out.buffer().size() };
+    let kernel = &TEXTURE[2 * trans_a as usize + trans_b as usize];
+    gpu.launch_bound(kernel, &f.params(), &reads, &[out.buffer().as_entire_binding()], groups, cost);
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct PackParams {
+    rows: u32,
+    cols: u32,
+    tex_rows: u32,
+    tex_cols4: u32,
+}
+
+/// The row-major `rows` x `cols` matrix `x` in a texture of `tex_rows` (>= rows) rows of
+/// ceil(cols / 4) texels, zero past the matrix.
+fn stored_texture(gpu: &Gpu, x: &Tensor, (rows, cols): (usize, usize), tex_rows: usize) -> ScratchTexture {
+    let tex_cols4 = cols.div_ceil(4);
+    let texture = ScratchTexture::new(gpu, tex_cols4 as u32, tex_rows as u32);
+    // Rows that are whole 256-byte texture rows, and no padding rows: the tensor is the texture.
+    if cols % 64 == 0 && tex_rows == rows {
+        texture.copy_from(x.buffer());
+        return texture;
+    }
+    let params = PackParams { rows: rows as u32, cols: cols as u32, tex_rows: tex_rows as u32, tex_cols4: tex_cols4 as u32 };
+    let groups = [tex_cols4.div_ceil(64) as u32, tex_rows as u32, 1];
+    let cost = Cost { flops: None, bytes: x.buffer().size() + texture.bytes() };
+    gpu.launch_bound(&PACK, &params, &[x.buffer().as_entire_binding()], &[wgpu::BindingResource::TextureView(texture.view())], groups, cost);
+    texture
 }
 
 /// CPU reference of [`matmul`] (f64 accumulation).

@@ -1,0 +1,122 @@
+//! Scratch rgba32float textures: the matmul's operands repacked for `textureLoad`, which
+//! lavapipe vectorises where it loads storage buffers one lane and one component at a time.
+//! They come from a pool keyed by size (the DiT's shapes repeat every step) and go back to it
+//! when dropped; reuse by a later op in the same encoder is safe (queue order, as for buffers).
+//! llvmpipe compiles a separate variant of a shader for every combination of its textures' sizes
+//! being powers of two or not (~2.5 s each for the matmul), so no texture is allocated with a
+//! power-of-two side: it is made one texel larger, and the extra texels are never read.
+
+use super::device::Gpu;
+use super::profile::PendingRecord;
+use std::collections::HashMap;
+
+/// Idle textures kept per size; more are released.
+const MAX_IDLE_PER_SIZE: usize = 8;
+
+/// Idle scratch textures by (width, height) in texels.
+#[derive(Default)]
+pub(crate) struct TexturePool {
+    idle: HashMap<(u32, u32), Vec<(wgpu::Texture, wgpu::TextureView)>>,
+}
+
+impl TexturePool {
+    pub(crate) fn clear(&mut self) {
+        self.idle.clear();
+    }
+}
+
+/// A pooled `width` x `height` rgba32float texture a compute kernel writes (as a storage texture)
+/// and another reads (with `textureLoad`).
+pub(crate) struct ScratchTexture {
+    gpu: Gpu,
+    size: (u32, u32),
+    texture: Option<(wgpu::Texture, wgpu::TextureView)>,
+}
+
+impl ScratchTexture {
+    /// A texture holding at least `width` x `height` texels (see the module note on the size).
+    pub(crate) fn new(gpu: &Gpu, width: u32, height: u32) -> ScratchTexture {
+        let size = (width, height);
+        let pooled = gpu.textures().idle.get_mut(&size).and_then(Vec::pop);
+        let texture = pooled.unwrap_or_else(|| {
+            let texture = gpu.inner.device.create_texture(&wgpu::TextureDescriptor {
+                label: Some("hoi-gpu scratch texture"),
+                size: wgpu::Extent3d { width: not_power_of_two(width), height: not_power_of_two(height), depth_or_array_layers: 1 },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: wgpu::TextureFormat::Rgba32Float,
+                usage: wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                view_formats: &[],
+            });
+            let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+            (texture, view)
+        });
+        ScratchTexture { gpu: gpu.clone(), size, texture: Some(texture) }
+    }
+
+    pub(crate) fn view(&self) -> &wgpu::TextureView {
+        &self.texture.as_ref().expect("a scratch texture holds its texture until dropped").1
+    }
+
+    /// Records the copy of `buffer`, whose rows of 4 · width floats are exactly the texture's
+    /// rows, into the texture's `width` x `height` texels: a memcpy, where a packing kernel moves ~1 GB/s on lavapipe.
+    /// wgpu needs rows of a multiple of 256 bytes (width a multiple of 16 texels).
+    pub(crate) fn copy_from(&self, buffer: &wgpu::Buffer) {
+        let (width, height) = self.size;
+        debug_assert!(width % 16 == 0 && buffer.size() >= self.bytes(), "copy_from needs 256-byte rows and a large enough buffer");
+        let texture = &self.texture.as_ref().expect("a scratch texture holds its texture until dropped").0;
+        let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
+        let device = &self.gpu.inner.device;
+        let profiling = self.gpu.profiling();
+        if !profiling {
+            self.gpu.recorder().copy_to_texture(device, buffer, 16 * width, texture, size);
+            return;
+        }
+        self.gpu.sync().expect("the device failed while profiling");
+        let pending = PendingRecord::new("copy_to_texture", bytemuck::cast_slice(&[width, height]), [0; 3], 2 * self.bytes(), None);
+        self.gpu.recorder().copy_to_texture(device, buffer, 16 * width, texture, size);
+        self.gpu.sync().expect("the device failed while profiling");
+        self.gpu.record_profiled(pending);
+    }
+
+    /// Bytes of its `width` x `height` texels (16 each), for profiles.
+    pub(crate) fn bytes(&self) -> u64 {
+        16 * self.size.0 as u64 * self.size.1 as u64
+    }
+}
+
+impl Drop for ScratchTexture {
+    fn drop(&mut self) {
+        if let Some(texture) = self.texture.take() {
+            let mut pool = self.gpu.textures();
+            let idle = pool.idle.entry(self.size).or_default();
+            if idle.len() < MAX_IDLE_PER_SIZE {
+                idle.push(texture);
+            }
+        }
+    }
+}
+
+/// `n`, or the next integer above it that is not a power of two.
+fn not_power_of_two(n: u32) -> u32 {
+    let mut n = n;
+    while n.is_power_of_two() {
+        n += 1;
+    }
+    n
+}
+
+#[cfg(test)]
+mod tests {
+    use super::not_power_of_two;
+
+    #[test]
+    fn scratch_texture_sides_are_never_powers_of_two() {
+        assert_eq!(not_power_of_two(1), 3);
+        assert_eq!(not_power_of_two(2), 3);
+        assert_eq!(not_power_of_two(128), 129);
+        assert_eq!(not_power_of_two(200), 200);
+        assert_eq!(not_power_of_two(800), 800);
+    }
+}
