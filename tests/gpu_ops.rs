@@ -41,9 +41,13 @@ fn texture_matmul_at_every_transpose_and_ragged_shape() {
     // The texture kernel takes any shape of one product: K, M and N neither multiples of 4 nor
     // of the 32 x 256 workgroup block (so the last block row and column are partial, and the
     // zero padding along K matters), and a batched A times a shared B folded into one product.
+    // Operands whose rows are multiples of 64 floats are copied into their textures instead of
+    // packed, into textures one texel wider and taller than that (no power-of-two sides):
+    // (64, 128, 64) copies every operand at every transpose; with (128, 64, 70) the operands
+    // stored with K as their row axis still need the packing kernel for their zero rows.
     let g = gpu();
     let mut rng = Rng::new(11);
-    for (m, n, k) in [(70, 261, 221), (33, 5, 3), (1, 1, 1), (64, 300, 516)] {
+    for (m, n, k) in [(70, 261, 221), (33, 5, 3), (1, 1, 1), (64, 300, 516), (64, 128, 64), (128, 64, 70)] {
         for (ta, tb) in [(false, false), (false, true), (true, false), (true, true)] {
             let a = rng.host(&if ta { [k, m] } else { [m, k] });
             let b = rng.host(&if tb { [n, k] } else { [k, n] });
