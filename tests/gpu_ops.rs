@@ -4,7 +4,7 @@
 mod gpu_common;
 use gpu_common::{assert_close, assert_close_tol, gpu, Rng};
 use hoi_gpu::gpu::ops::elementwise::{self as ew, Binary, Unary};
-use hoi_gpu::gpu::ops::matmul::{matmul_cpu, matmul_using, matmul_with, MatmulKernel};
+use hoi_gpu::gpu::ops::matmul::{matmul, matmul_bias, matmul_cpu, matmul_using, matmul_with, MatmulKernel};
 use hoi_gpu::gpu::{HostTensor, KernelFlavor, Tolerance};
 use hoi_gpu::nn::dit::DitConfig;
 
@@ -65,6 +65,35 @@ fn texture_matmul_at_every_transpose_and_ragged_shape() {
     // A batched B cannot be folded: the texture kernel refuses it, naming itself.
     let err = matmul_using(&a.to_gpu(g).unwrap(), &rng.host(&[3, 221, 8]).to_gpu(g).unwrap(), false, false, MatmulKernel::Texture).unwrap_err();
     assert!(err.to_string().contains("Texture matmul kernel cannot take"), "{err}");
+}
+
+#[test]
+fn matmul_bias_equals_the_product_plus_a_separate_add() {
+    // Fused into the texture kernel's store (x · Wᵀ + b with >= 64 rows on lavapipe) or added
+    // afterwards (other transposes, few rows): bit for bit the product followed by an add, and
+    // within tolerance of the CPU reference.
+    let g = gpu();
+    let mut rng = Rng::new(12);
+    for (sa, sb, ta, tb) in [
+        (vec![100, 221], vec![512, 221], false, true),
+        (vec![4, 25, 64], vec![70, 64], false, true),
+        (vec![5, 64], vec![70, 64], false, true),
+        (vec![64, 100], vec![64, 70], true, false),
+    ] {
+        let (a, b) = (rng.host(&sa), rng.host(&sb));
+        let n = if tb { sb[0] } else { sb[1] };
+        let bias = rng.host(&[n]);
+        let (ag, bg, biasg) = (a.to_gpu(g).unwrap(), b.to_gpu(g).unwrap(), bias.to_gpu(g).unwrap());
+        let got = matmul_bias(&ag, &bg, ta, tb, &biasg).unwrap().to_vec().unwrap();
+        let separate = ew::add(&matmul(&ag, &bg, ta, tb).unwrap(), &biasg).unwrap().to_vec().unwrap();
+        assert!(got == separate, "{sa:?} x {sb:?} ta={ta} tb={tb}: fused bias differs from product + add");
+        let mut want = matmul_cpu(&a, &b, ta, tb).unwrap();
+        want.data.iter_mut().enumerate().for_each(|(i, v)| *v += bias.data[i % n]);
+        assert_close(&format!("matmul_bias {sa:?} x {sb:?}"), &got, &want.data);
+    }
+    let (a, b) = (rng.host(&[3, 4]).to_gpu(g).unwrap(), rng.host(&[5, 4]).to_gpu(g).unwrap());
+    let err = matmul_bias(&a, &b, false, true, &rng.host(&[4]).to_gpu(g).unwrap()).unwrap_err();
+    assert!(err.to_string().contains("bias must have shape [5]"), "{err}");
 }
 
 #[test]

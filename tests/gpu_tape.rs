@@ -66,6 +66,28 @@ fn matmul_backward_all_transposes_and_shared_operands() {
 }
 
 #[test]
+fn matmul_bias_backward_fused_and_unfused() {
+    // A linear layer x · Wᵀ + b: 70 rows (batch 2 x 35, folded into M) takes the texture kernel's
+    // fused bias on lavapipe; 3 rows and A transposed take matmul then a broadcasting add. The
+    // bias gradient is the column sums of the output gradient.
+    let mut rng = Rng::new(6);
+    let with_bias = |h: &[HostTensor], ta: bool, tb: bool| {
+        let mut y = matmul_cpu(&h[0], &h[1], ta, tb).unwrap();
+        let n = h[2].data.len();
+        y.data.iter_mut().enumerate().for_each(|(i, v)| *v += h[2].data[i % n]);
+        y
+    };
+    for (sa, sb, ta, tb) in [(vec![2, 35, 6], vec![5, 6], false, true), (vec![3, 6], vec![5, 6], false, true), (vec![6, 3], vec![6, 5], true, false)] {
+        check_grads(
+            &format!("matmul_bias ta={ta} tb={tb} {sa:?} {sb:?}"),
+            &[rng.host(&sa), rng.host(&sb), rng.host(&[5])],
+            |t, v| t.matmul_bias(&v[0], &v[1], ta, tb, &v[2]).unwrap(),
+            |h| with_bias(h, ta, tb),
+        );
+    }
+}
+
+#[test]
 fn binary_backward_with_broadcasting() {
     let mut rng = Rng::new(6);
     for op in [Binary::Add, Binary::Sub, Binary::Mul] {

@@ -43,8 +43,9 @@ pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &REDUC
 pub(crate) enum Io {
     /// Storage buffers in and out (almost every kernel).
     Buffers,
-    /// Inputs are rgba32float textures read with `textureLoad`, outputs storage buffers.
-    TexturesIn,
+    /// The first `n` inputs are rgba32float textures read with `textureLoad`, the others and the
+    /// outputs storage buffers.
+    TexturesIn(u32),
     /// Inputs are storage buffers, outputs write-only rgba32float storage textures.
     TexturesOut,
 }
@@ -123,13 +124,14 @@ impl PipelineCache {
             .or_insert_with(|| {
                 let entry = |binding: u32, ty: wgpu::BindingType| wgpu::BindGroupLayoutEntry { binding, visibility: wgpu::ShaderStages::COMPUTE, ty, count: None };
                 let buffer = |ty| wgpu::BindingType::Buffer { ty, has_dynamic_offset: false, min_binding_size: None };
-                let read = match io {
-                    Io::TexturesIn => wgpu::BindingType::Texture {
-                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
-                        view_dimension: wgpu::TextureViewDimension::D2,
-                        multisampled: false,
-                    },
-                    Io::Buffers | Io::TexturesOut => buffer(wgpu::BufferBindingType::Storage { read_only: true }),
+                let texture = wgpu::BindingType::Texture {
+                    sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                    view_dimension: wgpu::TextureViewDimension::D2,
+                    multisampled: false,
+                };
+                let read = |i: u32| match io {
+                    Io::TexturesIn(n) if i < n => texture,
+                    _ => buffer(wgpu::BufferBindingType::Storage { read_only: true }),
                 };
                 let write = match io {
                     Io::TexturesOut => wgpu::BindingType::StorageTexture {
@@ -137,10 +139,10 @@ impl PipelineCache {
                         format: wgpu::TextureFormat::Rgba32Float,
                         view_dimension: wgpu::TextureViewDimension::D2,
                     },
-                    Io::Buffers | Io::TexturesIn => buffer(wgpu::BufferBindingType::Storage { read_only: false }),
+                    Io::Buffers | Io::TexturesIn(_) => buffer(wgpu::BufferBindingType::Storage { read_only: false }),
                 };
                 let mut entries = vec![entry(0, buffer(wgpu::BufferBindingType::Uniform))];
-                entries.extend((0..reads).map(|i| entry(1 + i, read)));
+                entries.extend((0..reads).map(|i| entry(1 + i, read(i))));
                 entries.extend((0..writes).map(|i| entry(FIRST_OUTPUT_BINDING + i, write)));
                 let group = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: None, entries: &entries });
                 let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {

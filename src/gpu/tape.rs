@@ -38,7 +38,8 @@ impl Var {
 enum Op {
     /// A parameter or input whose gradient is wanted.
     Leaf,
-    Matmul { a: Tensor, b: Tensor, trans_a: bool, trans_b: bool },
+    /// Operands: a, b, then the bias when `biased` (`matmul_bias`).
+    Matmul { a: Tensor, b: Tensor, trans_a: bool, trans_b: bool, biased: bool },
     Binary { op: Binary, a: Tensor, b: Tensor },
     Unary { op: Unary, x: Tensor },
     /// `sum_to` / `sum` / `mean`: the gradient, reshaped to `keep_shape` (reduced dimensions
@@ -146,7 +147,13 @@ impl Tape {
     /// `op(a) · op(b)`; see [`matmul::matmul`] for shapes.
     pub fn matmul(&mut self, a: &Var, b: &Var, trans_a: bool, trans_b: bool) -> anyhow::Result<Var> {
         let y = matmul::matmul(&a.value, &b.value, trans_a, trans_b)?;
-        Ok(self.record(y, &[a, b], || Op::Matmul { a: a.value.clone(), b: b.value.clone(), trans_a, trans_b }))
+        Ok(self.record(y, &[a, b], || Op::Matmul { a: a.value.clone(), b: b.value.clone(), trans_a, trans_b, biased: false }))
+    }
+
+    /// `op(a) · op(b) + bias`, bias [N] on every row (a linear layer); see [`matmul::matmul_bias`].
+    pub fn matmul_bias(&mut self, a: &Var, b: &Var, trans_a: bool, trans_b: bool, bias: &Var) -> anyhow::Result<Var> {
+        let y = matmul::matmul_bias(&a.value, &b.value, trans_a, trans_b, &bias.value)?;
+        Ok(self.record(y, &[a, b, bias], || Op::Matmul { a: a.value.clone(), b: b.value.clone(), trans_a, trans_b, biased: true }))
     }
 
     /// Broadcasting `a (op) b`.
@@ -364,9 +371,9 @@ fn node_backward(node: &Node, g: &Tensor) -> anyhow::Result<Vec<Option<Tensor>>>
     let wants = |k: usize| node.inputs.get(k).copied().flatten().is_some();
     Ok(match &node.op {
         Op::Leaf => Vec::new(),
-        Op::Matmul { a, b, trans_a, trans_b } => {
+        Op::Matmul { a, b, trans_a, trans_b, biased } => {
             let products = matmul::grad_products(*trans_a, *trans_b);
-            let mut out = Vec::with_capacity(2);
+            let mut out = Vec::with_capacity(3);
             for (k, (target, (l, tl, r, tr))) in [a, b].into_iter().zip(products).enumerate() {
                 let pick = |o: GradOperand| match o {
                     GradOperand::A => a,
@@ -374,6 +381,10 @@ fn node_backward(node: &Node, g: &Tensor) -> anyhow::Result<Vec<Option<Tensor>>>
                     GradOperand::DC => g,
                 };
                 out.push(if wants(k) { Some(matmul_grad(pick(l), tl, pick(r), tr, target.shape())?) } else { None });
+            }
+            if *biased {
+                let columns = g.shape()[g.shape().len() - 1];
+                out.push(if wants(2) { Some(unbroadcast(g.clone(), &[columns])?) } else { None });
             }
             out
         }

@@ -31,13 +31,12 @@ impl Linear {
             x.shape()
         );
         let w = g.param(self.weight);
-        let y = g.tape.matmul(x, &w, false, true)?;
         match self.bias {
             Some(b) => {
                 let b = g.param(b);
-                g.tape.add(&y, &b)
+                g.tape.matmul_bias(x, &w, false, true, &b)
             }
-            None => Ok(y),
+            None => g.tape.matmul(x, &w, false, true),
         }
     }
 }

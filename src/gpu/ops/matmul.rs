@@ -75,11 +75,13 @@ const fn kernels(shader: &'static crate::gpu::shaders::Shader, entry: &'static s
     ]
 }
 
-const TEXTURE: [Kernel; 4] = [texture_kernel("matmul_texture_nn"), texture_kernel("matmul_texture_nt"), texture_kernel("matmul_texture_tn"), texture_kernel("matmul_texture_tt")];
+const TEXTURE: [Kernel; 4] = [texture_kernel("matmul_texture_nn", 2), texture_kernel("matmul_texture_nt", 2), texture_kernel("matmul_texture_tn", 2), texture_kernel("matmul_texture_tt", 2)];
+/// x · Wᵀ + b (inputs: A's and B's textures, the bias buffer).
+const TEXTURE_NT_BIAS: Kernel = texture_kernel("matmul_texture_nt_bias", 3);
 const PACK: Kernel = Kernel { shader: &MATMUL_PACK, entry: "matmul_pack", reads: 1, writes: 1, constants: &[], io: Io::TexturesOut };
 
-const fn texture_kernel(entry: &'static str) -> Kernel {
-    Kernel { shader: &MATMUL_TEXTURE, entry, reads: 2, writes: 1, constants: &[], io: Io::TexturesIn }
+const fn texture_kernel(entry: &'static str, reads: u32) -> Kernel {
+    Kernel { shader: &MATMUL_TEXTURE, entry, reads, writes: 1, constants: &[], io: Io::TexturesIn(2) }
 }
 
 /// Rows of C per invocation of the texture kernel (matmul_codegen.rs writes it); the row block is
@@ -182,7 +184,17 @@ pub fn matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool) -> anyhow::R
 pub fn matmul_with(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, flavor: KernelFlavor) -> anyhow::Result<Tensor> {
     let f = Folded::new(matmul_shape(a.shape(), b.shape(), trans_a, trans_b)?, trans_a);
     let kernel = f.choose(trans_a, trans_b, a.gpu(), flavor, true);
-    run(a, b, trans_a, trans_b, f, kernel)
+    run(a, b, trans_a, trans_b, f, kernel, None)
+}
+
+/// `op(A) · op(B) + bias`, `bias` [N] added to every row (a linear layer's forward). The
+/// texture kernel adds it as it stores C (`x · Wᵀ + b`); elsewhere it is a broadcasting add.
+/// Either way each value is the rounded product plus the bias, as with a separate add.
+pub fn matmul_bias(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, bias: &Tensor) -> anyhow::Result<Tensor> {
+    let f = Folded::new(matmul_shape(a.shape(), b.shape(), trans_a, trans_b)?, trans_a);
+    ensure!(bias.shape() == [f.s.n], "matmul bias must have shape [{}] (the columns of the product), got {:?}", f.s.n, bias.shape());
+    let kernel = f.choose(trans_a, trans_b, a.gpu(), a.gpu().flavor(), true);
+    run(a, b, trans_a, trans_b, f, kernel, Some(bias))
 }
 
 /// The kernel [`matmul`] runs for operands of these shapes on `gpu`, and the storage-buffer
@@ -199,19 +211,24 @@ pub fn matmul_using(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, kernel
     let f = Folded::new(matmul_shape(a.shape(), b.shape(), trans_a, trans_b)?, trans_a);
     ensure!(f.fits(kernel, trans_a, trans_b, a.gpu()), "the {kernel:?} matmul kernel cannot take {:?}{} x {:?}{}",
         a.shape(), if trans_a { "ᵀ" } else { "" }, b.shape(), if trans_b { "ᵀ" } else { "" });
-    run(a, b, trans_a, trans_b, f, kernel)
+    run(a, b, trans_a, trans_b, f, kernel, None)
 }
 
-fn run(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: Folded, kernel: MatmulKernel) -> anyhow::Result<Tensor> {
+/// The product with `kernel`, plus `bias` (fused where the texture kernel has an entry for it).
+fn run(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: Folded, kernel: MatmulKernel, bias: Option<&Tensor>) -> anyhow::Result<Tensor> {
     let gpu = a.gpu();
     let out = Tensor::uninit(gpu, &f.s.out_shape)?;
     ensure!(f.s.k > 0 || numel(&f.s.out_shape) == 0, "matmul with an empty inner dimension (K = 0)");
     let (m, n, batch) = (f.m, f.s.n, f.batch as u32);
     let which = 2 * trans_a as usize + trans_b as usize;
     let (kernel, groups) = match kernel {
-        MatmulKernel::Texture => {
-            texture_matmul(gpu, a, b, trans_a, trans_b, &f, &out);
+        MatmulKernel::Texture if bias.is_some() && !trans_a && trans_b => {
+            texture_matmul(gpu, a, b, trans_a, trans_b, &f, &out, bias);
             return Ok(out);
+        }
+        MatmulKernel::Texture => {
+            texture_matmul(gpu, a, b, trans_a, trans_b, &f, &out, None);
+            return add_bias(out, bias);
         }
         MatmulKernel::Vec4Rows4 => (&VEC4_ROWS4[which], [n.div_ceil(16 * 16) as u32, m.div_ceil(4 * 2) as u32, batch]),
         MatmulKernel::Vec4 => (&VEC4[which], [n.div_ceil(16 * 16) as u32, m.div_ceil(16 * 2) as u32, batch]),
@@ -219,21 +236,38 @@ fn run(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: Folded, kernel: 
         MatmulKernel::Tiled => (&TILED[which], [n.div_ceil(64) as u32, m.div_ceil(64) as u32, batch]),
     };
     gpu.launch_counted(kernel, &f.params(), &[a.buffer(), b.buffer()], &[out.buffer()], groups, Some(f.flops()));
-    Ok(out)
+    add_bias(out, bias)
+}
+
+fn add_bias(out: Tensor, bias: Option<&Tensor>) -> anyhow::Result<Tensor> {
+    match bias {
+        Some(bias) => crate::gpu::ops::elementwise::add(&out, bias),
+        None => Ok(out),
+    }
 }
 
 /// [`MatmulKernel::Texture`]: A and B as stored, in textures (copies where their rows allow),
-/// then one product; the kernel reads whichever texel holds each op(A), op(B) value.
-fn texture_matmul(gpu: &Gpu, a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Folded, out: &Tensor) {
+/// then one product; the kernel reads whichever texel holds each op(A), op(B) value. A `bias`
+/// needs A as is and B transposed (the one biased entry point).
+#[allow(clippy::too_many_arguments)]
+fn texture_matmul(gpu: &Gpu, a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Folded, out: &Tensor, bias: Option<&Tensor>) {
     let (m, n, k) = (f.m, f.s.n, f.s.k);
     // Along K the textures run to a multiple of 4, zero-padded.
     let k_rows = 4 * k.div_ceil(4);
     let a_tex = if trans_a { stored_texture(gpu, a, (k, m), k_rows) } else { stored_texture(gpu, a, (m, k), m) };
     let b_tex = if trans_b { stored_texture(gpu, b, (n, k), n) } else { stored_texture(gpu, b, (k, n), k_rows) };
     let groups = [n.div_ceil(4 * TEXTURE_COL4 * TEXTURE_GROUP) as u32, m.div_ceil(TEXTURE_ROWS) as u32, 1];
-    let reads = [wgpu::BindingResource::TextureView(a_tex.view()), wgpu::BindingResource::TextureView(b_tex.view())];
-    let cost = Cost { flops: Some(f.flops()), bytes: a_tex.bytes() + b_tex.bytes() + out.buffer().size() };
-    let kernel = &TEXTURE[2 * trans_a as usize + trans_b as usize];
+    let mut reads = vec![wgpu::BindingResource::TextureView(a_tex.view()), wgpu::BindingResource::TextureView(b_tex.view())];
+    let mut cost = Cost { flops: Some(f.flops()), bytes: a_tex.bytes() + b_tex.bytes() + out.buffer().size() };
+    let kernel = match bias {
+        Some(bias) => {
+            debug_assert!(!trans_a && trans_b, "the biased texture kernel is x · Wᵀ + b");
+            reads.push(bias.buffer().as_entire_binding());
+            cost.bytes += bias.buffer().size();
+            &TEXTURE_NT_BIAS
+        }
+        None => &TEXTURE[2 * trans_a as usize + trans_b as usize],
+    };
     gpu.launch_bound(kernel, &f.params(), &reads, &[out.buffer().as_entire_binding()], groups, cost);
 }
 

@@ -199,6 +199,8 @@ const TEXTURE_COMMENT: &str = "\
 const TEXTURE_BINDINGS: &str = "\
 @group(0) @binding(1) var a: texture_2d<f32>;
 @group(0) @binding(2) var b: texture_2d<f32>;
+// Only the `_bias` entry point reads it: C = op(A) . op(B) + bias, bias [N] added to every row.
+@group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(8) var<storage, read_write> c: array<f32>;
 
 fn store(row: u32, col: u32, v: vec4<f32>) {
@@ -210,25 +212,38 @@ fn store(row: u32, col: u32, v: vec4<f32>) {
         if col + 3u < p.n { c[i + 3u] = v.w; }
     }
 }
+
+fn store_biased(row: u32, col: u32, v: vec4<f32>) {
+    if row < p.m {
+        let i = row * p.n + col;
+        if col < p.n { c[i] = v.x + bias[col]; }
+        if col + 1u < p.n { c[i + 1u] = v.y + bias[col + 1u]; }
+        if col + 2u < p.n { c[i + 2u] = v.z + bias[col + 2u]; }
+        if col + 3u < p.n { c[i + 3u] = v.w + bias[col + 3u]; }
+    }
+}
 ";
 
 /// The complete text of shaders/matmul_texture.wgsl.
 pub(crate) fn matmul_texture_wgsl() -> String {
     let mut w = [TEXTURE_COMMENT, PARAMS, TEXTURE_BINDINGS].concat();
     for (trans_a, trans_b) in [(false, false), (false, true), (true, false), (true, true)] {
-        texture_entry_point(&mut w, trans_a, trans_b);
+        texture_entry_point(&mut w, trans_a, trans_b, false);
     }
+    // A linear layer's forward, x · Wᵀ + b, with the bias added as C is stored.
+    texture_entry_point(&mut w, false, true, true);
     w
 }
 
-/// The entry point `matmul_texture_<a><b>` for one pair of transposes.
-fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool) {
+/// The entry point `matmul_texture_<a><b>` (`..._bias` with `biased`) for one pair of transposes.
+fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, biased: bool) {
     let (rows, col4, group) = (TEXTURE_ROWS, TEXTURE_COL4, TEXTURE_GROUP);
     let xyzw = ['x', 'y', 'z', 'w'];
     let letter = |t: bool| if t { 't' } else { 'n' };
     line(w, String::new());
     line(w, format!("@compute @workgroup_size({group}, 1, 1)"));
-    line(w, format!("fn matmul_texture_{}{}(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {{", letter(trans_a), letter(trans_b)));
+    let suffix = if biased { "_bias" } else { "" };
+    line(w, format!("fn matmul_texture_{}{}{suffix}(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {{", letter(trans_a), letter(trans_b)));
     line(w, format!("    let row0 = wg.y * {rows}u;"));
     line(w, format!("    let first_cq = wg.x * {}u + lid.x;", group * col4));
     line(w, "    let m4 = (p.m + 3u) / 4u;\n    let n4 = (p.n + 3u) / 4u;\n    let k4 = i32((p.k + 3u) / 4u);".into());
@@ -302,7 +317,8 @@ fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool) {
     line(w, "    }".into());
     for i in 0..rows {
         for j in 0..col4 {
-            line(w, format!("    store(row0 + {i}u, 4u * cq{j}, c{i}_{j});"));
+            let store = if biased { "store_biased" } else { "store" };
+            line(w, format!("    {store}(row0 + {i}u, 4u * cq{j}, c{i}_{j});"));
         }
     }
     line(w, "}".into());
