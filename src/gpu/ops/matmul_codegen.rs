@@ -213,14 +213,10 @@ fn store(row: u32, col: u32, v: vec4<f32>) {
     }
 }
 
-fn store_biased(row: u32, col: u32, v: vec4<f32>) {
-    if row < p.m {
-        let i = row * p.n + col;
-        if col < p.n { c[i] = v.x + bias[col]; }
-        if col + 1u < p.n { c[i + 1u] = v.y + bias[col + 1u]; }
-        if col + 2u < p.n { c[i + 2u] = v.z + bias[col + 2u]; }
-        if col + 3u < p.n { c[i + 3u] = v.w + bias[col + 3u]; }
-    }
+// bias[col .. col + 3], clamped to the last column (clamped lanes are never stored).
+fn bias_at(col: u32) -> vec4<f32> {
+    let last = p.n - 1u;
+    return vec4<f32>(bias[min(col, last)], bias[min(col + 1u, last)], bias[min(col + 2u, last)], bias[min(col + 3u, last)]);
 }
 ";
 
@@ -315,10 +311,15 @@ fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, biased: boo
         }
     }
     line(w, "    }".into());
+    if biased {
+        for j in 0..col4 {
+            line(w, format!("    let bias{j} = bias_at(4u * cq{j});"));
+        }
+    }
     for i in 0..rows {
         for j in 0..col4 {
-            let store = if biased { "store_biased" } else { "store" };
-            line(w, format!("    {store}(row0 + {i}u, 4u * cq{j}, c{i}_{j});"));
+            let value = if biased { format!("c{i}_{j} + bias{j}") } else { format!("c{i}_{j}") };
+            line(w, format!("    store(row0 + {i}u, 4u * cq{j}, {value});"));
         }
     }
     line(w, "}".into());
