@@ -97,8 +97,9 @@ pub struct BenchPhysicsArgs {
     /// Environments stepped together.
     #[arg(long, default_value_t = 16)]
     envs: usize,
-    /// Policy steps (4 physics steps each) per measurement.
-    #[arg(long, default_value_t = 100)]
+    /// Policy steps (4 physics steps each) per measurement. With 150 (0.3 s per figure on 2
+    /// cores) the 2-thread speed-up scattered from 1.54× to 1.90× between back-to-back runs.
+    #[arg(long, default_value_t = 1000)]
     steps: usize,
     /// Threads of the "all threads" runs (default: every core).
     #[arg(long)]
