@@ -220,28 +220,24 @@ impl Gpu {
         assert!(workgroups.iter().all(|&g| g <= max), "{}: dispatch {workgroups:?} exceeds {max} per dimension", kernel.entry);
         let device = &self.inner.device;
         let (pipeline, layout) = self.inner.pipelines.get(device, kernel);
-        if !self.profiling() {
-            self.recorder().dispatch(device, &pipeline, &layout, bytemuck::bytes_of(params), reads, writes, workgroups);
+        let params = bytemuck::bytes_of(params);
+        self.record_work(kernel.entry, params, workgroups, cost, |r| r.dispatch(device, &pipeline, &layout, params, reads, writes, workgroups));
+    }
+
+    /// Records work with `record`; while a profile is open, first flushes earlier work untimed,
+    /// then submits this work alone and adds its wall time to the profile as `name`.
+    pub(crate) fn record_work(&self, name: &'static str, params: &[u8], workgroups: [u32; 3], cost: Cost, record: impl FnOnce(&mut Recorder)) {
+        if self.profile().is_none() {
+            record(&mut self.recorder());
             return;
         }
-        // Flush earlier work untimed, then time this dispatch alone.
         self.sync().expect("the device failed while profiling");
-        let pending = PendingRecord::new(kernel.entry, bytemuck::bytes_of(params), workgroups, cost.bytes, cost.flops);
-        self.recorder().dispatch(device, &pipeline, &layout, bytemuck::bytes_of(params), reads, writes, workgroups);
+        let pending = PendingRecord::new(name, params, workgroups, cost.bytes, cost.flops);
+        record(&mut self.recorder());
         self.sync().expect("the device failed while profiling");
-        self.record_profiled(pending);
-    }
-
-    /// Whether a profile is open (every dispatch and copy timed alone).
-    pub(crate) fn profiling(&self) -> bool {
-        self.profile().is_some()
-    }
-
-    /// Ends the timing of work submitted and waited for alone while profiling.
-    pub(crate) fn record_profiled(&self, pending: PendingRecord) {
-        let record = pending.finish();
+        let finished = pending.finish();
         if let Some(p) = self.profile().as_mut() {
-            p.records.push(record);
+            p.records.push(finished);
         }
     }
 

@@ -6,8 +6,7 @@
 //! being powers of two or not (~2.5 s each for the matmul), so no texture is allocated with a
 //! power-of-two side: it is made one texel larger, and the extra texels are never read.
 
-use super::device::Gpu;
-use super::profile::PendingRecord;
+use super::device::{Cost, Gpu};
 use std::collections::HashMap;
 
 /// Idle textures kept per size; more are released.
@@ -60,24 +59,19 @@ impl ScratchTexture {
     }
 
     /// Records the copy of `buffer`, whose rows of 4 · width floats are exactly the texture's
-    /// rows, into the texture's `width` x `height` texels: a memcpy, where a packing kernel moves ~1 GB/s on lavapipe.
-    /// wgpu needs rows of a multiple of 256 bytes (width a multiple of 16 texels).
+    /// rows, into the texture's `width` x `height` texels: a memcpy, where a packing kernel
+    /// moves ~1 GB/s on lavapipe. wgpu needs rows of a multiple of 256 bytes (width a multiple
+    /// of 16 texels).
     pub(crate) fn copy_from(&self, buffer: &wgpu::Buffer) {
         let (width, height) = self.size;
         debug_assert!(width % 16 == 0 && buffer.size() >= self.bytes(), "copy_from needs 256-byte rows and a large enough buffer");
         let texture = &self.texture.as_ref().expect("a scratch texture holds its texture until dropped").0;
         let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
         let device = &self.gpu.inner.device;
-        let profiling = self.gpu.profiling();
-        if !profiling {
-            self.gpu.recorder().copy_to_texture(device, buffer, 16 * width, texture, size);
-            return;
-        }
-        self.gpu.sync().expect("the device failed while profiling");
-        let pending = PendingRecord::new("copy_to_texture", bytemuck::cast_slice(&[width, height]), [0; 3], 2 * self.bytes(), None);
-        self.gpu.recorder().copy_to_texture(device, buffer, 16 * width, texture, size);
-        self.gpu.sync().expect("the device failed while profiling");
-        self.gpu.record_profiled(pending);
+        let cost = Cost { flops: None, bytes: 2 * self.bytes() };
+        self.gpu.record_work("copy_to_texture", bytemuck::cast_slice(&[width, height]), [0; 3], cost, |r| {
+            r.copy_to_texture(device, buffer, 16 * width, texture, size)
+        });
     }
 
     /// Bytes of its `width` x `height` texels (16 each), for profiles.

@@ -222,13 +222,9 @@ fn run(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: Folded, kernel: 
     let (m, n, batch) = (f.m, f.s.n, f.batch as u32);
     let which = 2 * trans_a as usize + trans_b as usize;
     let (kernel, groups) = match kernel {
-        MatmulKernel::Texture if bias.is_some() && !trans_a && trans_b => {
-            texture_matmul(gpu, a, b, trans_a, trans_b, &f, &out, bias);
-            return Ok(out);
-        }
         MatmulKernel::Texture => {
-            texture_matmul(gpu, a, b, trans_a, trans_b, &f, &out, None);
-            return add_bias(out, bias);
+            let fused = texture_matmul(a, b, trans_a, trans_b, &f, &out, bias);
+            return add_bias(out, if fused { None } else { bias });
         }
         MatmulKernel::Vec4Rows4 => (&VEC4_ROWS4[which], [n.div_ceil(16 * 16) as u32, m.div_ceil(4 * 2) as u32, batch]),
         MatmulKernel::Vec4 => (&VEC4[which], [n.div_ceil(16 * 16) as u32, m.div_ceil(16 * 2) as u32, batch]),
@@ -247,10 +243,12 @@ fn add_bias(out: Tensor, bias: Option<&Tensor>) -> anyhow::Result<Tensor> {
 }
 
 /// [`MatmulKernel::Texture`]: A and B as stored, in textures (copies where their rows allow),
-/// then one product; the kernel reads whichever texel holds each op(A), op(B) value. A `bias`
-/// needs A as is and B transposed (the one biased entry point).
-#[allow(clippy::too_many_arguments)]
-fn texture_matmul(gpu: &Gpu, a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Folded, out: &Tensor, bias: Option<&Tensor>) {
+/// then one product; the kernel reads whichever texel holds each op(A), op(B) value. The `bias`
+/// is added as C is stored when A is as is and B transposed (the one biased entry point); the
+/// return value says whether it was.
+fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Folded, out: &Tensor, bias: Option<&Tensor>) -> bool {
+    let gpu = a.gpu();
+    let bias = bias.filter(|_| !trans_a && trans_b);
     let (m, n, k) = (f.m, f.s.n, f.s.k);
     // Along K the textures run to a multiple of 4, zero-padded.
     let k_rows = 4 * k.div_ceil(4);
@@ -261,7 +259,6 @@ fn texture_matmul(gpu: &Gpu, a: &Tensor, b: &Tensor, trans_a: bool, trans_b: boo
     let mut cost = Cost { flops: Some(f.flops()), bytes: a_tex.bytes() + b_tex.bytes() + out.buffer().size() };
     let kernel = match bias {
         Some(bias) => {
-            debug_assert!(!trans_a && trans_b, "the biased texture kernel is x · Wᵀ + b");
             reads.push(bias.buffer().as_entire_binding());
             cost.bytes += bias.buffer().size();
             &TEXTURE_NT_BIAS
@@ -269,6 +266,7 @@ fn texture_matmul(gpu: &Gpu, a: &Tensor, b: &Tensor, trans_a: bool, trans_b: boo
         None => &TEXTURE[2 * trans_a as usize + trans_b as usize],
     };
     gpu.launch_bound(kernel, &f.params(), &reads, &[out.buffer().as_entire_binding()], groups, cost);
+    bias.is_some()
 }
 
 #[repr(C)]

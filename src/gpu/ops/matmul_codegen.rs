@@ -54,7 +54,10 @@ const VEC4_BINDINGS: &str = "\
 
 override TRANS_A: bool = false;
 override TRANS_B: bool = false;
+";
 
+/// Stores 4 columns of C's row, those inside the matrix (both kernels).
+const STORE: &str = "
 fn store(base: u32, row: u32, col: u32, v: vec4<f32>) {
     if row < p.m {
         let i = base + row * p.n + col;
@@ -73,7 +76,7 @@ fn line(w: &mut String, text: String) {
 
 /// The complete text of shaders/matmul_vec4.wgsl.
 pub(crate) fn matmul_vec4_wgsl() -> String {
-    let mut s = [HEADER_COMMENT, PARAMS, VEC4_BINDINGS].concat();
+    let mut s = [HEADER_COMMENT, PARAMS, VEC4_BINDINGS, STORE].concat();
     for (entry, rows) in VARIANTS {
         entry_point(&mut s, entry, rows);
     }
@@ -203,16 +206,6 @@ const TEXTURE_BINDINGS: &str = "\
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(8) var<storage, read_write> c: array<f32>;
 
-fn store(row: u32, col: u32, v: vec4<f32>) {
-    if row < p.m {
-        let i = row * p.n + col;
-        if col < p.n { c[i] = v.x; }
-        if col + 1u < p.n { c[i + 1u] = v.y; }
-        if col + 2u < p.n { c[i + 2u] = v.z; }
-        if col + 3u < p.n { c[i + 3u] = v.w; }
-    }
-}
-
 // bias[col .. col + 3], clamped to the last column (clamped lanes are never stored).
 fn bias_at(col: u32) -> vec4<f32> {
     let last = p.n - 1u;
@@ -222,7 +215,7 @@ fn bias_at(col: u32) -> vec4<f32> {
 
 /// The complete text of shaders/matmul_texture.wgsl.
 pub(crate) fn matmul_texture_wgsl() -> String {
-    let mut w = [TEXTURE_COMMENT, PARAMS, TEXTURE_BINDINGS].concat();
+    let mut w = [TEXTURE_COMMENT, PARAMS, TEXTURE_BINDINGS, STORE].concat();
     for (trans_a, trans_b) in [(false, false), (false, true), (true, false), (true, true)] {
         texture_entry_point(&mut w, trans_a, trans_b, false);
     }
@@ -319,7 +312,7 @@ fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, biased: boo
     for i in 0..rows {
         for j in 0..col4 {
             let value = if biased { format!("c{i}_{j} + bias{j}") } else { format!("c{i}_{j}") };
-            line(w, format!("    store(row0 + {i}u, 4u * cq{j}, {value});"));
+            line(w, format!("    store(0u, row0 + {i}u, 4u * cq{j}, {value});"));
         }
     }
     line(w, "}".into());
