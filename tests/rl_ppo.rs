@@ -176,10 +176,14 @@ fn resume_from_a_checkpoint_equals_an_uninterrupted_run() {
     first.save(&path, true).unwrap();
     let pf = params(&first);
     let nf = first.norm.to_exact();
+    let vf = first.value_norm.as_ref().expect("value normalisation is on by default").to_exact();
+    assert_eq!(vf.count, (2 * config.batch()) as f64, "every return of both iterations is in the statistics");
+    assert!(vf.mean[0] > 0.0 && vf.m2[0] > 0.0, "positive rewards give positive, varying returns: {vf:?}");
     drop(first);
     let mut resumed = Trainer::resume(gpu(), &path, refs, config.threads).unwrap();
     assert!(pf == params(&resumed), "the networks load exactly");
     assert!(nf == resumed.norm.to_exact(), "the normaliser's f64 statistics load exactly");
+    assert!(Some(vf) == resumed.value_norm.as_ref().map(|v| v.to_exact()), "the return statistics load exactly");
     assert_eq!(resumed.iteration, 2);
     for _ in 0..2 {
         resumed.iterate().unwrap();
@@ -187,6 +191,7 @@ fn resume_from_a_checkpoint_equals_an_uninterrupted_run() {
     let (a, b) = (params(&straight), params(&resumed));
     assert!(a.iter().flatten().zip(b.iter().flatten()).all(|(x, y)| x.to_bits() == y.to_bits()), "resumed parameters differ from the uninterrupted run");
     assert_eq!(straight.norm.to_state(), resumed.norm.to_state());
+    assert_eq!(straight.value_norm.unwrap().to_exact(), resumed.value_norm.unwrap().to_exact());
     assert_eq!(straight.history.last().unwrap().mean_reward, resumed.history.last().unwrap().mean_reward);
 }
 

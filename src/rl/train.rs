@@ -19,7 +19,7 @@ use crate::gpu::{AdamW, AdamWConfig, Checkpoint, Gpu, HostTensor, Tensor};
 use crate::nn::params::{Graph, ParamId};
 use crate::rng::Rng;
 use crate::sim::config::TaskConfig;
-use crate::sim::obs::{ExactNormState, NormState, ObsLayout, RunningNorm};
+use crate::sim::obs::{ExactNormState, NormState, ObsLayout, RunningNorm, NORM_EPSILON};
 use crate::sim::pd::PdMode;
 use crate::sim::termination::Mode;
 use crate::sim::vec_env::{Reference, VecEnv, VecEnvConfig, ACTION_DIM};
@@ -68,6 +68,17 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Iterations between checkpoints (and environment reseeds).
     pub checkpoint_every: u64,
+    /// rl_games' value normalisation: the critic predicts returns standardised by running
+    /// statistics of every return seen so far, so its targets stay O(1) whatever the reward scale
+    /// and episode length. Without it the critic regresses raw returns (~10-30 here) and its MSE
+    /// stayed at 4-30 through 1-1.6M-step runs; with it the standardised MSE falls to ~0.3.
+    /// Missing in configs written before it existed: off.
+    #[serde(default)]
+    pub normalize_value: bool,
+    /// Fixed learning rate of the critic; 0 = the actor's KL-adapted rate (missing in configs
+    /// written before it existed: 0).
+    #[serde(default)]
+    pub critic_lr: f32,
 }
 
 /// PD-target offset of a full action (rad). Our choice: 0.5 rather than π. The training rule ends
@@ -97,6 +108,8 @@ impl Default for TrainConfig {
             weight_decay: 0.0,
             seed: 0,
             checkpoint_every: 10,
+            normalize_value: true,
+            critic_lr: 3e-4,
         }
     }
 }
@@ -109,6 +122,7 @@ impl TrainConfig {
         ensure!(self.checkpoint_every > 0, "checkpoint_every must be positive");
         ensure!(self.lr > 0.0 && self.lr_min > 0.0 && self.lr_min <= self.lr_max, "learning rates must be positive with lr_min <= lr_max");
         ensure!(self.max_grad_norm > 0.0, "max_grad_norm must be positive");
+        ensure!(self.critic_lr.is_finite() && self.critic_lr >= 0.0, "critic_lr {} must be >= 0 (0 = the actor's adapted rate)", self.critic_lr);
         Ok(())
     }
 
@@ -133,6 +147,7 @@ pub struct IterationStats {
     pub tracked_fraction: f64,
     pub episodes: u64,
     pub policy_loss: f64,
+    /// Critic MSE, in standardised return units when `normalize_value` is on.
     pub value_loss: f64,
     pub bound_loss: f64,
     pub approx_kl: f64,
@@ -165,6 +180,8 @@ pub struct Trainer {
     pub config: TrainConfig,
     pub model: ActorCritic,
     pub norm: RunningNorm,
+    /// Statistics of the returns when `normalize_value` is on.
+    pub value_norm: Option<RunningNorm>,
     actor_opt: AdamW,
     critic_opt: AdamW,
     actor_ids: Vec<ParamId>,
@@ -197,8 +214,9 @@ impl Trainer {
         let (actor_ids, critic_ids) = (model.actor_params(), model.critic_params());
         let (actor_opt, critic_opt) = (opt(&actor_ids)?, opt(&critic_ids)?);
         let norm = RunningNorm::new(env.obs_dim(), config.task.obs.clip);
+        let value_norm = config.normalize_value.then(|| RunningNorm::new(1, f32::INFINITY));
         let lr = config.lr;
-        Ok(Trainer { config, model, norm, actor_opt, critic_opt, actor_ids, critic_ids, env, iteration: 0, policy_steps: 0, seconds: 0.0, lr, history: Vec::new() })
+        Ok(Trainer { config, model, norm, value_norm, actor_opt, critic_opt, actor_ids, critic_ids, env, iteration: 0, policy_steps: 0, seconds: 0.0, lr, history: Vec::new() })
     }
 
     /// One PPO iteration: rollout, GAE, update. Errors on a non-finite action or loss (the run's
@@ -262,7 +280,7 @@ impl Trainer {
         for _ in 0..steps {
             self.norm.update(self.env.observations())?;
             let obs = self.normalised(self.env.observations())?;
-            let (mean, value) = self.model.act(&obs, n)?;
+            let (mean, value) = self.act(&obs, n)?;
             ensure_finite("action mean", &mean)?;
             ensure_finite("value", &value)?;
             let actions: Vec<f32> = mean.iter().enumerate().map(|(i, &m)| m + std[i % ACTION_DIM] * rng.normal()).collect();
@@ -287,9 +305,29 @@ impl Trainer {
             r.dones.extend_from_slice(self.env.dones());
         }
         let last = self.normalised(self.env.observations())?;
-        let (_, last_values) = self.model.act(&last, n)?;
+        let (_, last_values) = self.act(&last, n)?;
         r.values.extend_from_slice(&last_values);
         Ok(r)
+    }
+
+    /// Action means and values (in return units) of normalised observation rows.
+    fn act(&self, obs: &[f32], n: usize) -> Result<(Vec<f32>, Vec<f32>)> {
+        let (mean, mut value) = self.model.act(obs, n)?;
+        if let Some(vn) = &self.value_norm {
+            let (shift, scale) = value_shift_scale(vn);
+            value.iter_mut().for_each(|v| *v = (*v as f64 * scale + shift) as f32);
+        }
+        Ok((mean, value))
+    }
+
+    /// The critic's regression targets: the returns, standardised by the return statistics once
+    /// this rollout's returns are in them (as rl_games does), or as they are.
+    fn value_targets(&mut self, returns: &[f32]) -> Result<Vec<f32>> {
+        let Some(vn) = &mut self.value_norm else { return Ok(returns.to_vec()) };
+        vn.update(returns)?;
+        let mut t = returns.to_vec();
+        vn.normalize(&mut t)?;
+        Ok(t)
     }
 
     /// Adds γ·V(final observation) to the reward of every episode the time limit (or the end of
@@ -302,7 +340,7 @@ impl Trainer {
         }
         let finals = self.env.final_observations();
         let rows: Vec<f32> = cut.iter().flat_map(|&e| finals[e * o..(e + 1) * o].iter().copied()).collect();
-        let (_, values) = self.model.act(&self.normalised(&rows)?, cut.len())?;
+        let (_, values) = self.act(&self.normalised(&rows)?, cut.len())?;
         ensure_finite("bootstrap value", &values)?;
         for (&e, v) in cut.iter().zip(values) {
             rewards[e] += gamma * v;
@@ -311,10 +349,11 @@ impl Trainer {
     }
 
     fn update(&mut self, r: &Rollout, rng: &mut Rng) -> Result<LossValues> {
-        let c = &self.config;
-        let (n, o, a) = (c.envs, self.model.obs_dim, ACTION_DIM);
-        let g = gae(&r.rewards, &r.values, &r.dones, n, c.gamma, c.lambda)?;
+        let (n, o, a) = (self.config.envs, self.model.obs_dim, ACTION_DIM);
+        let g = gae(&r.rewards, &r.values, &r.dones, n, self.config.gamma, self.config.lambda)?;
         let advantages = standardised(&g.advantages);
+        let targets = self.value_targets(&g.returns)?;
+        let c = &self.config;
         let samples = r.rewards.len();
         let mb = c.minibatch.min(samples);
         let gpu = self.model.store.get(self.model.log_std).gpu().clone();
@@ -330,7 +369,7 @@ impl Trainer {
                     actions: HostTensor::new(&[mb, a], chunk.iter().flat_map(|&i| r.actions[i * a..(i + 1) * a].iter().copied()).collect())?,
                     old_logp: HostTensor::new(&[mb], chunk.iter().map(|&i| r.logp[i]).collect())?,
                     advantages: HostTensor::new(&[mb], chunk.iter().map(|&i| advantages[i]).collect())?,
-                    returns: HostTensor::new(&[mb], chunk.iter().map(|&i| g.returns[i]).collect())?,
+                    returns: HostTensor::new(&[mb], chunk.iter().map(|&i| targets[i]).collect())?,
                 };
                 let v = self.minibatch_step(&gpu, &batch)?;
                 for (s, x) in [(&mut sum.policy, v.policy), (&mut sum.value, v.value), (&mut sum.bound, v.bound), (&mut sum.approx_kl, v.approx_kl), (&mut sum.clip_fraction, v.clip_fraction), (&mut sum.loss, v.loss)] {
@@ -362,10 +401,11 @@ impl Trainer {
         );
         let grads = loss_gradients(&self.model, &graph.backward(&vars.loss)?)?;
         let max_norm = Some(self.config.max_grad_norm);
-        for (opt, ids) in [(&mut self.actor_opt, &self.actor_ids), (&mut self.critic_opt, &self.critic_ids)] {
+        let critic_lr = if self.config.critic_lr > 0.0 { self.config.critic_lr } else { self.lr };
+        for (opt, ids, lr) in [(&mut self.actor_opt, &self.actor_ids, self.lr), (&mut self.critic_opt, &self.critic_ids, critic_lr)] {
             let params: Vec<&Tensor> = ids.iter().map(|&id| self.model.store.get(id)).collect();
             let g: Vec<&Tensor> = ids.iter().map(|&id| &grads[index_of(id, &self.model)]).collect();
-            opt.config.lr = self.lr;
+            opt.config.lr = lr;
             opt.step(&params, &g, max_norm)?;
         }
         Ok(values)
@@ -404,7 +444,7 @@ impl Trainer {
     }
 
     fn metadata(&self) -> Result<BTreeMap<String, String>> {
-        Ok(BTreeMap::from([
+        let mut m = BTreeMap::from([
             ("format".into(), CHECKPOINT_FORMAT.into()),
             ("config".into(), serde_json::to_string(&self.config)?),
             ("obs_dim".into(), self.env.obs_dim().to_string()),
@@ -417,7 +457,11 @@ impl Trainer {
             ("actor_opt_steps".into(), self.actor_opt.steps().to_string()),
             ("critic_opt_steps".into(), self.critic_opt.steps().to_string()),
             ("history".into(), serde_json::to_string(&self.history)?),
-        ]))
+        ]);
+        if let Some(vn) = &self.value_norm {
+            m.insert("value_norm_bits".into(), serde_json::to_string(&NormBits::of(&vn.to_exact()))?);
+        }
+        Ok(m)
     }
 
     /// Restores a run from its checkpoint (the references must be the ones it trained on).
@@ -435,6 +479,7 @@ impl Trainer {
             opt.load_state(meta_parse(&ck, key)?, &moments)?;
         }
         t.norm = read_norm(&ck, t.env.obs_dim(), t.config.task.obs.clip)?;
+        t.value_norm = read_value_norm(&ck, &t.config)?;
         t.iteration = meta_parse(&ck, "iteration")?;
         t.policy_steps = meta_parse(&ck, "policy_steps")?;
         t.seconds = meta_parse(&ck, "seconds")?;
@@ -537,6 +582,22 @@ fn read_norm(ck: &Checkpoint, dim: usize, clip: f32) -> Result<RunningNorm> {
     }
     let state = NormState { count: meta_parse(ck, "norm_count")?, mean: ck.get("norm.mean", &[dim])?.data.clone(), var: ck.get("norm.var", &[dim])?.data.clone() };
     RunningNorm::from_state(&state, clip).context("checkpoint observation normaliser")
+}
+
+/// The return statistics of a run with `normalize_value` (exact f64 bits), else none.
+fn read_value_norm(ck: &Checkpoint, config: &TrainConfig) -> Result<Option<RunningNorm>> {
+    if !config.normalize_value {
+        return Ok(None);
+    }
+    let bits: NormBits = serde_json::from_str(meta(ck, "value_norm_bits")?).context("checkpoint return statistics")?;
+    let exact = bits.state();
+    ensure!(exact.mean.len() == 1, "checkpoint return statistics have {} dimensions, not 1", exact.mean.len());
+    Ok(Some(RunningNorm::from_exact(&exact, f32::INFINITY).context("checkpoint return statistics")?))
+}
+
+/// (mean, sqrt(var + ε)) of the return statistics: a standardised value v is v·scale + mean.
+fn value_shift_scale(vn: &RunningNorm) -> (f64, f64) {
+    (vn.mean()[0] as f64, (vn.var()[0] as f64 + NORM_EPSILON).sqrt())
 }
 
 fn index_of(id: ParamId, model: &ActorCritic) -> usize {
