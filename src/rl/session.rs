@@ -84,6 +84,7 @@ pub fn train_tracker(gpu: &Gpu, opts: &SessionOptions) -> Result<Trainer> {
     };
     let started = Instant::now();
     let start_iteration = trainer.iteration;
+    let progress = Progress::new(opts.progress, opts.budget, start_iteration);
     loop {
         let at_boundary = trainer.iteration.is_multiple_of(trainer.config.checkpoint_every);
         let done = match opts.budget {
@@ -94,15 +95,64 @@ pub fn train_tracker(gpu: &Gpu, opts: &SessionOptions) -> Result<Trainer> {
             break;
         }
         let stats = trainer.iterate()?;
-        if opts.progress {
-            eprintln!("{}", progress_line(&stats, &trainer, opts.budget, start_iteration, started));
-        }
+        progress.report(&stats, &trainer, opts.budget, start_iteration, started);
         if trainer.iteration.is_multiple_of(trainer.config.checkpoint_every) {
             write_run(&trainer, &opts.out)?;
         }
     }
     write_run(&trainer, &opts.out)?;
+    progress.finish();
     Ok(trainer)
+}
+
+/// Per-iteration progress: an indicatif bar (iterations, with the stats as its message) when
+/// stderr is a terminal, one line per iteration otherwise, so a redirected log keeps every
+/// iteration.
+enum Progress {
+    Off,
+    Lines,
+    Bar(indicatif::ProgressBar),
+}
+
+impl Progress {
+    fn new(on: bool, budget: Budget, start_iteration: u64) -> Progress {
+        use std::io::IsTerminal;
+        if !on {
+            return Progress::Off;
+        }
+        if !std::io::stderr().is_terminal() {
+            return Progress::Lines;
+        }
+        let length = match budget {
+            Budget::Iterations(n) => n,
+            Budget::Minutes(_) => start_iteration,
+        };
+        let bar = indicatif::ProgressBar::new(length);
+        bar.set_style(indicatif::ProgressStyle::with_template("train tracker [{bar:30}] {pos}/{len} {msg}").expect("valid template").progress_chars("=> "));
+        bar.set_position(start_iteration);
+        Progress::Bar(bar)
+    }
+
+    fn report(&self, s: &IterationStats, t: &Trainer, budget: Budget, start_iteration: u64, started: Instant) {
+        let (line, eta_iterations) = progress_line(s, t, budget, start_iteration, started);
+        match self {
+            Progress::Off => {}
+            Progress::Lines => eprintln!("{line}"),
+            Progress::Bar(bar) => {
+                if let Budget::Minutes(_) = budget {
+                    bar.set_length(s.iteration + eta_iterations);
+                }
+                bar.set_position(s.iteration);
+                bar.set_message(line);
+            }
+        }
+    }
+
+    fn finish(&self) {
+        if let Progress::Bar(bar) = self {
+            bar.finish();
+        }
+    }
 }
 
 /// Iterations the run in `run_dir` has checkpointed.
@@ -165,16 +215,18 @@ fn write_curves_mcap(history: &[IterationStats], path: &Path, seed: u64) -> Resu
     Ok(())
 }
 
-fn progress_line(s: &IterationStats, t: &Trainer, budget: Budget, start_iteration: u64, started: Instant) -> String {
+/// The progress line of an iteration, and the iterations its ETA amounts to.
+fn progress_line(s: &IterationStats, t: &Trainer, budget: Budget, start_iteration: u64, started: Instant) -> (String, u64) {
     let elapsed = started.elapsed().as_secs_f64();
     let per_iter = elapsed / (s.iteration - start_iteration).max(1) as f64;
     let eta = match budget {
         Budget::Iterations(n) => per_iter * n.saturating_sub(s.iteration) as f64,
         Budget::Minutes(m) => (m * 60.0 - elapsed).max(0.0),
     };
-    format!(
+    let line = format!(
         "iter {:>5}  reward {:.4}  ep len {:>6.1}  tracked {:>5.1} %  {:>6.0} steps/s (rollout {:.1} s, update {:.1} s)  kl {:.4}  lr {:.1e}  eta {:.0} s  [{} policy steps]",
         s.iteration, s.mean_reward, s.episode_length, 100.0 * s.tracked_fraction,
         t.config.batch() as f64 / (s.rollout_s + s.update_s).max(1e-9), s.rollout_s, s.update_s, s.approx_kl, s.lr, eta, s.policy_steps
-    )
+    );
+    (line, (eta / per_iter.max(1e-9)) as u64)
 }
