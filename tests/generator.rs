@@ -61,6 +61,7 @@ fn options(data: &Path, out: &Path, steps: usize) -> TrainOptions {
     TrainOptions {
         data: data.to_path_buf(), out: out.to_path_buf(), config: "d32".into(), steps: Some(steps), minutes: None, batch: 4, seed: 5,
         layout: TokenLayout::DEFAULT, stride: 1000, lr: 1e-3, max_grad_norm: 1.0, checkpoint_every: 2, eval_every: 2, text_encoder: "builtin".into(),
+        init: None,
     }
 }
 
@@ -178,6 +179,34 @@ fn small_run() -> &'static PathBuf {
         let p = dir.path().to_path_buf();
         (dir, p)
     }).1
+}
+
+#[test]
+fn init_starts_from_the_given_model_and_refuses_one_of_another_shape() {
+    let model = small_run();
+    let out = tempfile::tempdir().unwrap();
+    let mut opts = options(tiny_dataset(), out.path(), 1);
+    opts.seed = 9; // fresh weights of seed 9 would differ everywhere
+    opts.lr = 1e-12;
+    opts.init = Some(model.clone());
+    train_generator(gpu(), &opts, false, false).unwrap();
+    let (start, run) = (tensors(&model.join(MODEL_FILE)), tensors(&out.path().join(CHECKPOINT_FILE)));
+    for (name, t) in &start.tensors {
+        let p = &run.tensors[&format!("param.{name}")].data;
+        let worst = t.data.iter().zip(p).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(worst < 1e-6, "{name} moved {worst} from the --init weights");
+    }
+    assert_eq!(start.metadata["generator"], tensors(&out.path().join(MODEL_FILE)).metadata["generator"]);
+    let elsewhere = tempfile::tempdir().unwrap();
+    let mut other = options(tiny_dataset(), elsewhere.path(), 1);
+    other.init = Some(model.clone());
+    other.config = "d128".into();
+    let err = format!("{:#}", train_generator(gpu(), &other, false, false).unwrap_err());
+    assert!(err.contains("--config"), "{err}");
+    other.config = "d32".into();
+    other.layout = TokenLayout::Dense;
+    let err = format!("{:#}", train_generator(gpu(), &other, false, false).unwrap_err());
+    assert!(err.contains("layout"), "{err}");
 }
 
 #[test]

@@ -74,6 +74,10 @@ pub struct TrainGeneratorArgs {
     /// Text encoder: builtin (bag of words over the training prompts) or clip:DIR.
     #[arg(long, default_value = "builtin")]
     text_encoder: String,
+    /// Fine-tune: start from this model (a run folder or model file, e.g. assets/models/generator)
+    /// with a fresh optimiser; its normaliser and text encoder are kept.
+    #[arg(long)]
+    init: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -84,7 +88,7 @@ pub fn train_generator_cli(a: TrainGeneratorArgs) -> anyhow::Result<()> {
     let opts = TrainOptions {
         data: a.data, out: a.out, config: a.config, steps: a.steps, minutes: a.minutes, batch: a.batch, seed: a.seed, layout,
         stride: a.stride, lr: a.lr, max_grad_norm: a.max_grad_norm, checkpoint_every: a.checkpoint_every, eval_every: a.eval_every,
-        text_encoder: a.text_encoder,
+        text_encoder: a.text_encoder, init: a.init,
     };
     let gpu = Gpu::new()?;
     let s = train_generator(&gpu, &opts, a.resume, !a.quiet)?;

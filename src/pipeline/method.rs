@@ -408,6 +408,7 @@ fn generator_options(ctx: &Ctx, data: PathBuf, out: PathBuf, steps: usize) -> Tr
         checkpoint_every: g.checkpoint_every,
         eval_every: g.eval_every,
         text_encoder: g.text_encoder.clone(),
+        init: None,
     }
 }
 

@@ -15,6 +15,7 @@ use crate::data::dataset::{Dataset, Window};
 use crate::diffusion::condition::canonical_window;
 use crate::motion::features::FRAME_DIM;
 use crate::diffusion::generator::{duplicate_store, ConditionBatch, Generator, GeneratorSpec};
+use crate::pipeline::generate::load_model;
 use crate::diffusion::samples::{fit_normalizer, training_windows, ObjectGeometry, Sample, SampleSource, TextTable};
 use crate::diffusion::schedule::NoiseSchedule;
 use crate::diffusion::tokens::{TokenLayout, TOKEN_DIM};
@@ -65,6 +66,10 @@ pub struct TrainOptions {
     pub checkpoint_every: usize,
     pub eval_every: usize,
     pub text_encoder: String,
+    /// Start from this model's weights (its normaliser and text encoder too) with a fresh
+    /// optimiser, instead of drawing new weights: fine-tuning a trained generator.
+    #[serde(default)]
+    pub init: Option<PathBuf>,
 }
 
 impl TrainOptions {
@@ -223,17 +228,38 @@ fn summary(gpu: &Gpu, run: &Run, opts: &TrainOptions, training_windows: usize) -
 fn new_run(gpu: &Gpu, opts: &TrainOptions, ds: &Dataset, windows: &[Window]) -> Result<Run> {
     let checkpoint = opts.out.join(CHECKPOINT_FILE);
     ensure!(!checkpoint.exists(), "{} already holds a training run; pass --resume to continue it or choose another --out", opts.out.display());
+    let model = match &opts.init {
+        Some(path) => initial_model(gpu, path, opts)?,
+        None => Generator::new(gpu, fresh_spec(ds, windows, opts)?)?,
+    };
+    let ema = duplicate_store(model.params())?;
+    let optimizer = AdamW::new(adamw_config(opts), &model.params().tensors().iter().collect::<Vec<_>>())?;
+    Ok(Run { model, ema, optimizer, step: 0, training_s: 0.0, curves: Vec::new() })
+}
+
+/// The spec of a new model: normaliser, text encoder and default pose from the train split.
+fn fresh_spec(ds: &Dataset, windows: &[Window], opts: &TrainOptions) -> Result<GeneratorSpec> {
     let prompts: Vec<String> = ds.train.sequences.iter().map(|m| m.text.clone()).collect();
     let encoder = open_encoder(&opts.text_encoder, &prompts)?;
     let normalizer = fit_normalizer(&ds.train, windows)?;
     let first = windows[0];
     let (pose, _) = canonical_window(&ds.train.window_frames(first)[..FRAME_DIM])?;
     let height = ds.train.sequences[first.sequence].skeleton().shape.height_m;
-    let spec = GeneratorSpec::new(&opts.config, opts.layout, encoder.as_ref(), normalizer, opts.seed, (pose, height))?;
-    let model = Generator::new(gpu, spec)?;
-    let ema = duplicate_store(model.params())?;
-    let optimizer = AdamW::new(adamw_config(opts), &model.params().tensors().iter().collect::<Vec<_>>())?;
-    Ok(Run { model, ema, optimizer, step: 0, training_s: 0.0, curves: Vec::new() })
+    GeneratorSpec::new(&opts.config, opts.layout, encoder.as_ref(), normalizer, opts.seed, (pose, height))
+}
+
+/// The model `--init` names, checked against the options it is trained further with.
+fn initial_model(gpu: &Gpu, path: &Path, opts: &TrainOptions) -> Result<Generator> {
+    let model = load_model(gpu, path).with_context(|| format!("--init {}", path.display()))?;
+    let spec = &model.spec;
+    ensure!(spec.config == opts.config, "--init {} is a {} model, but --config is {}; use the same config", path.display(), spec.config, opts.config);
+    ensure!(
+        spec.layout == opts.layout,
+        "--init {} has token layout {:?}, but the options ask for {:?} (--dense / --unweighted-keys / --tokens)",
+        path.display(), spec.layout, opts.layout
+    );
+    check_same_encoder(&spec.text_encoder, &opts.text_encoder)?;
+    Ok(model)
 }
 
 fn adamw_config(opts: &TrainOptions) -> AdamWConfig {
