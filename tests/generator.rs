@@ -282,9 +282,19 @@ fn a_spec_round_trips_into_a_dataset_folder_and_long_specs_are_continuous() {
     long["frames"] = serde_json::json!(240);
     let spec = parse_spec(&long.to_string(), Path::new("."), &model).unwrap();
     assert_eq!(spec.task.windows(), 3);
+    // Two windows cover 239 frames; the third starts 120 frames before the end, so its frame 119
+    // is the goal with its height given (the waypoints then fall on its condition frames).
+    assert_eq!((0..3).map(|k| spec.task.window_start(k)).collect::<Vec<_>>(), vec![0, 119, 120]);
+    assert_eq!(spec.task.window_joins(), vec![119, 120]);
+    let (targets, height_given) = spec.task.window_targets(120);
+    assert!(height_given && (targets[3].z - spec.task.goal[2]).abs() < 1e-6, "{targets:?}");
+    assert!(!spec.task.window_targets(119).1, "the middle window does not reach the goal");
     let frames = generate_spec(gpu(), &model, &spec, opts).unwrap();
     assert_eq!(frames.len(), 240 * FRAME_DIM);
     assert!(frames.iter().all(|v| v.is_finite()));
+    let end = &frames[239 * FRAME_DIM..];
+    let goal_error = (glam::Vec3::from_slice(&end[OBJ_POS]) - glam::Vec3::from(spec.task.goal)).length();
+    assert!(goal_error < 1e-3, "the last frame's object is {goal_error} m from the goal");
 }
 
 #[test]

@@ -3,7 +3,9 @@
 //! A [`Task`] is one sequence to generate: its first frame, the object's x, y at waypoint frames,
 //! its goal at the last frame, text and object. A task longer than one window is generated
 //! autoregressively: window k starts at frame 119·k from the last generated frame of window k − 1
-//! (its initial state); its conditions at window frames 29, 59, 89, 119 are the object path (the
+//! (its initial state), except the last window, which starts 120 frames before the end from the
+//! frame generated there (the frames after it are generated again), so the goal and its height
+//! are always a window's frame 119 and a window never runs past the end; its conditions at window frames 29, 59, 89, 119 are the object path (the
 //! waypoints joined by straight lines, the goal held after the end) at those frames; frame 119's
 //! height is given only where the window reaches the goal. The windows of every task are batched.
 //! Decoding: tokens → key frames (times clamped and sorted, collisions merged) → denormalised →
@@ -67,6 +69,17 @@ impl Task {
         (self.frames - 1).div_ceil(WINDOW_ADVANCE).max(1)
     }
 
+    /// First frame of window `k`: 119 new frames per window, but never closer than 120 frames
+    /// to the end, so the last window ends exactly on the goal frame.
+    pub fn window_start(&self, k: usize) -> usize {
+        (k * WINDOW_ADVANCE).min(self.frames.saturating_sub(WINDOW_LEN))
+    }
+
+    /// The frames at which windows 1, 2, ... start (where one window joins the next).
+    pub fn window_joins(&self) -> Vec<usize> {
+        (1..self.windows()).map(|k| self.window_start(k)).collect()
+    }
+
     /// The object path's x, y at frame `f`: straight lines through frame 0, the waypoints and the
     /// goal; the goal after the last frame.
     pub fn object_xy(&self, f: usize) -> [f32; 2] {
@@ -117,8 +130,9 @@ pub fn generate(model: &Generator, weights: &ParamStore, geometry: &ObjectGeomet
         let active: Vec<usize> = (0..tasks.len()).filter(|&i| k < tasks[i].windows()).collect();
         for (c, chunk) in active.chunks(opts.batch).enumerate() {
             let seed = opts.seed.wrapping_add(((k as u64) << 32) | c as u64);
-            let windows = generate_windows(model, weights, geometry, text, tasks, &out, chunk, k * WINDOW_ADVANCE, opts.sampler, seed)?;
+            let windows = generate_windows(model, weights, geometry, text, tasks, &out, chunk, k, opts.sampler, seed)?;
             for (&i, frames) in chunk.iter().zip(windows) {
+                out[i].truncate((tasks[i].window_start(k) + 1) * FRAME_DIM);
                 out[i].extend_from_slice(&frames[FRAME_DIM..]);
             }
         }
@@ -129,16 +143,17 @@ pub fn generate(model: &Generator, weights: &ParamStore, geometry: &ObjectGeomet
     Ok(out)
 }
 
-/// One window (from frame `start`) of each task in `chunk`, each starting from the last frame
-/// generated so far: [120, 220] world frames per task.
+/// Window `k` of each task in `chunk`, each starting from the frame generated so far at the
+/// window's start: [120, 220] world frames per task.
 #[allow(clippy::too_many_arguments)]
-fn generate_windows(model: &Generator, weights: &ParamStore, geometry: &ObjectGeometry, text: &TextTable, tasks: &[Task], so_far: &[Vec<f32>], chunk: &[usize], start: usize, sampler: Sampler, seed: u64) -> Result<Vec<Vec<f32>>> {
+fn generate_windows(model: &Generator, weights: &ParamStore, geometry: &ObjectGeometry, text: &TextTable, tasks: &[Task], so_far: &[Vec<f32>], chunk: &[usize], k: usize, sampler: Sampler, seed: u64) -> Result<Vec<Vec<f32>>> {
     let normalizer = &model.spec.normalizer;
     let mut inputs = Vec::with_capacity(chunk.len());
     let mut frames = Vec::with_capacity(chunk.len());
     for &i in chunk {
         let t = &tasks[i];
-        let first = &so_far[i][so_far[i].len() - FRAME_DIM..];
+        let start = t.window_start(k);
+        let first = &so_far[i][start * FRAME_DIM..(start + 1) * FRAME_DIM];
         let (targets, z_known) = t.window_targets(start);
         let (condition, canonical) = WindowCondition::from_world(first, targets, z_known, normalizer)?;
         let bps = geometry.bps(&t.object, &condition)?;

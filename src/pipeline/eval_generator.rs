@@ -10,7 +10,7 @@
 use super::baseline::{lin_split, LinOptions};
 use super::generate::{generate_from_dataset, load_model, Span};
 use crate::data::dataset::{Dataset, Split, SplitName, WINDOW_LEN};
-use crate::diffusion::generate::{GenerateOptions, Task, WINDOW_ADVANCE};
+use crate::diffusion::generate::{GenerateOptions, Task};
 use crate::diffusion::generator::{ConditionBatch, Generator, WindowInputs};
 use crate::diffusion::condition::WindowCondition;
 use crate::diffusion::sampler::{sample_tokens, Sampler};
@@ -156,14 +156,16 @@ pub fn evaluate_generator(gpu: &Gpu, opts: &EvalGeneratorOptions) -> Result<Gene
     Ok(GeneratorEvaluation { markdown: md, json: out })
 }
 
-/// Largest joint jumps (m per frame) of one sequence: (at window joins, within windows).
-pub fn joint_jumps(frames: &[f32]) -> (f32, f32) {
+/// Largest joint jumps (m per frame) of one sequence: (at window joins, within windows); a
+/// join is the step from a window's first frame (`joins`, see [`Task::window_joins`]) to the
+/// next.
+pub fn joint_jumps(frames: &[f32], joins: &[usize]) -> (f32, f32) {
     let n = frames.len() / FRAME_DIM;
     let (mut join, mut within) = (0.0f32, 0.0f32);
     for t in 0..n.saturating_sub(1) {
         let (a, b) = (&frames[t * FRAME_DIM..(t + 1) * FRAME_DIM], &frames[(t + 1) * FRAME_DIM..(t + 2) * FRAME_DIM]);
         let jump = (0..NUM_JOINTS).map(|j| (Frame::joint_from_vector(a, j) - Frame::joint_from_vector(b, j)).length()).fold(0.0, f32::max);
-        if t > 0 && t % WINDOW_ADVANCE == 0 {
+        if joins.contains(&t) {
             join = join.max(jump);
         } else {
             within = within.max(jump);
@@ -185,10 +187,12 @@ fn long_horizon(gpu: &Gpu, model: &Generator, gt: &Dataset, opts: &EvalGenerator
         let obj = |f: &[f32], t: usize| Vec3::from_slice(&f[t * FRAME_DIM + OBJ_POS.start..t * FRAME_DIM + OBJ_POS.end]);
         wp.extend(task.waypoints.iter().map(|&(t, xy)| (obj(p, t).truncate() - glam::Vec2::from(xy)).length() * 1e3));
         goal.push((obj(p, m.len - 1) - Vec3::from(task.goal)).length() * 1e3);
-        let (j, w) = joint_jumps(p);
+        let joins_at = task.window_joins();
+        let (j, w) = joint_jumps(p, &joins_at);
         joins = joins.max(j);
         within = within.max(w);
-        gt_jump = gt_jump.max(joint_jumps(g).1.max(joint_jumps(g).0));
+        let (gj, gw) = joint_jumps(g, &joins_at);
+        gt_jump = gt_jump.max(gj.max(gw));
     }
     let eval = score(gt, pred, Window::Whole)?;
     let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len().max(1) as f32;
@@ -199,7 +203,7 @@ fn long_horizon(gpu: &Gpu, model: &Generator, gt: &Dataset, opts: &EvalGenerator
         "gt_fs_mm": eval.gt_mean.fs_mm, "max_jump_at_joins_m": joins, "max_jump_within_windows_m": within, "gt_max_jump_m": gt_jump,
     });
     let md = format!(
-        "\nLong horizon: whole test sequences ({} sequences, {} frames, windows of 120 frames chained from the last generated frame; {}, seed 0, {:.0} s):\n\n\
+        "\nLong horizon: whole test sequences ({} sequences, {} frames, windows of 120 frames chained from the last generated frame, the last one ending on the goal frame; {}, seed 0, {:.0} s):\n\n\
          | waypoint T_xy (mm, {} waypoints) | goal error (mm) | MPJPE (mm) | FS (GT {:.3}) | largest joint jump at window joins (m/frame) | largest within windows | largest in the GT |\n|---|---|---|---|---|---|---|\n\
          | {:.1} | {:.1} | {:.1} | {:.3} | {:.4} | {:.4} | {:.4} |\n",
         gt.test.len(), frames, opts.long_sampler.label(), secs, wp.len(), eval.gt_mean.fs_mm, mean(&wp), mean(&goal), eval.mean.mpjpe_mm, eval.mean.fs_mm, joins, within, gt_jump
