@@ -5,9 +5,9 @@
 //! autoregressively: window k starts at frame 119·k from the last generated frame of window k − 1
 //! (its initial state), except the last window, which starts 120 frames before the end from the
 //! frame generated there (the frames after it are generated again), so the goal and its height
-//! are always a window's frame 119 and a window never runs past the end; its conditions at window frames 29, 59, 89, 119 are the object path (the
-//! waypoints joined by straight lines, the goal held after the end) at those frames; frame 119's
-//! height is given only where the window reaches the goal. The windows of every task are batched.
+//! are always a window's frame 119 and no window runs past the end. A window's conditions at its
+//! frames 29, 59, 89, 119 are the object path (the waypoints joined by straight lines) at those
+//! frames; frame 119's height is given only where the window reaches the goal. The windows of every task are batched.
 //! Decoding: tokens → key frames (times clamped and sorted, collisions merged) → denormalised →
 //! world axes → lerp/slerp to 30 fps; frame 0 of each window is the given initial state itself.
 
