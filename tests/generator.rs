@@ -61,7 +61,7 @@ fn options(data: &Path, out: &Path, steps: usize) -> TrainOptions {
     TrainOptions {
         data: data.to_path_buf(), out: out.to_path_buf(), config: "d32".into(), steps: Some(steps), minutes: None, batch: 4, seed: 5,
         layout: TokenLayout::DEFAULT, stride: 1000, lr: 1e-3, max_grad_norm: 1.0, checkpoint_every: 2, eval_every: 2, text_encoder: "builtin".into(),
-        init: None,
+        init: None, object_weight: 1.0,
     }
 }
 
@@ -357,4 +357,34 @@ fn generate_without_model_uses_the_shipped_model() {
         .args(["generate", "--model"]).arg(out.path()).arg("--spec").arg(&spec).arg("--out").arg(out.path().join("x")).output().unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("no generator model"), "{}", String::from_utf8_lossy(&bad.stderr));
+}
+
+#[test]
+fn the_weighted_l1_is_the_weighted_mean_of_absolute_errors_and_its_gradient() {
+    use hoi_gpu::diffusion::generator::weighted_l1;
+    use hoi_gpu::diffusion::tokens::loss_weights;
+    use hoi_gpu::gpu::Tensor;
+    use hoi_gpu::nn::params::{Graph, ParamStore};
+    let gpu = gpu();
+    let (rows, w) = (6, loss_weights(20.0));
+    let pred: Vec<f32> = (0..rows * TOKEN_DIM).map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0).collect();
+    let target: Vec<f32> = (0..rows * TOKEN_DIM).map(|i| ((i * 53 % 89) as f32 / 44.0) - 1.0).collect();
+    let mut store = ParamStore::new();
+    let id = store.add("pred", Tensor::from_slice(gpu, &[2, 3, TOKEN_DIM], &pred).unwrap()).unwrap();
+    let mut g = Graph::training(&store);
+    let p = g.param(id);
+    let t = g.constant(&Tensor::from_slice(gpu, &[2, 3, TOKEN_DIM], &target).unwrap());
+    let loss = weighted_l1(&mut g, &p, &t, &Tensor::from_slice(gpu, &[TOKEN_DIM], &w).unwrap()).unwrap();
+    let value = loss.value().to_scalar().unwrap();
+    let grads = g.backward(&loss).unwrap();
+    let grad = grads.get(id).unwrap().to_vec().unwrap();
+    let n = (rows * TOKEN_DIM) as f64;
+    let expected: f64 = pred.iter().zip(&target).enumerate().map(|(i, (a, b))| w[i % TOKEN_DIM] as f64 * (a - b).abs() as f64).sum::<f64>() / n;
+    assert!((value as f64 - expected).abs() < 1e-5 * expected, "{value} vs {expected}");
+    for (i, (a, b)) in pred.iter().zip(&target).enumerate() {
+        let e = if a == b { 0.0 } else { w[i % TOKEN_DIM] as f64 * (a - b).signum() as f64 / n };
+        assert!((grad[i] as f64 - e).abs() < 1e-7, "gradient {i}: {} vs {e}", grad[i]);
+    }
+    let err = weighted_l1(&mut Graph::training(&store), &p, &t, &Tensor::from_slice(gpu, &[5], &[1.0; 5]).unwrap()).unwrap_err().to_string();
+    assert!(err.contains("loss weights"), "{err}");
 }

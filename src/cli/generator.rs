@@ -78,6 +78,10 @@ pub struct TrainGeneratorArgs {
     /// with a fresh optimiser; its normaliser and text encoder are kept.
     #[arg(long)]
     init: Option<PathBuf>,
+    /// Weight of the object position's 3 floats in the L1 loss against 1 for each other float
+    /// (the weights are rescaled to mean 1).
+    #[arg(long, default_value_t = 1.0)]
+    object_weight: f32,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -88,7 +92,7 @@ pub fn train_generator_cli(a: TrainGeneratorArgs) -> anyhow::Result<()> {
     let opts = TrainOptions {
         data: a.data, out: a.out, config: a.config, steps: a.steps, minutes: a.minutes, batch: a.batch, seed: a.seed, layout,
         stride: a.stride, lr: a.lr, max_grad_norm: a.max_grad_norm, checkpoint_every: a.checkpoint_every, eval_every: a.eval_every,
-        text_encoder: a.text_encoder, init: a.init,
+        text_encoder: a.text_encoder, init: a.init, object_weight: a.object_weight,
     };
     let gpu = Gpu::new()?;
     let s = train_generator(&gpu, &opts, a.resume, !a.quiet)?;

@@ -214,15 +214,20 @@ impl Generator {
         self.dit.forward_with_input_bias(g, x, &c, Some(&terms.input_bias))
     }
 
-    /// The x0-prediction L1 loss on clean tokens x0 [B, T, TOKEN_DIM] noised by `noise` at `timesteps`.
-    pub fn training_loss(&self, g: &mut Graph, schedule: &NoiseSchedule, x0: &Tensor, noise: &Tensor, timesteps: &[usize], c: &ConditionBatch) -> Result<Var> {
+    /// The x0-prediction L1 loss on clean tokens x0 [B, T, TOKEN_DIM] noised by `noise` at
+    /// `timesteps`; each float of a token weighted by `weights` [TOKEN_DIM] if given.
+    #[allow(clippy::too_many_arguments)]
+    pub fn training_loss(&self, g: &mut Graph, schedule: &NoiseSchedule, x0: &Tensor, noise: &Tensor, timesteps: &[usize], c: &ConditionBatch, weights: Option<&Tensor>) -> Result<Var> {
         let xt = noised(schedule, x0, noise, timesteps)?;
         let terms = self.condition_terms(g, c)?;
         let t: Vec<f32> = timesteps.iter().map(|&t| t as f32).collect();
         let xt = g.constant(&xt);
         let pred = self.denoise(g, &xt, &t, &terms)?;
         let target = g.constant(x0);
-        g.tape.l1(&pred, &target)
+        match weights {
+            Some(w) => weighted_l1(g, &pred, &target, w),
+            None => g.tape.l1(&pred, &target),
+        }
     }
 
     /// Writes `weights` (this model's store or its EMA copy) with the spec, atomically.
@@ -250,6 +255,15 @@ impl Generator {
     pub fn spec_metadata(&self) -> Result<BTreeMap<String, String>> {
         self.spec.to_metadata()
     }
+}
+
+/// mean(w · |pred − target|), `w` broadcast over the last axis: the L1 of `w·pred` and
+/// `w·target`, which is the same for positive weights.
+pub fn weighted_l1(g: &mut Graph, pred: &Var, target: &Var, w: &Tensor) -> Result<Var> {
+    ensure!(w.shape().len() == 1 && pred.shape().last() == Some(&w.shape()[0]), "loss weights {:?} do not match the last axis of {:?}", w.shape(), pred.shape());
+    let w = g.constant(w);
+    let (p, t) = (g.tape.mul(pred, &w)?, g.tape.mul(target, &w)?);
+    g.tape.l1(&p, &t)
 }
 
 /// A copy of every tensor of `store`, same names (the EMA weights).

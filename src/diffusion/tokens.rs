@@ -11,7 +11,7 @@
 //! - [`TokenLayout::Dense`] (the "w/o key action" ablation): all 120 frames in time order.
 
 use crate::data::dataset::WINDOW_LEN;
-use crate::motion::features::{CONTACT, FRAME_DIM, JOINT_ROT6D, OBJ_ROT};
+use crate::motion::features::{CONTACT, FRAME_DIM, JOINT_ROT6D, OBJ_POS, OBJ_ROT};
 use crate::motion::keyactions::{default_joint_weights, extract, ExtractOptions};
 use crate::motion::rotation::{mat3_from_6d, mat3_to_6d, mat3_to_rows};
 use crate::motion::skeleton::NUM_JOINTS;
@@ -127,6 +127,17 @@ pub fn frame_token(frame: &[f32], f: usize) -> impl Iterator<Item = f32> + '_ {
     values.chain(std::iter::once(time_of_frame(f)))
 }
 
+/// Per-float weights of the L1 loss over a token ([`TOKEN_DIM`]): the object position's 3 floats
+/// weigh `object_weight` against 1 for every other float, rescaled to mean 1 so the loss keeps
+/// its scale. Why: with equal weights the object's position is 3 of 221 floats, and the model
+/// learns to copy a resting object from token 0 far later than it learns the body.
+pub fn loss_weights(object_weight: f32) -> Vec<f32> {
+    let mut w: Vec<f32> = (0..TOKEN_DIM).map(|i| if OBJ_POS.contains(&i) { object_weight } else { 1.0 }).collect();
+    let mean = w.iter().sum::<f32>() / TOKEN_DIM as f32;
+    w.iter_mut().for_each(|x| *x /= mean);
+    w
+}
+
 /// Key frames decoded from predicted tokens: frame indices strictly increasing from 0 to 119,
 /// and their 220-float frames (still normalised, canonical).
 #[derive(Clone, Debug, PartialEq)]
@@ -183,6 +194,14 @@ mod tests {
         assert_eq!(frame_of_time(-3.0), 0);
         assert_eq!(frame_of_time(7.0), 119);
         assert_eq!(frame_of_time(f32::NAN), 0);
+    }
+
+    #[test]
+    fn loss_weights_have_mean_one_and_the_asked_object_ratio() {
+        let w = loss_weights(20.0);
+        assert!((w.iter().sum::<f32>() / TOKEN_DIM as f32 - 1.0).abs() < 1e-5);
+        assert!((w[OBJ_POS.start] / w[TIME] - 20.0).abs() < 1e-4 && w[1] == w[0] && w[2] == w[0]);
+        assert!(loss_weights(1.0).iter().all(|&x| x == 1.0));
     }
 
     #[test]

@@ -73,6 +73,13 @@ pub struct GeneratorPlan {
     /// instead of starting from scratch; `steps` counts its steps too.
     #[serde(default)]
     pub init_from: Option<PathBuf>,
+    /// Weight of the object position in the L1 loss (`train generator --object-weight`).
+    #[serde(default = "unit_object_weight")]
+    pub object_weight: f32,
+}
+
+fn unit_object_weight() -> f32 {
+    1.0
 }
 
 /// The tracker's training on ground truth.
@@ -129,7 +136,7 @@ impl Default for MethodConfig {
     fn default() -> Self {
         MethodConfig {
             data: DataPlan { sequences: None, seed: 0 },
-            generator: GeneratorPlan { config: "d128".into(), steps: 3000, batch: 32, lr: 2e-4, seed: 0, checkpoint_every: 100, eval_every: 100, text_encoder: "builtin".into(), init_from: None },
+            generator: GeneratorPlan { config: "d128".into(), steps: 3000, batch: 32, lr: 2e-4, seed: 0, checkpoint_every: 100, eval_every: 100, text_encoder: "builtin".into(), init_from: None, object_weight: 1.0 },
             tracker: TrackerPlan { iterations: 500, init_from: None, train: TrainConfig::default() },
             finetune: FinetunePlan {
                 rounds: 2,
@@ -409,6 +416,7 @@ fn generator_options(ctx: &Ctx, data: PathBuf, out: PathBuf, steps: usize) -> Tr
         eval_every: g.eval_every,
         text_encoder: g.text_encoder.clone(),
         init: None,
+        object_weight: g.object_weight,
     }
 }
 

@@ -18,7 +18,7 @@ use crate::diffusion::generator::{duplicate_store, ConditionBatch, Generator, Ge
 use crate::pipeline::generate::load_model;
 use crate::diffusion::samples::{fit_normalizer, training_windows, ObjectGeometry, Sample, SampleSource, TextTable};
 use crate::diffusion::schedule::NoiseSchedule;
-use crate::diffusion::tokens::{TokenLayout, TOKEN_DIM};
+use crate::diffusion::tokens::{loss_weights, TokenLayout, TOKEN_DIM};
 use crate::gpu::optim::{ema_update, AdamW, AdamWConfig};
 use crate::gpu::{Checkpoint, Gpu, RngStream, Tensor};
 use crate::io::mcap::{RecordingInfo, SceneWriter};
@@ -70,6 +70,14 @@ pub struct TrainOptions {
     /// optimiser, instead of drawing new weights: fine-tuning a trained generator.
     #[serde(default)]
     pub init: Option<PathBuf>,
+    /// Weight of the object position's 3 floats in the L1 loss against 1 for every other float
+    /// (the weights rescaled to mean 1; [`loss_weights`]). 1 = the plain L1.
+    #[serde(default = "unit_weight")]
+    pub object_weight: f32,
+}
+
+fn unit_weight() -> f32 {
+    1.0
 }
 
 impl TrainOptions {
@@ -80,6 +88,7 @@ impl TrainOptions {
         ensure!(self.batch > 0, "--batch must be at least 1");
         ensure!(self.stride > 0, "--stride must be at least 1 frame");
         ensure!(self.lr > 0.0 && self.lr.is_finite(), "--lr must be a positive number");
+        ensure!(self.object_weight > 0.0 && self.object_weight.is_finite(), "--object-weight must be a positive number, got {}", self.object_weight);
         ensure!(self.checkpoint_every > 0 && self.eval_every > 0, "checkpoint and evaluation intervals must be at least 1 step");
         self.layout.validate()
     }
@@ -92,6 +101,7 @@ impl TrainOptions {
             ("--seed", self.seed.to_string(), other.seed.to_string()),
             ("--stride", self.stride.to_string(), other.stride.to_string()),
             ("layout (--dense / --unweighted-keys)", format!("{:?}", self.layout), format!("{:?}", other.layout)),
+            ("--object-weight", self.object_weight.to_string(), other.object_weight.to_string()),
         ];
         for (flag, now, then) in pairs {
             ensure!(now == then, "--resume with {flag} {now}, but the run was started with {then}; use the same options");
@@ -162,12 +172,13 @@ pub fn train_generator(gpu: &Gpu, opts: &TrainOptions, resume: bool, progress: b
     let test = SampleSource { split: &ds.test, layout: spec.layout, normalizer: &spec.normalizer, geometry: &geometry, text: &text };
     let test_batch = test_batch(gpu, &test, opts.seed)?;
     let schedule = spec.schedule()?;
+    let weights = loss_weight_tensor(gpu, opts.object_weight)?;
     let loop_state = Loop::new(opts, &run, windows.len(), progress);
     let mut pending: Vec<f32> = Vec::new();
     while loop_state.keep_going(run.step).is_ok() {
         let started = Instant::now();
         let batch = training_batch(gpu, &train, &windows, opts, run.step)?;
-        let loss = train_step(gpu, &mut run, &schedule, &batch, opts)?;
+        let loss = train_step(gpu, &mut run, &schedule, weights.as_ref(), &batch, opts)?;
         if !loss.is_finite() {
             bail!(
                 "the training loss became {loss} at step {}; stopped without saving. The last good checkpoint is {} (resume with --resume, perhaps with a lower --lr)",
@@ -179,7 +190,7 @@ pub fn train_generator(gpu: &Gpu, opts: &TrainOptions, resume: bool, progress: b
         pending.push(loss);
         let eval_now = run.step % opts.eval_every == 0;
         if run.step % 10 == 0 || eval_now {
-            let test_loss = if eval_now { Some(evaluate(gpu, &run, &schedule, &test_batch)?) } else { None };
+            let test_loss = if eval_now { Some(evaluate(gpu, &run, &schedule, weights.as_ref(), &test_batch)?) } else { None };
             run.curves.push(CurvePoint { step: run.step, train_loss: mean(&pending), test_loss, elapsed_s: run.training_s });
             pending.clear();
         }
@@ -192,7 +203,7 @@ pub fn train_generator(gpu: &Gpu, opts: &TrainOptions, resume: bool, progress: b
         run.curves.push(CurvePoint { step: run.step, train_loss: mean(&pending), test_loss: None, elapsed_s: run.training_s });
     }
     if run.curves.last().is_none_or(|c| c.test_loss.is_none()) {
-        let test_loss = evaluate(gpu, &run, &schedule, &test_batch)?;
+        let test_loss = evaluate(gpu, &run, &schedule, weights.as_ref(), &test_batch)?;
         match run.curves.last_mut() {
             Some(last) if last.step == run.step => last.test_loss = Some(test_loss),
             _ => run.curves.push(CurvePoint { step: run.step, train_loss: f32::NAN, test_loss: Some(test_loss), elapsed_s: run.training_s }),
@@ -362,11 +373,19 @@ fn test_batch(gpu: &Gpu, source: &SampleSource, seed: u64) -> Result<TrainingBat
     batch_tensors(gpu, source.layout, samples, timesteps, RngStream::new(rng.next_u64()))
 }
 
+/// The per-float loss weights on the GPU; None for the plain L1 (object weight 1).
+fn loss_weight_tensor(gpu: &Gpu, object_weight: f32) -> Result<Option<Tensor>> {
+    if object_weight == 1.0 {
+        return Ok(None);
+    }
+    Ok(Some(Tensor::from_slice(gpu, &[TOKEN_DIM], &loss_weights(object_weight))?))
+}
+
 /// One optimiser step (one submit); returns the loss.
-fn train_step(gpu: &Gpu, run: &mut Run, schedule: &NoiseSchedule, batch: &TrainingBatch, opts: &TrainOptions) -> Result<f32> {
+fn train_step(gpu: &Gpu, run: &mut Run, schedule: &NoiseSchedule, weights: Option<&Tensor>, batch: &TrainingBatch, opts: &TrainOptions) -> Result<f32> {
     let noise = batch.noise.clone().normal(gpu, batch.x0.shape())?;
     let mut g = Graph::training(run.model.params());
-    let loss = run.model.training_loss(&mut g, schedule, &batch.x0, &noise, &batch.timesteps, &batch.cond)?;
+    let loss = run.model.training_loss(&mut g, schedule, &batch.x0, &noise, &batch.timesteps, &batch.cond, weights)?;
     let grads = g.backward(&loss)?;
     let params = run.model.params();
     let grads: Vec<Tensor> = params.ids()
@@ -382,10 +401,10 @@ fn train_step(gpu: &Gpu, run: &mut Run, schedule: &NoiseSchedule, batch: &Traini
 }
 
 /// The test loss of the EMA weights on the fixed test batch.
-fn evaluate(gpu: &Gpu, run: &Run, schedule: &NoiseSchedule, batch: &TrainingBatch) -> Result<f32> {
+fn evaluate(gpu: &Gpu, run: &Run, schedule: &NoiseSchedule, weights: Option<&Tensor>, batch: &TrainingBatch) -> Result<f32> {
     let noise = batch.noise.clone().normal(gpu, batch.x0.shape())?;
     let mut g = Graph::inference(&run.ema);
-    let loss = run.model.training_loss(&mut g, schedule, &batch.x0, &noise, &batch.timesteps, &batch.cond)?;
+    let loss = run.model.training_loss(&mut g, schedule, &batch.x0, &noise, &batch.timesteps, &batch.cond, weights)?;
     gpu.submit();
     loss.value().to_scalar()
 }
