@@ -388,3 +388,25 @@ fn the_weighted_l1_is_the_weighted_mean_of_absolute_errors_and_its_gradient() {
     let err = weighted_l1(&mut Graph::training(&store), &p, &t, &Tensor::from_slice(gpu, &[5], &[1.0; 5]).unwrap()).unwrap_err().to_string();
     assert!(err.contains("loss weights"), "{err}");
 }
+
+#[test]
+fn a_layout_oracle_is_the_ground_truth_when_dense_and_keeps_its_token_frames_when_keyed() {
+    use hoi_gpu::pipeline::eval_generator::layout_oracle_split;
+    let ds = Dataset::open(dataset()).unwrap();
+    let dense = layout_oracle_split(&ds.test, TokenLayout::Dense).unwrap();
+    for i in 0..ds.test.len() {
+        let gt = &ds.test.sequence_frames(i)[..WINDOW_LEN * FRAME_DIM];
+        let got = dense.sequence_frames(i);
+        assert_eq!(got.len(), gt.len());
+        assert!(got.iter().zip(gt).all(|(a, b)| (a - b).abs() < 1e-5), "dense oracle of sequence {i} differs from the ground truth");
+    }
+    for weighted in [true, false] {
+        let layout = TokenLayout::Keys { tokens: 25, weighted };
+        let keyed = layout_oracle_split(&ds.test, layout).unwrap();
+        let gt = &ds.test.sequence_frames(0)[..WINDOW_LEN * FRAME_DIM];
+        for f in layout.token_frames(gt).unwrap() {
+            let (a, b) = (&keyed.sequence_frames(0)[f * FRAME_DIM..f * FRAME_DIM + 84], &gt[f * FRAME_DIM..f * FRAME_DIM + 84]);
+            assert!(a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-5), "key frame {f} (weighted {weighted}) is not the ground truth's");
+        }
+    }
+}

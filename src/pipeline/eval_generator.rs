@@ -2,8 +2,9 @@
 //! and the sampling speed, as markdown and JSON.
 //!
 //! Rows: the model with DDPM 1000, DDPM 200 (respaced) and DDIM 50; the "w/o w_i" and dense
-//! ("w/o key action") models when given; Lin with the ground-truth keys and with the condition
-//! frames only (oracles: they read the ground truth); the no-learning baseline (sees only the
+//! ("w/o key action") models when given; Lin with the ground-truth keys, with the model's key
+//! tokens taken from the ground truth with and without w_i (what the layout itself loses), and
+//! with the condition frames only (oracles: they read the ground truth); the no-learning baseline (sees only the
 //! model's inputs: the initial pose held, the object moved along the waypoint path); ground truth.
 //! Learned rows are mean ± std over sampling seeds.
 
@@ -14,13 +15,15 @@ use crate::diffusion::generate::{GenerateOptions, Task};
 use crate::diffusion::generator::{ConditionBatch, Generator, WindowInputs};
 use crate::diffusion::condition::WindowCondition;
 use crate::diffusion::sampler::{sample_tokens, Sampler};
+use crate::diffusion::tokens::TokenLayout;
 use crate::eval::dataset_eval::{evaluate_motion, Window};
 use crate::eval::report::generation_table;
 use crate::geometry::bps::BPS_DIM;
 use crate::gpu::Gpu;
 use crate::motion::features::{Frame, FRAME_DIM, OBJ_POS};
+use crate::motion::keyactions::{interpolate, key_frames};
 use crate::motion::skeleton::NUM_JOINTS;
-use anyhow::{Context, Result};
+use anyhow::{ensure, Context, Result};
 use glam::{Mat3, Vec3};
 use serde_json::{json, Map, Value};
 use std::path::PathBuf;
@@ -110,6 +113,21 @@ pub fn no_learning_split(gt: &Split, len_of: impl Fn(usize) -> usize) -> Result<
     Ok(out)
 }
 
+/// The oracle of a token layout: the ground-truth frames that the layout makes tokens of (its key
+/// selection over the first 120 frames), interpolated back; what the layout could give with
+/// perfect predictions. Sequences shorter than a window are an error.
+pub fn layout_oracle_split(gt: &Split, layout: TokenLayout) -> Result<Split> {
+    let mut out = Split::default();
+    for (i, m) in gt.sequences.iter().enumerate() {
+        ensure!(m.len >= WINDOW_LEN, "sequence {} has {} frames; a token layout needs {WINDOW_LEN}", m.name, m.len);
+        let window = &gt.sequence_frames(i)[..WINDOW_LEN * FRAME_DIM];
+        let mut keys = layout.token_frames(window)?;
+        keys.sort_unstable();
+        out.push(m.clone(), &interpolate(&keys, &key_frames(window, &keys)?)?)?;
+    }
+    Ok(out)
+}
+
 /// Runs everything.
 pub fn evaluate_generator(gpu: &Gpu, opts: &EvalGeneratorOptions) -> Result<GeneratorEvaluation> {
     let gt = Dataset::open(&opts.data)?;
@@ -132,6 +150,13 @@ pub fn evaluate_generator(gpu: &Gpu, opts: &EvalGeneratorOptions) -> Result<Gene
     }
     let lin = lin_split(&gt.test, &LinOptions::default())?;
     rows.push(("Lin, GT keys (oracle)".into(), serde_json::to_value(score(&gt, lin.prediction, Window::default())?.mean)?));
+    if let TokenLayout::Keys { tokens, .. } = model.spec.layout {
+        for weighted in [true, false] {
+            let oracle = layout_oracle_split(&gt.test, TokenLayout::Keys { tokens, weighted })?;
+            let label = format!("Lin, the {tokens} key tokens{} of GT (oracle)", if weighted { "" } else { " w/o w_i" });
+            rows.push((label, serde_json::to_value(score(&gt, oracle, Window::default())?.mean)?));
+        }
+    }
     let lin5 = lin_split(&gt.test, &LinOptions { max_keys: Some(5), ..LinOptions::default() })?;
     rows.push(("Lin, the 5 condition frames (oracle)".into(), serde_json::to_value(score(&gt, lin5.prediction, Window::default())?.mean)?));
     let hold = no_learning_split(&gt.test, |len| len.min(WINDOW_LEN))?;
