@@ -207,6 +207,10 @@ fn init_starts_from_the_given_model_and_refuses_one_of_another_shape() {
     other.layout = TokenLayout::Dense;
     let err = format!("{:#}", train_generator(gpu(), &other, false, false).unwrap_err());
     assert!(err.contains("layout"), "{err}");
+    // The same 25 tokens chosen without w_i: accepted, and the new model records the new rule.
+    other.layout = TokenLayout::Keys { tokens: 25, weighted: false };
+    train_generator(gpu(), &other, false, false).unwrap();
+    assert_eq!(load_model(gpu(), elsewhere.path()).unwrap().spec.layout, other.layout);
 }
 
 #[test]

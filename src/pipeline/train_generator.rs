@@ -261,15 +261,17 @@ fn fresh_spec(ds: &Dataset, windows: &[Window], opts: &TrainOptions) -> Result<G
 
 /// The model `--init` names, checked against the options it is trained further with.
 fn initial_model(gpu: &Gpu, path: &Path, opts: &TrainOptions) -> Result<Generator> {
-    let model = load_model(gpu, path).with_context(|| format!("--init {}", path.display()))?;
+    let mut model = load_model(gpu, path).with_context(|| format!("--init {}", path.display()))?;
     let spec = &model.spec;
     ensure!(spec.config == opts.config, "--init {} is a {} model, but --config is {}; use the same config", path.display(), spec.config, opts.config);
     ensure!(
-        spec.layout == opts.layout,
-        "--init {} has token layout {:?}, but the options ask for {:?} (--dense / --unweighted-keys / --tokens)",
+        spec.layout.tokens() == opts.layout.tokens() && spec.layout.times_known() == opts.layout.times_known(),
+        "--init {} has token layout {:?}, but the options ask for {:?} (--dense / --tokens); only the key selection (--unweighted-keys) may change",
         path.display(), spec.layout, opts.layout
     );
     check_same_encoder(&spec.text_encoder, &opts.text_encoder)?;
+    // Same tokens, perhaps another key-selection rule: the fine-tuned model records the new one.
+    model.spec.layout = opts.layout;
     Ok(model)
 }
 
