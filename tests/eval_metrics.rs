@@ -81,7 +81,7 @@ fn foot_sliding_at_known_speed_and_height_matches_the_formula() {
     // By hand: 29 steps of 0.01 m, weight 2 − 2^(h/H); 2^(0.05/0.08) = 2^0.625 = 1.542211,
     // 2^(0.02/0.04) = 2^0.5 = 1.414214; per joint sum / 30 frames × 1000.
     let ankle = 29.0 * 0.01 * (2.0 - 1.542_211) / 30.0 * 1000.0;
-    let toe = 29.0 * 0.01 * (2.0 - 1.414_214) / 30.0 * 1000.0;
+    let toe = 29.0 * 0.01 * (2.0 - std::f32::consts::SQRT_2) / 30.0 * 1000.0;
     let want = (2.0 * ankle + 2.0 * toe) / 4.0;
     let got = foot_sliding(&frames, 0.0);
     assert!((got - want).abs() < 1e-3, "FS {got} vs {want}");

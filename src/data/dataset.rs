@@ -92,7 +92,7 @@ pub struct Window {
 impl Split {
     /// Appends a sequence; its `start` and `len` are set from `frames` (a multiple of 220 floats).
     pub fn push(&mut self, mut meta: SequenceMeta, frames: &[f32]) -> Result<()> {
-        ensure!(!frames.is_empty() && frames.len() % FRAME_DIM == 0,
+        ensure!(!frames.is_empty() && frames.len().is_multiple_of(FRAME_DIM),
             "sequence {} has {} floats, not a positive multiple of {FRAME_DIM}", meta.name, frames.len());
         ensure!(frames.iter().all(|v| v.is_finite()), "sequence {} contains NaN or infinite values", meta.name);
         meta.start = self.total_frames();

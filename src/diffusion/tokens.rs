@@ -151,7 +151,7 @@ pub struct DecodedKeys {
 /// first); contacts back to {0, 1} (predicted probability > 0.5); rotations re-orthonormalised.
 /// Frames 0 and 119 must be present (the condition tokens pin them).
 pub fn decode_tokens(tokens: &[f32]) -> Result<DecodedKeys> {
-    ensure!(!tokens.is_empty() && tokens.len() % TOKEN_DIM == 0, "tokens must be a positive multiple of {TOKEN_DIM} floats, got {}", tokens.len());
+    ensure!(!tokens.is_empty() && tokens.len().is_multiple_of(TOKEN_DIM), "tokens must be a positive multiple of {TOKEN_DIM} floats, got {}", tokens.len());
     let mut by_frame: Vec<(usize, usize)> = tokens.chunks_exact(TOKEN_DIM).enumerate().map(|(i, t)| (frame_of_time(t[TIME]), i)).collect();
     by_frame.sort_unstable();
     by_frame.dedup_by_key(|(f, _)| *f);

@@ -21,7 +21,7 @@ pub struct MultiHeadAttention {
 impl MultiHeadAttention {
     /// Registers `<name>.qkv.*` [3D, D] and `<name>.proj.*` [D, D].
     pub fn new(b: &mut Builder, name: &str, d_model: usize, n_heads: usize, init: Init) -> Result<Self> {
-        ensure!(n_heads > 0 && d_model % n_heads == 0, "d_model {d_model} is not divisible by n_heads {n_heads}");
+        ensure!(n_heads > 0 && d_model.is_multiple_of(n_heads), "d_model {d_model} is not divisible by n_heads {n_heads}");
         let qkv = Linear::new(b, &join(name, "qkv"), d_model, 3 * d_model, true, init)?;
         let proj = Linear::new(b, &join(name, "proj"), d_model, d_model, true, init)?;
         Ok(MultiHeadAttention { qkv, proj, n_heads, d_model, causal: false })

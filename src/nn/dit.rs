@@ -116,7 +116,7 @@ impl DitConfig {
             "DiT config has a zero size: {self:?}"
         );
         ensure!(
-            self.n_heads > 0 && self.d_model % self.n_heads == 0,
+            self.n_heads > 0 && self.d_model.is_multiple_of(self.n_heads),
             "d_model {} is not divisible by n_heads {}",
             self.d_model,
             self.n_heads
