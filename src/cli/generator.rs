@@ -18,7 +18,7 @@ use hoi_gpu::pipeline::generate::{
     GENERATE_GENERATOR,
 };
 use hoi_gpu::pipeline::eval_generator::{evaluate_generator, EvalGeneratorOptions};
-use hoi_gpu::pipeline::train_generator::{train_generator, TrainOptions};
+use hoi_gpu::pipeline::train_generator::{train_generator, TrainOptions, PLAIN_L1_OBJECT_WEIGHT};
 use std::path::PathBuf;
 
 #[derive(Args)]
@@ -80,7 +80,7 @@ pub struct TrainGeneratorArgs {
     init: Option<PathBuf>,
     /// Weight of the object position's 3 floats in the L1 loss against 1 for each other float
     /// (the weights are rescaled to mean 1).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = PLAIN_L1_OBJECT_WEIGHT)]
     object_weight: f32,
     /// No progress bar.
     #[arg(long)]

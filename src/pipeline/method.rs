@@ -18,7 +18,7 @@
 use super::finetune::{copies_for_share, generate_round, round_tasks, write_mixed, KeepRule, TaskPlan};
 use super::generate::{load_model, objects_of, write_generated};
 use super::pair::{execute_test_split, fresh_dir, generate_test_split};
-use super::train_generator::{checkpointed_steps, train_generator, TrainOptions, MODEL_FILE};
+use super::train_generator::{checkpointed_steps, plain_l1_object_weight, train_generator, TrainOptions, MODEL_FILE, PLAIN_L1_OBJECT_WEIGHT};
 use crate::data::dataset::{Dataset, Split};
 use crate::data::synth::{write_dataset, DEFAULT_SEQUENCES};
 use crate::diffusion::generate::GenerateOptions;
@@ -74,12 +74,8 @@ pub struct GeneratorPlan {
     #[serde(default)]
     pub init_from: Option<PathBuf>,
     /// Weight of the object position in the L1 loss (`train generator --object-weight`).
-    #[serde(default = "unit_object_weight")]
+    #[serde(default = "plain_l1_object_weight")]
     pub object_weight: f32,
-}
-
-fn unit_object_weight() -> f32 {
-    1.0
 }
 
 /// The tracker's training on ground truth.
@@ -136,7 +132,7 @@ impl Default for MethodConfig {
     fn default() -> Self {
         MethodConfig {
             data: DataPlan { sequences: None, seed: 0 },
-            generator: GeneratorPlan { config: "d128".into(), steps: 3000, batch: 32, lr: 2e-4, seed: 0, checkpoint_every: 100, eval_every: 100, text_encoder: "builtin".into(), init_from: None, object_weight: 1.0 },
+            generator: GeneratorPlan { config: "d128".into(), steps: 3000, batch: 32, lr: 2e-4, seed: 0, checkpoint_every: 100, eval_every: 100, text_encoder: "builtin".into(), init_from: None, object_weight: PLAIN_L1_OBJECT_WEIGHT },
             tracker: TrackerPlan { iterations: 500, init_from: None, train: TrainConfig::default() },
             finetune: FinetunePlan {
                 rounds: 2,

@@ -72,12 +72,16 @@ pub struct TrainOptions {
     pub init: Option<PathBuf>,
     /// Weight of the object position's 3 floats in the L1 loss against 1 for every other float
     /// (the weights rescaled to mean 1; [`loss_weights`]). 1 = the plain L1.
-    #[serde(default = "unit_weight")]
+    #[serde(default = "plain_l1_object_weight")]
     pub object_weight: f32,
 }
 
-fn unit_weight() -> f32 {
-    1.0
+/// The object weight of the paper's plain L1 (every float weighs the same).
+pub const PLAIN_L1_OBJECT_WEIGHT: f32 = 1.0;
+
+/// Serde default of the object weight fields (here and in the method config).
+pub fn plain_l1_object_weight() -> f32 {
+    PLAIN_L1_OBJECT_WEIGHT
 }
 
 impl TrainOptions {
@@ -377,7 +381,7 @@ fn test_batch(gpu: &Gpu, source: &SampleSource, seed: u64) -> Result<TrainingBat
 
 /// The per-float loss weights on the GPU; None for the plain L1 (object weight 1).
 fn loss_weight_tensor(gpu: &Gpu, object_weight: f32) -> Result<Option<Tensor>> {
-    if object_weight == 1.0 {
+    if object_weight == PLAIN_L1_OBJECT_WEIGHT {
         return Ok(None);
     }
     Ok(Some(Tensor::from_slice(gpu, &[TOKEN_DIM], &loss_weights(object_weight))?))
