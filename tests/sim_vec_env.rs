@@ -11,8 +11,8 @@ use hoi_gpu::sim::config::TaskConfig;
 use hoi_gpu::sim::humanoid::HumanoidDesc;
 use hoi_gpu::sim::pd::PdMode;
 use hoi_gpu::sim::termination::Mode;
-use hoi_gpu::sim::vec_env::{Reference, VecEnv, VecEnvConfig, ACTION_DIM};
-use hoi_gpu::sim::world::ObjectDesc;
+use hoi_gpu::sim::vec_env::{Reference, VecEnv, VecEnvConfig, ACTION_DIM, PHYSICS_STEPS_PER_POLICY_STEP};
+use hoi_gpu::sim::world::{ObjectDesc, World};
 use std::sync::Arc;
 
 /// A standing body slowly raising its left arm, built by forward kinematics at 30 fps, with the
@@ -164,4 +164,35 @@ fn the_final_observation_of_a_cut_episode_survives_the_auto_reset() {
     stopping.reset_to(1, 0, 0).expect("reset_to");
     assert!(!stopping.is_finished(1) && stopping.frame(1) == 0);
     assert!(stopping.reset_to(1, 0, 11).is_err(), "the last frame cannot start an episode");
+}
+
+/// With `pd_target_lead_frames` = L a policy step drives the PD toward reference frame t + 1 + L
+/// (the last frame once that runs past the end): the environment's state after one step equals a
+/// world stepped by hand toward exactly that frame, bit for bit, and differs from lead 0.
+#[test]
+fn pd_targets_lead_the_reference_by_the_configured_frames_clamped_at_its_end() {
+    let reference = arm_raise(30, None);
+    let step_env = |lead: usize, frame: usize| {
+        let mut cfg = config(1, 1);
+        cfg.task.pd_target_lead_frames = lead;
+        let mut env = VecEnv::new(cfg, vec![reference.clone()]).expect("env");
+        env.reset_to(0, 0, frame).expect("reset");
+        env.step(&vec![0.0; ACTION_DIM]).expect("step");
+        env.sim_state(0)
+    };
+    let by_hand = |target_frame: usize, frame: usize| {
+        let mut world = World::new(reference.humanoid.clone(), None, PdMode::SoftLock).expect("world");
+        world.reset(&reference.states[frame]).expect("reset");
+        let global: Vec<Quat> = reference.states[target_frame].bodies.iter().map(|b| b.rot).collect();
+        world.set_pd_targets(&reference.humanoid.local_rotations(&global));
+        for _ in 0..PHYSICS_STEPS_PER_POLICY_STEP {
+            world.step();
+        }
+        world.state()
+    };
+    let positions = |s: &hoi_gpu::motion::kinematics::SimState| s.bodies.iter().flat_map(|b| b.pos.to_array()).collect::<Vec<f32>>();
+    for (lead, frame, target) in [(0, 5, 6), (4, 5, 10), (4, 26, 29), (100, 0, 29)] {
+        assert_bit_identical(&positions(&step_env(lead, frame)), &positions(&by_hand(target, frame)));
+    }
+    assert_ne!(positions(&step_env(4, 5)), positions(&step_env(0, 5)), "a lead of 4 frames changes the step");
 }

@@ -135,6 +135,18 @@ pub struct TaskConfig {
     pub action_scale_rad: f32,
     /// Episode length cap in policy steps (30 Hz).
     pub max_episode_steps: usize,
+    /// PD targets lead the reference by this many frames: the policy's offsets apply to reference
+    /// frame t + 1 + lead instead of t + 1 (clamped to the last frame). A PD law with zero target
+    /// velocity lags a moving target by about kd/kp (0.1 s, 3 frames at PHC's gains), so the body
+    /// falls behind a walking reference; leading by that much cancels most of the lag before any
+    /// learning. Configs written before this field read as 0 (no lead).
+    #[serde(default = "no_lead")]
+    pub pd_target_lead_frames: usize,
+}
+
+/// What a task config without `pd_target_lead_frames` meant: targets at the next frame.
+fn no_lead() -> usize {
+    0
 }
 
 impl Default for TaskConfig {
@@ -147,6 +159,7 @@ impl Default for TaskConfig {
             termination: TerminationConfig::default(),
             action_scale_rad: std::f32::consts::PI,
             max_episode_steps: 300,
+            pd_target_lead_frames: 0,
         }
     }
 }

@@ -338,7 +338,8 @@ impl Env {
 
     fn step(&mut self, cfg: &VecEnvConfig, action: &[f32]) -> Result<(f32, Option<EpisodeEnd>)> {
         let next = self.t + 1;
-        let mut targets = self.reference.local_targets(next);
+        let led = (next + cfg.task.pd_target_lead_frames).min(self.reference.states.len() - 1);
+        let mut targets = self.reference.local_targets(led);
         for j in 1..NUM_JOINTS {
             let a = Vec3::from_slice(&action[(j - 1) * 3..j * 3]).clamp(Vec3::splat(-1.0), Vec3::splat(1.0));
             targets[j] = targets[j] * Quat::from_scaled_axis(a * cfg.task.action_scale_rad);
