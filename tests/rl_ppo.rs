@@ -77,7 +77,7 @@ fn tiny_problem() -> (ActorCritic, BTreeMap<String, HostTensor>, HostBatch) {
     model.store.set("actor.4.bias", &[1.3, -1.4, 0.2]).expect("bias beyond the action bounds");
     let mut rng = Rng::new(5);
     let obs: Vec<f32> = (0..n * o).map(|_| rng.range(-1.5, 1.5)).collect();
-    let (mean, _) = model.act(&obs, n).expect("forward");
+    let mean = model.mean(&obs, n).expect("forward");
     let log_std = model.log_std_values().expect("log_std");
     let actions: Vec<f32> = mean.iter().map(|m| m + rng.range(-1.0, 1.0)).collect();
     let offsets = [0.05, -0.05, 0.6, -0.6];

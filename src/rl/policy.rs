@@ -112,17 +112,25 @@ impl ActorCritic {
         Ok(Heads { mean, value })
     }
 
-    /// Means and values of `n` normalised observation rows, read back to the host.
-    pub fn act(&self, obs: &[f32], n: usize) -> Result<(Vec<f32>, Vec<f32>)> {
+    /// Action means [n × A] of `n` normalised observation rows, read back (the actor alone: what
+    /// acting needs every policy step).
+    pub fn mean(&self, obs: &[f32], n: usize) -> Result<Vec<f32>> {
+        self.run_head(&self.actor, obs, n)
+    }
+
+    /// Values [n] of `n` normalised observation rows, read back (the critic alone: PPO evaluates
+    /// a whole rollout's rows in one batch after it).
+    pub fn values(&self, obs: &[f32], n: usize) -> Result<Vec<f32>> {
+        self.run_head(&self.critic, obs, n)
+    }
+
+    fn run_head(&self, layers: &[Linear], obs: &[f32], n: usize) -> Result<Vec<f32>> {
+        ensure!(obs.len() == n * self.obs_dim, "policy expects {n} observation rows of {} floats, got {} floats", self.obs_dim, obs.len());
         let gpu = self.store.get(self.log_std).gpu();
         let x = Tensor::from_slice(gpu, &[n, self.obs_dim], obs)?;
         let mut g = Graph::inference(&self.store);
         let xv = g.constant(&x);
-        let heads = self.forward(&mut g, &xv)?;
-        let mut out = Tensor::read_many(&[heads.mean.value(), heads.value.value()])?;
-        let value = out.pop().context("value read back")?;
-        let mean = out.pop().context("mean read back")?;
-        Ok((mean, value))
+        run_mlp(&mut g, layers, &xv)?.value().to_vec()
     }
 
     /// The log-std values (host copy).

@@ -112,7 +112,7 @@ fn actions(controller: &Controller, env: &VecEnv, n: usize) -> Result<Vec<f32>> 
         Controller::OpenLoop => Ok(vec![0.0; n * ACTION_DIM]),
         Controller::Policy(p) => {
             let obs = super::policy::network_input(&p.norm, env.observations())?;
-            let (mean, _) = p.model.act(&obs, n)?;
+            let mean = p.model.mean(&obs, n)?;
             ensure!(mean.iter().all(|v| v.is_finite()), "the policy produced a non-finite action");
             Ok(mean)
         }

@@ -264,9 +264,11 @@ impl Trainer {
         network_input(&self.norm, rows)
     }
 
+    /// `horizon` policy steps of every environment. Acting needs only the actor each step; the
+    /// critic then values every observed row at once (the rollout's, the last ones and the final
+    /// observations of cut episodes), one large product instead of a small one per step.
     fn rollout(&mut self, rng: &mut Rng, tally: &mut EpisodeTally) -> Result<Rollout> {
         let (n, steps, o) = (self.config.envs, self.config.horizon, self.model.obs_dim);
-        let gamma = self.config.gamma;
         let log_std = self.model.log_std_values()?;
         let std: Vec<f32> = log_std.iter().map(|v| v.exp()).collect();
         let mut r = Rollout {
@@ -277,19 +279,19 @@ impl Trainer {
             rewards: Vec::with_capacity(steps * n),
             dones: Vec::with_capacity(steps * n),
         };
-        for _ in 0..steps {
+        // (index into rewards, normalised final observation) of every episode the time limit cut.
+        let mut cut: Vec<(usize, Vec<f32>)> = Vec::new();
+        for step in 0..steps {
             self.norm.update(self.env.observations())?;
             let obs = self.normalised(self.env.observations())?;
-            let (mean, value) = self.act(&obs, n)?;
+            let mean = self.model.mean(&obs, n)?;
             ensure_finite("action mean", &mean)?;
-            ensure_finite("value", &value)?;
             let actions: Vec<f32> = mean.iter().enumerate().map(|(i, &m)| m + std[i % ACTION_DIM] * rng.normal()).collect();
             for (a, m) in actions.chunks_exact(ACTION_DIM).zip(mean.chunks_exact(ACTION_DIM)) {
                 r.logp.push(gaussian_log_prob(a, m, &log_std));
             }
             self.env.step(&actions)?;
-            let mut rewards = self.env.rewards().to_vec();
-            self.bootstrap_cut_episodes(&mut rewards, gamma)?;
+            cut.extend(self.cut_episodes()?.into_iter().map(|(e, row)| (step * n + e, row)));
             // Lengths from the environments: an episode may have started in an earlier iteration.
             for (e, end) in self.env.last_episode_ends().into_iter().enumerate() {
                 if let (true, Some(end)) = (self.env.dones()[e] > 0.5, end) {
@@ -300,24 +302,31 @@ impl Trainer {
             }
             r.obs.extend_from_slice(&obs);
             r.actions.extend_from_slice(&actions);
-            r.values.extend_from_slice(&value);
-            r.rewards.extend_from_slice(&rewards);
+            r.rewards.extend_from_slice(self.env.rewards());
             r.dones.extend_from_slice(self.env.dones());
         }
-        let last = self.normalised(self.env.observations())?;
-        let (_, last_values) = self.act(&last, n)?;
-        r.values.extend_from_slice(&last_values);
+        let mut rows = r.obs.clone();
+        rows.extend(self.normalised(self.env.observations())?);
+        rows.extend(cut.iter().flat_map(|(_, row)| row.iter().copied()));
+        let mut values = self.values(&rows, (steps + 1) * n + cut.len())?;
+        ensure_finite("value", &values)?;
+        // An episode cut by the time limit (or the end of its reference) is not terminal: γ·V of
+        // its final observation joins its last reward, so GAE can treat every `done` alike.
+        for ((at, _), v) in cut.iter().zip(values.split_off((steps + 1) * n)) {
+            r.rewards[*at] += self.config.gamma * v;
+        }
+        r.values = values;
         Ok(r)
     }
 
-    /// Action means and values (in return units) of normalised observation rows.
-    fn act(&self, obs: &[f32], n: usize) -> Result<(Vec<f32>, Vec<f32>)> {
-        let (mean, mut value) = self.model.act(obs, n)?;
+    /// Values (in return units) of normalised observation rows.
+    fn values(&self, obs: &[f32], n: usize) -> Result<Vec<f32>> {
+        let mut value = self.model.values(obs, n)?;
         if let Some(vn) = &self.value_norm {
             let (shift, scale) = value_shift_scale(vn);
             value.iter_mut().for_each(|v| *v = (*v as f64 * scale + shift) as f32);
         }
-        Ok((mean, value))
+        Ok(value)
     }
 
     /// The critic's regression targets: the returns, standardised by the return statistics once
@@ -330,22 +339,15 @@ impl Trainer {
         Ok(t)
     }
 
-    /// Adds γ·V(final observation) to the reward of every episode the time limit (or the end of
-    /// its reference) cut, so GAE can treat every `done` alike.
-    fn bootstrap_cut_episodes(&self, rewards: &mut [f32], gamma: f32) -> Result<()> {
+    /// The environments whose episode the last step ended by the time limit or the end of its
+    /// reference, with the normalised observation of the state it ended in.
+    fn cut_episodes(&self) -> Result<Vec<(usize, Vec<f32>)>> {
         let o = self.env.obs_dim();
-        let cut: Vec<usize> = (0..rewards.len()).filter(|&e| self.env.dones()[e] > 0.5 && self.env.terminated()[e] < 0.5).collect();
-        if cut.is_empty() {
-            return Ok(());
-        }
         let finals = self.env.final_observations();
-        let rows: Vec<f32> = cut.iter().flat_map(|&e| finals[e * o..(e + 1) * o].iter().copied()).collect();
-        let (_, values) = self.act(&self.normalised(&rows)?, cut.len())?;
-        ensure_finite("bootstrap value", &values)?;
-        for (&e, v) in cut.iter().zip(values) {
-            rewards[e] += gamma * v;
-        }
-        Ok(())
+        (0..self.config.envs)
+            .filter(|&e| self.env.dones()[e] > 0.5 && self.env.terminated()[e] < 0.5)
+            .map(|e| Ok((e, self.normalised(&finals[e * o..(e + 1) * o])?)))
+            .collect()
     }
 
     fn update(&mut self, r: &Rollout, rng: &mut Rng) -> Result<LossValues> {
@@ -633,4 +635,63 @@ fn mix(seed: u64, k: u64, purpose: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::motion::skeleton::Skeleton;
+    use crate::sim::runs::standing_reference;
+
+    /// 4 environments on standing references whose episodes the 3-step cap or the end of the
+    /// reference cuts, never a termination rule; the 4-frame reference ends its episodes after 1
+    /// to 3 steps, so the environments end episodes at different steps.
+    fn trainer() -> Trainer {
+        let mut task = TrainConfig::default().task;
+        task.max_episode_steps = 3;
+        let references = [400, 4].map(|frames| Arc::new(standing_reference(&Skeleton::neutral(), None, frames, &task)));
+        let config = TrainConfig {
+            policy: PolicyConfig { hidden: vec![16, 8], ..PolicyConfig::default() },
+            envs: 4,
+            threads: 1,
+            horizon: 7,
+            normalize_value: false,
+            task,
+            ..TrainConfig::default()
+        };
+        let gpu = Gpu::new().expect("an adapter (lavapipe on CI)");
+        Trainer::new(&gpu, config, references.to_vec()).expect("trainer")
+    }
+
+    #[test]
+    fn rollout_values_are_the_critic_of_the_rows_the_actor_saw() {
+        let mut t = trainer();
+        let r = t.rollout(&mut Rng::new(3), &mut EpisodeTally::default()).expect("rollout");
+        let (n, steps) = (t.config.envs, t.config.horizon);
+        assert_eq!(r.values.len(), (steps + 1) * n);
+        let direct = t.model.values(&r.obs, steps * n).expect("values");
+        crate::gpu::check_close("rollout values", &r.values[..steps * n], &direct, crate::gpu::compare::Tolerance::new(1e-6, 1e-6)).expect("the values of the observed rows");
+    }
+
+    #[test]
+    fn only_episodes_cut_by_the_step_cap_or_the_reference_end_get_gamma_times_the_final_value() {
+        let mut t = trainer();
+        // A critic whose last layer is only its bias values every state at 100.
+        let last = t.model.critic_params();
+        let (w, b) = (last[last.len() - 2], last[last.len() - 1]);
+        t.model.store.get(w).fill_zero();
+        t.model.store.set(t.model.store.name(b), &[100.0]).expect("bias");
+        let r = t.rollout(&mut Rng::new(3), &mut EpisodeTally::default()).expect("rollout");
+        assert!(r.values.iter().all(|&v| v == 100.0), "{:?}", r.values);
+        let gamma = t.config.gamma;
+        let mut cut = 0;
+        for (i, (&reward, &done)) in r.rewards.iter().zip(&r.dones).enumerate() {
+            let own = if done > 0.5 { reward - gamma * 100.0 } else { reward };
+            cut += usize::from(done > 0.5);
+            assert!((0.0..=1.5).contains(&own), "sample {i}: reward {reward}, done {done}");
+        }
+        assert!(cut >= 2 * t.config.envs, "every environment ends at least 2 episodes in 7 steps ({cut} ended)");
+        let per_step: Vec<usize> = r.dones.chunks(t.config.envs).map(|d| d.iter().filter(|&&x| x > 0.5).count()).collect();
+        assert!(per_step.iter().any(|&k| 0 < k && k < t.config.envs), "some steps end only some episodes: {per_step:?}");
+    }
 }
