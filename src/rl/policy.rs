@@ -125,7 +125,6 @@ impl ActorCritic {
     }
 
     fn run_head(&self, layers: &[Linear], obs: &[f32], n: usize) -> Result<Vec<f32>> {
-        ensure!(obs.len() == n * self.obs_dim, "policy expects {n} observation rows of {} floats, got {} floats", self.obs_dim, obs.len());
         let gpu = self.store.get(self.log_std).gpu();
         let x = Tensor::from_slice(gpu, &[n, self.obs_dim], obs)?;
         let mut g = Graph::inference(&self.store);

@@ -670,7 +670,7 @@ mod tests {
         let (n, steps) = (t.config.envs, t.config.horizon);
         assert_eq!(r.values.len(), (steps + 1) * n);
         let direct = t.model.values(&r.obs, steps * n).expect("values");
-        crate::gpu::check_close("rollout values", &r.values[..steps * n], &direct, crate::gpu::compare::Tolerance::new(1e-6, 1e-6)).expect("the values of the observed rows");
+        crate::gpu::check_close("rollout values", &r.values[..steps * n], &direct, crate::gpu::Tolerance::new(1e-6, 1e-6)).expect("the values of the observed rows");
     }
 
     #[test]

@@ -139,14 +139,9 @@ pub struct TaskConfig {
     /// frame t + 1 + lead instead of t + 1 (clamped to the last frame). A PD law with zero target
     /// velocity lags a moving target by about kd/kp (0.1 s, 3 frames at PHC's gains), so the body
     /// falls behind a walking reference; leading by that much cancels most of the lag before any
-    /// learning. Configs written before this field read as 0 (no lead).
-    #[serde(default = "no_lead")]
+    /// learning. Configs written before this field read as 0 (no lead), whatever the default.
+    #[serde(default)]
     pub pd_target_lead_frames: usize,
-}
-
-/// What a task config without `pd_target_lead_frames` meant: targets at the next frame.
-fn no_lead() -> usize {
-    0
 }
 
 impl Default for TaskConfig {
