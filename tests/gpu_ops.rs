@@ -5,7 +5,8 @@ mod gpu_common;
 use gpu_common::{assert_close, assert_close_tol, gpu, Rng};
 use hoi_gpu::gpu::ops::elementwise::{self as ew, Binary, Unary};
 use hoi_gpu::gpu::ops::matmul::{matmul, matmul_bias, matmul_cpu, matmul_using, matmul_with, MatmulKernel};
-use hoi_gpu::gpu::{HostTensor, KernelFlavor, Tolerance};
+use hoi_gpu::gpu::optim::ema_update;
+use hoi_gpu::gpu::{AdamW, AdamWConfig, Gpu, HostTensor, KernelFlavor, Tolerance};
 use hoi_gpu::nn::dit::DitConfig;
 
 #[test]
@@ -65,6 +66,50 @@ fn texture_matmul_at_every_transpose_and_ragged_shape() {
     // A batched B cannot be folded: the texture kernel refuses it, naming itself.
     let err = matmul_using(&a.to_gpu(g).unwrap(), &rng.host(&[3, 221, 8]).to_gpu(g).unwrap(), false, false, MatmulKernel::Texture).unwrap_err();
     assert!(err.to_string().contains("Texture matmul kernel cannot take"), "{err}");
+}
+
+#[test]
+fn texture_operands_are_copied_once_and_follow_every_write_to_their_buffer() {
+    // The texture kernel keeps each operand's texture until the operand's buffer is written
+    // again: a second product of the same operands copies (A: 256-float rows) and packs (W: 221
+    // floats) nothing, and after each kind of write into a buffer (a copy, a clear, a kernel
+    // writing it in place, as AdamW and the EMA do) the product reads the new values. Its own
+    // context, so that no other test's dispatches land in the profile.
+    let g = &Gpu::new().unwrap();
+    let mut rng = Rng::new(13);
+    let (a, w) = (rng.host(&[70, 256]).to_gpu(g).unwrap(), rng.host(&[96, 256]).to_gpu(g).unwrap());
+    let check = |what: &str| {
+        let (ha, hw) = (HostTensor::new(&[70, 256], a.to_vec().unwrap()).unwrap(), HostTensor::new(&[96, 256], w.to_vec().unwrap()).unwrap());
+        let want = matmul_cpu(&ha, &hw, false, true).unwrap();
+        let got = matmul_using(&a, &w, false, true, MatmulKernel::Texture).unwrap();
+        assert_close(what, &got.to_vec().unwrap(), &want.data);
+    };
+    g.start_profile().unwrap();
+    check("first product");
+    check("second product");
+    let records = g.finish_profile().unwrap();
+    let count = |kernel: &str| records.iter().filter(|r| r.kernel == kernel).count();
+    assert_eq!((count("matmul_texture_nt"), count("copy_to_texture")), (2, 2), "two products, each operand copied once");
+    let w221 = rng.host(&[96, 221]).to_gpu(g).unwrap();
+    let x = rng.host(&[70, 221]).to_gpu(g).unwrap();
+    g.start_profile().unwrap();
+    for _ in 0..2 {
+        let want = matmul_cpu(&HostTensor::new(&[70, 221], x.to_vec().unwrap()).unwrap(), &HostTensor::new(&[96, 221], w221.to_vec().unwrap()).unwrap(), false, true).unwrap();
+        assert_close("packed operands", &matmul_using(&x, &w221, false, true, MatmulKernel::Texture).unwrap().to_vec().unwrap(), &want.data);
+    }
+    assert_eq!(g.finish_profile().unwrap().iter().filter(|r| r.kernel == "matmul_pack").count(), 2, "each packed operand packed once");
+
+    w.copy_from(&rng.host(&[96, 256]).to_gpu(g).unwrap()).unwrap();
+    check("after a copy into W");
+    a.copy_from(&rng.host(&[70, 256]).to_gpu(g).unwrap()).unwrap();
+    check("after a copy into A");
+    let mut opt = AdamW::new(AdamWConfig { lr: 0.5, ..AdamWConfig::default() }, &[&w]).unwrap();
+    opt.step(&[&w], &[&rng.host(&[96, 256]).to_gpu(g).unwrap()], None).unwrap();
+    check("after an AdamW step on W");
+    ema_update(&[&a], &[&rng.host(&[70, 256]).to_gpu(g).unwrap()], 0.5).unwrap();
+    check("after an EMA update of A");
+    w.fill_zero();
+    check("after clearing W");
 }
 
 #[test]

@@ -13,12 +13,18 @@ use anyhow::Result;
 use serde_json::{json, Value};
 use std::sync::Arc;
 
-/// One JSON line for `envs` environments, timed over `iterations` iterations after a warm-up.
-pub fn bench_ppo(gpu: &Gpu, envs: usize, iterations: usize, config: &TrainConfig) -> Result<Value> {
+/// A trainer on the benchmark's load (`bench profile --mode ppo` profiles the same).
+pub fn bench_trainer(gpu: &Gpu, envs: usize, config: &TrainConfig) -> Result<Trainer> {
     let box_ = object("smallbox")?;
     let config = TrainConfig { envs, ..config.clone() };
     let reference = Arc::new(standing_reference(&Skeleton::neutral(), Some(&box_), config.task.max_episode_steps + 1, &config.task));
-    let mut trainer = Trainer::new(gpu, config.clone(), vec![reference])?;
+    Trainer::new(gpu, config, vec![reference])
+}
+
+/// One JSON line for `envs` environments, timed over `iterations` iterations after a warm-up.
+pub fn bench_ppo(gpu: &Gpu, envs: usize, iterations: usize, config: &TrainConfig) -> Result<Value> {
+    let mut trainer = bench_trainer(gpu, envs, config)?;
+    let config = trainer.config.clone();
     trainer.iterate()?;
     let (mut rollout_s, mut update_s) = (0.0, 0.0);
     for _ in 0..iterations.max(1) {

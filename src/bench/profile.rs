@@ -1,11 +1,14 @@
-//! `hoi-gpu bench profile`: where a DiT step's time goes, per op kind and per layer shape.
+//! `hoi-gpu bench profile`: where a DiT step's (or a PPO iteration's) time goes, per op kind and
+//! per layer shape.
 //!
 //! The step is the one `bench kernels` times (a training step: noising, forward, L1, backward,
-//! AdamW; or one denoising step of the sampling loop), run once to warm up, timed unprofiled,
+//! AdamW; or one denoising step of the sampling loop) or one training iteration of `bench ppo`
+//! (rollout and update; its physics runs on the CPU between dispatches), run once to warm up, timed unprofiled,
 //! then run once more with every dispatch timed alone (`Gpu::start_profile`). Each profiled
 //! dispatch also pays one submit-and-wait, so the per-op sum exceeds the unprofiled step; both
 //! are reported, and the shares are of the per-op sum.
 
+use super::ppo::bench_trainer;
 use super::time_s;
 use crate::diffusion::ddpm::{self, SampleOptions};
 use crate::diffusion::schedule::{BetaKind, NoiseSchedule};
@@ -13,6 +16,7 @@ use crate::gpu::profile::DispatchRecord;
 use crate::gpu::Gpu;
 use crate::nn::dit::{DitConfig, DitModel};
 use crate::nn::init::{init_tensor, Init};
+use crate::rl::train::TrainConfig;
 use crate::rng::Rng;
 use anyhow::{bail, Result};
 use serde_json::{json, Value};
@@ -23,6 +27,8 @@ use std::collections::BTreeMap;
 pub enum ProfileMode {
     Train,
     Sample,
+    /// One PPO iteration of `bench ppo`'s load; `batch` is the number of environments.
+    Ppo,
 }
 
 impl ProfileMode {
@@ -30,7 +36,8 @@ impl ProfileMode {
         match s {
             "train" => Ok(ProfileMode::Train),
             "sample" => Ok(ProfileMode::Sample),
-            other => bail!("unknown profile mode {other:?}: use train or sample"),
+            "ppo" => Ok(ProfileMode::Ppo),
+            other => bail!("unknown profile mode {other:?}: use train, sample or ppo"),
         }
     }
 }
@@ -38,24 +45,29 @@ impl ProfileMode {
 /// Shapes listed per op kind in the output (the slowest first).
 const TOP_SHAPES: usize = 24;
 
-/// Profiles one step of DiT `name` at `batch` windows; returns JSON lines: a summary, one per op
-/// kind, one per (op, shape) among the slowest.
+/// Profiles one step of DiT `name` at `batch` windows (or one PPO iteration with `batch`
+/// environments); returns JSON lines: a summary, one per op kind, one per (op, shape) among the
+/// slowest.
 pub fn profile(gpu: &Gpu, name: &str, mode: ProfileMode, batch: usize) -> Result<Vec<Value>> {
+    match mode {
+        ProfileMode::Ppo => profile_ppo(gpu, batch),
+        ProfileMode::Train | ProfileMode::Sample => profile_dit(gpu, name, mode, batch),
+    }
+}
+
+fn profile_dit(gpu: &Gpu, name: &str, mode: ProfileMode, batch: usize) -> Result<Vec<Value>> {
     let cfg = DitConfig::by_name(name)?;
     let model = DitModel::new(gpu, cfg, 7)?;
     let schedule = NoiseSchedule::new(BetaKind::Cosine, super::kernels::SAMPLE_STEPS)?;
-    let mut step: Box<dyn FnMut() -> Result<()>> = match mode {
-        ProfileMode::Train => {
-            let mut trainer = ddpm::Trainer::new(&model, schedule, ddpm::TrainOptions::default())?;
-            let x0 = init_tensor(&mut Rng::new(3), gpu, &[batch, cfg.tokens, cfg.features], Init::Normal { std: 1.0 })?;
-            let model = &model;
-            Box::new(move || trainer.step(model, &x0).map(|_| ()))
-        }
-        ProfileMode::Sample => {
-            let model = &model;
-            let schedule = schedule.clone();
-            Box::new(move || ddpm::sample(model, &schedule, gpu, SampleOptions { batch, seed: 5, steps_per_submit: usize::MAX, steps: Some(1) }).map(|_| ()))
-        }
+    let mut step: Box<dyn FnMut() -> Result<()>> = if mode == ProfileMode::Train {
+        let mut trainer = ddpm::Trainer::new(&model, schedule, ddpm::TrainOptions::default())?;
+        let x0 = init_tensor(&mut Rng::new(3), gpu, &[batch, cfg.tokens, cfg.features], Init::Normal { std: 1.0 })?;
+        let model = &model;
+        Box::new(move || trainer.step(model, &x0).map(|_| ()))
+    } else {
+        let model = &model;
+        let schedule = schedule.clone();
+        Box::new(move || ddpm::sample(model, &schedule, gpu, SampleOptions { batch, seed: 5, steps_per_submit: usize::MAX, steps: Some(1) }).map(|_| ()))
     };
     step()?;
     gpu.sync()?;
@@ -67,6 +79,21 @@ pub fn profile(gpu: &Gpu, name: &str, mode: ProfileMode, batch: usize) -> Result
     step()?;
     let records = gpu.finish_profile()?;
     Ok(lines(name, mode, batch, unprofiled_s, &records))
+}
+
+/// [`profile`] of one PPO iteration with the default tracker network and settings; the summary
+/// also gives the unprofiled iteration's rollout and update seconds.
+fn profile_ppo(gpu: &Gpu, envs: usize) -> Result<Vec<Value>> {
+    let mut trainer = bench_trainer(gpu, envs, &TrainConfig::default())?;
+    trainer.iterate()?;
+    let stats = trainer.iterate()?;
+    gpu.start_profile()?;
+    trainer.iterate()?;
+    let records = gpu.finish_profile()?;
+    let mut out = lines("tracker", ProfileMode::Ppo, envs, stats.rollout_s + stats.update_s, &records);
+    out[0]["rollout_s"] = json!(stats.rollout_s);
+    out[0]["update_s"] = json!(stats.update_s);
+    Ok(out)
 }
 
 /// Sums of a group of dispatches.
@@ -109,7 +136,11 @@ fn lines(name: &str, mode: ProfileMode, batch: usize, unprofiled_s: f64, records
         kinds.entry(r.kernel).or_default().add(r);
         shapes.entry((r.kernel, r.params.clone())).or_default().add(r);
     }
-    let mode_name = if mode == ProfileMode::Train { "train" } else { "sample" };
+    let mode_name = match mode {
+        ProfileMode::Train => "train",
+        ProfileMode::Sample => "sample",
+        ProfileMode::Ppo => "ppo",
+    };
     let mut out = vec![json!({
         "bench": "profile", "config": name, "mode": mode_name, "batch": batch, "dispatches": records.len(),
         "unprofiled_step_ms": unprofiled_s * 1e3, "profiled_sum_ms": total * 1e3,

@@ -17,20 +17,21 @@ pub enum BenchCommand {
     Physics(sim::BenchPhysicsArgs),
     /// PPO: rollout policy steps/s, update seconds and end-to-end training policy steps/s.
     Ppo(PpoArgs),
-    /// Where a DiT step's time goes: ms, share, GFLOPS and GB/s per op kind and per layer shape,
-    /// with dispatch counts (every dispatch timed alone).
+    /// Where a DiT step's (or a PPO iteration's) time goes: ms, share, GFLOPS and GB/s per op
+    /// kind and per layer shape, with dispatch counts (every dispatch timed alone).
     Profile(ProfileArgs),
 }
 
 #[derive(clap::Args)]
 pub struct ProfileArgs {
-    /// DiT size: d512, d256, d128, d32.
+    /// DiT size: d512, d256, d128, d32 (not used by ppo).
     #[arg(long, default_value = "d512")]
     config: String,
-    /// train (one training step) or sample (one denoising step).
+    /// train (one DiT training step), sample (one denoising step) or ppo (one PPO iteration of
+    /// `bench ppo`'s load with the default tracker network).
     #[arg(long, default_value = "train")]
     mode: String,
-    /// Windows per step.
+    /// Windows per step (ppo: environments).
     #[arg(long, default_value_t = hoi_gpu::bench::kernels::TRAIN_BATCH)]
     batch: usize,
     /// One JSON object per line instead of tables.

@@ -55,7 +55,7 @@ pub(crate) struct GpuInner {
     pub(crate) flavor: KernelFlavor,
     pub(crate) pipelines: PipelineCache,
     pub(crate) pool: Arc<Mutex<BufferPool>>,
-    pub(crate) textures: Mutex<TexturePool>,
+    pub(crate) textures: Arc<Mutex<TexturePool>>,
     pub(crate) recorder: Mutex<Recorder>,
     /// Open while `hoi-gpu bench profile` times dispatches one by one.
     pub(crate) profile: Mutex<Option<Profile>>,
@@ -97,7 +97,7 @@ impl Gpu {
                 flavor,
                 pipelines: PipelineCache::default(),
                 pool: Arc::new(Mutex::new(BufferPool::default())),
-                textures: Mutex::new(TexturePool::default()),
+                textures: Arc::new(Mutex::new(TexturePool::default())),
                 recorder: Mutex::new(recorder),
                 profile: Mutex::new(None),
             }),
@@ -165,6 +165,7 @@ impl Gpu {
     /// Frees every idle pooled buffer and texture (e.g. between training and sampling phases).
     pub fn trim_pool(&self) {
         self.pool().clear();
+        self.recorder().operand_textures.clear();
         self.textures().clear();
     }
 

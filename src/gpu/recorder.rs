@@ -4,6 +4,7 @@
 //! effect before the encoder's commands, so no slot may be rewritten while commands are pending).
 
 use super::shaders::FIRST_OUTPUT_BINDING;
+use super::texture::OperandTextures;
 
 /// Bytes per uniform arena chunk.
 const ARENA_CHUNK_BYTES: u64 = 64 * 1024;
@@ -61,6 +62,8 @@ pub(crate) struct Recorder {
     arena: ParamArena,
     dispatches_total: u64,
     submits_total: u64,
+    /// Matmul operand textures of buffers not written since (see `texture`).
+    pub(crate) operand_textures: OperandTextures,
 }
 
 impl Recorder {
@@ -71,6 +74,7 @@ impl Recorder {
             arena: ParamArena { align: uniform_align.max(16), chunks: Vec::new(), staged: Vec::new(), used_chunks: 0 },
             dispatches_total: 0,
             submits_total: 0,
+            operand_textures: OperandTextures::default(),
         }
     }
 
@@ -93,6 +97,7 @@ impl Recorder {
 
     /// Records `dst[..bytes] = src[..bytes]` (offsets in bytes, multiples of 4).
     pub(crate) fn copy(&mut self, device: &wgpu::Device, src: &wgpu::Buffer, src_off: u64, dst: &wgpu::Buffer, dst_off: u64, bytes: u64) {
+        self.operand_textures.written(dst);
         if bytes > 0 {
             self.encoder(device).copy_buffer_to_buffer(src, src_off, dst, dst_off, bytes);
         }
@@ -110,6 +115,7 @@ impl Recorder {
 
     /// Records zeroing of the first `bytes` (a multiple of 4) of `buffer`.
     pub(crate) fn clear(&mut self, device: &wgpu::Device, buffer: &wgpu::Buffer, bytes: u64) {
+        self.operand_textures.written(buffer);
         if bytes > 0 {
             self.encoder(device).clear_buffer(buffer, 0, Some(bytes));
         }
@@ -149,6 +155,12 @@ impl Recorder {
             entries.push(wgpu::BindGroupEntry { binding: 1 + i as u32, resource: r.clone() });
         }
         for (i, w) in writes.iter().enumerate() {
+            match w {
+                wgpu::BindingResource::Buffer(b) => self.operand_textures.written(b.buffer),
+                wgpu::BindingResource::TextureView(_) => {}
+                // Any other binding kind: forget every kept texture rather than guess.
+                _ => self.operand_textures.clear(),
+            }
             entries.push(wgpu::BindGroupEntry { binding: FIRST_OUTPUT_BINDING + i as u32, resource: w.clone() });
         }
         let group = device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout, entries: &entries });

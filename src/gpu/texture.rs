@@ -5,9 +5,14 @@
 //! llvmpipe compiles a separate variant of a shader for every combination of its textures' sizes
 //! being powers of two or not (~2.5 s each for the matmul), so no texture is allocated with a
 //! power-of-two side: it is made one texel larger, and the extra texels are never read.
+//!
+//! A buffer's texture is kept ([`OperandTextures`]) until the buffer is next written, so an
+//! operand read by several products (a weight in the forward and the backward, or in every step
+//! of a rollout or a sampling loop; a minibatch read by two networks) is copied once.
 
 use super::device::{Cost, Gpu};
 use std::collections::HashMap;
+use std::sync::{Arc, Mutex, Weak};
 
 /// Idle textures kept per size; more are released.
 const MAX_IDLE_PER_SIZE: usize = 8;
@@ -25,9 +30,10 @@ impl TexturePool {
 }
 
 /// A pooled `width` x `height` rgba32float texture a compute kernel writes (as a storage texture)
-/// and another reads (with `textureLoad`).
+/// and another reads (with `textureLoad`). It holds its pool weakly: the recorder's
+/// [`OperandTextures`] keep textures, and the context owns the recorder.
 pub(crate) struct ScratchTexture {
-    gpu: Gpu,
+    pool: Weak<Mutex<TexturePool>>,
     size: (u32, u32),
     texture: Option<(wgpu::Texture, wgpu::TextureView)>,
 }
@@ -51,7 +57,7 @@ impl ScratchTexture {
             let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
             (texture, view)
         });
-        ScratchTexture { gpu: gpu.clone(), size, texture: Some(texture) }
+        ScratchTexture { pool: Arc::downgrade(&gpu.inner.textures), size, texture: Some(texture) }
     }
 
     pub(crate) fn view(&self) -> &wgpu::TextureView {
@@ -62,14 +68,14 @@ impl ScratchTexture {
     /// rows, into the texture's `width` x `height` texels: a memcpy, where a packing kernel
     /// moves ~1 GB/s on lavapipe. wgpu needs rows of a multiple of 256 bytes (width a multiple
     /// of 16 texels).
-    pub(crate) fn copy_from(&self, buffer: &wgpu::Buffer) {
+    pub(crate) fn copy_from(&self, gpu: &Gpu, buffer: &wgpu::Buffer) {
         let (width, height) = self.size;
         debug_assert!(width % 16 == 0 && buffer.size() >= self.bytes(), "copy_from needs 256-byte rows and a large enough buffer");
         let texture = &self.texture.as_ref().expect("a scratch texture holds its texture until dropped").0;
         let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
-        let device = &self.gpu.inner.device;
+        let device = &gpu.inner.device;
         let cost = Cost { flops: None, bytes: 2 * self.bytes() };
-        self.gpu.record_work("copy_to_texture", bytemuck::cast_slice(&[width, height]), [0; 3], cost, |r| {
+        gpu.record_work("copy_to_texture", bytemuck::cast_slice(&[width, height]), [0; 3], cost, |r| {
             r.copy_to_texture(device, buffer, 16 * width, texture, size)
         });
     }
@@ -82,13 +88,63 @@ impl ScratchTexture {
 
 impl Drop for ScratchTexture {
     fn drop(&mut self) {
-        if let Some(texture) = self.texture.take() {
-            let mut pool = self.gpu.textures();
-            let idle = pool.idle.entry(self.size).or_default();
-            if idle.len() < MAX_IDLE_PER_SIZE {
-                idle.push(texture);
-            }
+        let (Some(texture), Some(pool)) = (self.texture.take(), self.pool.upgrade()) else { return };
+        // A poisoned pool only loses this texture.
+        let Ok(mut pool) = pool.lock() else { return };
+        let idle = pool.idle.entry(self.size).or_default();
+        if idle.len() < MAX_IDLE_PER_SIZE {
+            idle.push(texture);
         }
+    }
+}
+
+/// How a buffer's values sit in an operand texture: `rows` x `cols` row-major values in
+/// `tex_rows` (>= rows) rows of ceil(cols / 4) texels, zero past the matrix.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct OperandLayout {
+    pub rows: usize,
+    pub cols: usize,
+    pub tex_rows: usize,
+}
+
+/// Most bytes of textures kept; past it every kept texture is let go (they are rebuilt on use).
+const MAX_KEPT_BYTES: u64 = 1 << 30;
+
+/// Operand textures made from buffers, kept until the buffer is written again. The recorder
+/// owns it and drops a buffer's textures whenever it records a write to that buffer (a dispatch
+/// binding it for writing, a copy into it, a clear), so a kept texture always holds what the
+/// buffer holds at that point of the queue.
+#[derive(Default)]
+pub(crate) struct OperandTextures {
+    by_buffer: HashMap<wgpu::Buffer, Vec<(OperandLayout, Arc<ScratchTexture>)>>,
+    bytes: u64,
+}
+
+impl OperandTextures {
+    /// The texture kept for `buffer` in `layout`, if any.
+    pub(crate) fn get(&self, buffer: &wgpu::Buffer, layout: OperandLayout) -> Option<Arc<ScratchTexture>> {
+        self.by_buffer.get(buffer)?.iter().find(|(l, _)| *l == layout).map(|(_, t)| t.clone())
+    }
+
+    /// Keeps `texture`, whose copy or pack of `buffer` has just been recorded.
+    pub(crate) fn keep(&mut self, buffer: &wgpu::Buffer, layout: OperandLayout, texture: Arc<ScratchTexture>) {
+        if self.bytes + texture.bytes() > MAX_KEPT_BYTES {
+            self.clear();
+        }
+        self.bytes += texture.bytes();
+        self.by_buffer.entry(buffer.clone()).or_default().push((layout, texture));
+    }
+
+    /// `buffer` is about to be written: its textures no longer hold its values.
+    pub(crate) fn written(&mut self, buffer: &wgpu::Buffer) {
+        if let Some(kept) = self.by_buffer.remove(buffer) {
+            self.bytes -= kept.iter().map(|(_, t)| t.bytes()).sum::<u64>();
+        }
+    }
+
+    pub(crate) fn clear(&mut self) {
+        self.by_buffer.clear();
+        self.bytes = 0;
     }
 }
 

@@ -7,7 +7,8 @@ use crate::gpu::device::{Cost, Gpu, KernelFlavor};
 use crate::gpu::host::HostTensor;
 use crate::gpu::shaders::{Io, Kernel, MATMUL, MATMUL_PACK, MATMUL_TEXTURE, MATMUL_VEC4};
 use crate::gpu::tensor::{numel, Tensor};
-use crate::gpu::texture::ScratchTexture;
+use crate::gpu::texture::{OperandLayout, ScratchTexture};
+use std::sync::Arc;
 use anyhow::{bail, ensure};
 
 #[repr(C)]
@@ -93,9 +94,10 @@ pub(crate) const TEXTURE_COL4: usize = 4;
 /// Invocations per workgroup of the texture kernel (along the columns of C).
 pub(crate) const TEXTURE_GROUP: usize = 16;
 
-/// Fewest rows of C for which lavapipe takes the texture kernel: below it, copying the operands
-/// into textures (B especially, a whole weight matrix) costs more than the faster product saves.
-const TEXTURE_MIN_ROWS: usize = 64;
+/// Fewest rows of C for which lavapipe takes the texture kernel. Measured on the 2-core VM with
+/// weight textures kept between products: a batch-1 DiT sampling step (25 rows) is ~25 % faster
+/// on it than on the vec4 kernel, a 16-environment PPO rollout step (16 rows) no faster.
+const TEXTURE_MIN_ROWS: usize = 24;
 
 /// The matmul kernels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -279,19 +281,25 @@ struct PackParams {
 }
 
 /// The row-major `rows` x `cols` matrix `x` in a texture of `tex_rows` (>= rows) rows of
-/// ceil(cols / 4) texels, zero past the matrix.
-fn stored_texture(gpu: &Gpu, x: &Tensor, (rows, cols): (usize, usize), tex_rows: usize) -> ScratchTexture {
+/// ceil(cols / 4) texels, zero past the matrix: the one kept since `x`'s buffer was last
+/// written, else a new one (then kept).
+fn stored_texture(gpu: &Gpu, x: &Tensor, (rows, cols): (usize, usize), tex_rows: usize) -> Arc<ScratchTexture> {
+    let layout = OperandLayout { rows, cols, tex_rows };
+    if let Some(kept) = gpu.recorder().operand_textures.get(x.buffer(), layout) {
+        return kept;
+    }
     let tex_cols4 = cols.div_ceil(4);
-    let texture = ScratchTexture::new(gpu, tex_cols4 as u32, tex_rows as u32);
+    let texture = Arc::new(ScratchTexture::new(gpu, tex_cols4 as u32, tex_rows as u32));
     // Rows that are whole 256-byte texture rows, and no padding rows: the tensor is the texture.
     if cols % 64 == 0 && tex_rows == rows {
-        texture.copy_from(x.buffer());
-        return texture;
+        texture.copy_from(gpu, x.buffer());
+    } else {
+        let params = PackParams { rows: rows as u32, cols: cols as u32, tex_rows: tex_rows as u32, tex_cols4: tex_cols4 as u32 };
+        let groups = [tex_cols4.div_ceil(64) as u32, tex_rows as u32, 1];
+        let cost = Cost { flops: None, bytes: x.buffer().size() + texture.bytes() };
+        gpu.launch_bound(&PACK, &params, &[x.buffer().as_entire_binding()], &[wgpu::BindingResource::TextureView(texture.view())], groups, cost);
     }
-    let params = PackParams { rows: rows as u32, cols: cols as u32, tex_rows: tex_rows as u32, tex_cols4: tex_cols4 as u32 };
-    let groups = [tex_cols4.div_ceil(64) as u32, tex_rows as u32, 1];
-    let cost = Cost { flops: None, bytes: x.buffer().size() + texture.bytes() };
-    gpu.launch_bound(&PACK, &params, &[x.buffer().as_entire_binding()], &[wgpu::BindingResource::TextureView(texture.view())], groups, cost);
+    gpu.recorder().operand_textures.keep(x.buffer(), layout, texture.clone());
     texture
 }
 
