@@ -33,10 +33,11 @@ shader!(RNG, "rng.wgsl");
 shader!(OPTIM, "optim.wgsl");
 shader!(MATMUL_TEXTURE, "matmul_texture.wgsl");
 shader!(MATMUL_PACK, "matmul_pack.wgsl");
+shader!(PPO_LOSS, "ppo_loss.wgsl");
 
 /// Every shader file, for validation.
 #[cfg(test)]
-pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &REDUCE, &NORM, &SHAPE, &ATTENTION, &RNG, &OPTIM, &MATMUL_TEXTURE, &MATMUL_PACK];
+pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &REDUCE, &NORM, &SHAPE, &ATTENTION, &RNG, &OPTIM, &MATMUL_TEXTURE, &MATMUL_PACK, &PPO_LOSS];
 
 /// What a kernel's inputs and outputs are bound as.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

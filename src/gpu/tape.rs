@@ -7,6 +7,7 @@
 use super::ops::elementwise::{self as ew, Binary, Unary};
 use super::ops::matmul::{self, GradOperand};
 use super::ops::reduce;
+use super::ops::ppo::{self, PpoInputs, PpoTermCoefs};
 use super::ops::{attention, norm, shape};
 use super::tensor::Tensor;
 use anyhow::{ensure, Context};
@@ -59,6 +60,8 @@ enum Op {
     /// Operands: the parts, of these extents along `axis`.
     Concat { axis: usize, extents: Vec<usize> },
     GatherRows { indices: Vec<usize>, table_rows: usize },
+    /// Inputs: action means, log-std, values (actions and the per-sample data are constants).
+    PpoTerms { mean: Tensor, log_std: Tensor, value: Tensor, actions: Tensor, samples: Tensor, coefs: PpoTermCoefs },
 }
 
 struct Node {
@@ -317,6 +320,16 @@ impl Tape {
         Ok(self.record(y, &[table], || Op::GatherRows { indices: indices.to_vec(), table_rows }))
     }
 
+    /// The PPO loss terms of every sample [N, 6] in one kernel; see [`ppo::ppo_terms`]. `actions`
+    /// [N, A] and `samples` (old log-probability, advantage, return) [N, 3] get no gradient.
+    pub fn ppo_terms(&mut self, mean: &Var, log_std: &Var, value: &Var, actions: &Tensor, samples: &Tensor, coefs: PpoTermCoefs) -> anyhow::Result<Var> {
+        let inputs = PpoInputs { mean: &mean.value, log_std: &log_std.value, value: &value.value, actions, samples };
+        let y = ppo::ppo_terms(&inputs, coefs)?;
+        Ok(self.record(y, &[mean, log_std, value], || Op::PpoTerms {
+            mean: mean.value.clone(), log_std: log_std.value.clone(), value: value.value.clone(), actions: actions.clone(), samples: samples.clone(), coefs,
+        }))
+    }
+
     /// Mean squared error `mean((a - b)²)`, shape `[1]`.
     pub fn mse(&mut self, a: &Var, b: &Var) -> anyhow::Result<Var> {
         ensure!(a.shape() == b.shape(), "mse: shapes {:?} and {:?} differ", a.shape(), b.shape());
@@ -433,6 +446,11 @@ fn node_backward(node: &Node, g: &Tensor) -> anyhow::Result<Vec<Option<Tensor>>>
             out
         }
         Op::GatherRows { indices, table_rows } => vec![Some(shape::gather_rows_backward(g, indices, *table_rows)?)],
+        Op::PpoTerms { mean, log_std, value, actions, samples, coefs } => {
+            let inputs = PpoInputs { mean, log_std, value, actions, samples };
+            let (dmean, dlog_std, dvalue) = ppo::ppo_terms_backward(&inputs, *coefs, g)?;
+            vec![Some(dmean), Some(dlog_std), Some(dvalue)]
+        }
     })
 }
 

@@ -7,11 +7,11 @@
 //! environment clamps to, as PHC's bounds loss); approx_kl = mean((ratio − 1) − ln ratio).
 //! loss = policy + value_coef·value − entropy_coef·entropy + bound_coef·bound.
 //!
-//! clip and max are built from ReLUs: clip(r) = lo + relu(r − lo) − relu(r − hi) and
-//! max(a, b) = b + relu(a − b), which give the same gradients as PyTorch's clamp/maximum except
-//! on the measure-zero boundaries.
+//! The per-sample terms come from one fused kernel and its backward (`gpu::ops::ppo`), whose
+//! clamp and max pass gradients as PyTorch's do (except on the measure-zero boundaries).
 
 use super::policy::{ActorCritic, HALF_LN_2PI};
+use crate::gpu::ops::ppo::PpoTermCoefs;
 use crate::gpu::{HostTensor, Tensor, Var};
 use crate::nn::params::{Graph, ParamGrads};
 use anyhow::{ensure, Context, Result};
@@ -37,14 +37,12 @@ impl Default for LossCoefs {
     }
 }
 
-/// A minibatch on the GPU: `obs` [N, O] (normalised), `actions` [N, A], `old_logp`,
-/// `advantages`, `returns` [N].
+/// A minibatch on the GPU: `obs` [N, O] (normalised), `actions` [N, A], and per sample
+/// (old log-probability, advantage, return) [N, 3], the layout the fused loss kernel reads.
 pub struct Batch {
     pub obs: Tensor,
     pub actions: Tensor,
-    pub old_logp: Tensor,
-    pub advantages: Tensor,
-    pub returns: Tensor,
+    pub samples: Tensor,
 }
 
 /// The same minibatch in host memory.
@@ -63,26 +61,20 @@ impl HostBatch {
         for (name, t) in [("actions", &self.actions), ("old_logp", &self.old_logp), ("advantages", &self.advantages), ("returns", &self.returns)] {
             ensure!(t.shape.first() == Some(&n), "`{name}` has shape {:?} but `obs` has {n} rows", t.shape);
         }
-        Ok(Batch {
-            obs: self.obs.to_gpu(gpu)?,
-            actions: self.actions.to_gpu(gpu)?,
-            old_logp: self.old_logp.to_gpu(gpu)?,
-            advantages: self.advantages.to_gpu(gpu)?,
-            returns: self.returns.to_gpu(gpu)?,
-        })
+        for (name, t) in [("old_logp", &self.old_logp), ("advantages", &self.advantages), ("returns", &self.returns)] {
+            ensure!(t.shape == [n], "`{name}` has shape {:?}, expected [{n}]", t.shape);
+        }
+        let samples: Vec<f32> = (0..n).flat_map(|i| [self.old_logp.data[i], self.advantages.data[i], self.returns.data[i]]).collect();
+        Ok(Batch { obs: self.obs.to_gpu(gpu)?, actions: self.actions.to_gpu(gpu)?, samples: Tensor::from_slice(gpu, &[n, 3], &samples)? })
     }
 }
 
-/// The loss terms as tape variables (each shape [1]).
+/// The loss and its terms as tape variables: `loss` [1]; `means` [6], the per-sample terms of
+/// [`PPO_TERMS`](crate::gpu::ops::ppo::PPO_TERMS) averaged over the minibatch; `entropy` [1].
 pub struct LossVars {
     pub loss: Var,
-    pub policy: Var,
-    pub value: Var,
+    pub means: Var,
     pub entropy: Var,
-    pub bound: Var,
-    pub approx_kl: Var,
-    /// Fraction of samples whose ratio lies outside [1 − ε, 1 + ε].
-    pub clip_fraction: Var,
 }
 
 /// Loss terms as numbers.
@@ -94,109 +86,41 @@ pub struct LossValues {
     pub entropy: f64,
     pub bound: f64,
     pub approx_kl: f64,
+    /// Fraction of samples whose ratio lies outside [1 − ε, 1 + ε].
     pub clip_fraction: f64,
 }
 
 impl LossVars {
     /// Reads every term back with one submit.
     pub fn read(&self) -> Result<LossValues> {
-        let v = Tensor::read_many(&[
-            self.loss.value(), self.policy.value(), self.value.value(), self.entropy.value(),
-            self.bound.value(), self.approx_kl.value(), self.clip_fraction.value(),
-        ])?;
-        let s = |i: usize| v[i][0] as f64;
-        Ok(LossValues { loss: s(0), policy: s(1), value: s(2), entropy: s(3), bound: s(4), approx_kl: s(5), clip_fraction: s(6) })
+        let v = Tensor::read_many(&[self.loss.value(), self.means.value(), self.entropy.value()])?;
+        let m = |i: usize| v[1][i] as f64;
+        Ok(LossValues { loss: v[0][0] as f64, policy: m(1), value: m(2), entropy: v[2][0] as f64, bound: m(3), approx_kl: m(4), clip_fraction: m(5) })
     }
 }
 
-/// Records the PPO loss of `batch` on `g`.
+/// Records the PPO loss of `batch` on `g`: the per-sample terms in one fused kernel
+/// ([`Tape::ppo_terms`](crate::gpu::Tape::ppo_terms)), their mean over the minibatch, and the
+/// entropy, which depends on the log-std alone.
 pub fn ppo_loss(g: &mut Graph, model: &ActorCritic, batch: &Batch, coefs: &LossCoefs) -> Result<LossVars> {
     let n = batch.obs.shape()[0];
     let a = model.act_dim;
     ensure!(batch.actions.shape() == [n, a], "actions have shape {:?}, expected [{n}, {a}]", batch.actions.shape());
-    for (name, t) in [("old_logp", &batch.old_logp), ("advantages", &batch.advantages), ("returns", &batch.returns)] {
-        ensure!(t.shape() == [n], "{name} has shape {:?}, expected [{n}]", t.shape());
-    }
+    ensure!(batch.samples.shape() == [n, 3], "per-sample data has shape {:?}, expected [{n}, 3]", batch.samples.shape());
     let t = &mut *g;
     let obs = t.constant(&batch.obs);
     let heads = model.forward(t, &obs)?;
     let log_std = t.param(model.log_std);
     let tape = &mut t.tape;
-    let (actions, old_logp, adv, returns) = (tape.constant(&batch.actions), tape.constant(&batch.old_logp), tape.constant(&batch.advantages), tape.constant(&batch.returns));
-
-    // log-density of the actions
-    let neg_log_std = tape.scale(&log_std, -1.0)?;
-    let inv_std = tape.exp(&neg_log_std)?;
-    let diff = tape.sub(&actions, &heads.mean)?;
-    let z = tape.mul(&diff, &inv_std)?;
-    let z2 = tape.unary(&z, crate::gpu::ops::elementwise::Unary::Square)?;
-    let sum_z2 = tape.sum(&z2, 1, false)?;
+    let term_coefs = PpoTermCoefs { clip: coefs.clip, value_coef: coefs.value_coef, bound_coef: coefs.bound_coef };
+    let terms = tape.ppo_terms(&heads.mean, &log_std, &heads.value, &batch.actions, &batch.samples, term_coefs)?;
+    let means = tape.mean(&terms, 0, false)?;
+    let weighted = tape.slice(&means, 0, 0, 1)?;
     let sum_log_std = tape.sum_all(&log_std)?;
-    let norm = tape.affine(&sum_log_std, 1.0, (a as f64 * HALF_LN_2PI) as f32)?;
-    let half = tape.scale(&sum_z2, -0.5)?;
-    let logp = tape.sub(&half, &norm)?;
-
-    // clipped surrogate
-    let log_ratio = tape.sub(&logp, &old_logp)?;
-    let ratio = tape.exp(&log_ratio)?;
-    let (lo, hi) = (1.0 - coefs.clip, 1.0 + coefs.clip);
-    let above_lo = tape.affine(&ratio, 1.0, -lo)?;
-    let above_lo = tape.relu(&above_lo)?;
-    let above_hi = tape.affine(&ratio, 1.0, -hi)?;
-    let above_hi = tape.relu(&above_hi)?;
-    let inside = tape.sub(&above_lo, &above_hi)?;
-    let clipped = tape.affine(&inside, 1.0, lo)?;
-    let neg_adv = tape.scale(&adv, -1.0)?;
-    let surr1 = tape.mul(&neg_adv, &ratio)?;
-    let surr2 = tape.mul(&neg_adv, &clipped)?;
-    let gap = tape.sub(&surr1, &surr2)?;
-    let gap = tape.relu(&gap)?;
-    let per_sample = tape.add(&surr2, &gap)?;
-    let policy = tape.mean_all(&per_sample)?;
-
-    let value = tape.mse(&heads.value, &returns)?;
     let entropy = tape.affine(&sum_log_std, 1.0, (a as f64 * (0.5 + HALF_LN_2PI)) as f32)?;
-
-    // action bounds
-    let over = tape.affine(&heads.mean, 1.0, -1.0)?;
-    let over = tape.relu(&over)?;
-    let under = tape.affine(&heads.mean, -1.0, -1.0)?;
-    let under = tape.relu(&under)?;
-    let out_of_range = tape.add(&over, &under)?;
-    let out_sq = tape.unary(&out_of_range, crate::gpu::ops::elementwise::Unary::Square)?;
-    let bound = tape.mean_all(&out_sq)?;
-    let bound = tape.scale(&bound, a as f32)?;
-
-    // diagnostics (no gradient needed, but cheap)
-    let kl_terms = tape.sub(&ratio, &log_ratio)?;
-    let kl_terms = tape.affine(&kl_terms, 1.0, -1.0)?;
-    let approx_kl = tape.mean_all(&kl_terms)?;
-    let clip_fraction = clip_fraction(tape, &ratio, lo, hi)?;
-
-    let weighted_value = tape.scale(&value, coefs.value_coef)?;
     let weighted_entropy = tape.scale(&entropy, -coefs.entropy_coef)?;
-    let weighted_bound = tape.scale(&bound, coefs.bound_coef)?;
-    let loss = tape.add(&policy, &weighted_value)?;
-    let loss = tape.add(&loss, &weighted_entropy)?;
-    let loss = tape.add(&loss, &weighted_bound)?;
-    Ok(LossVars { loss, policy, value, entropy, bound, approx_kl, clip_fraction })
-}
-
-/// mean(relu(sign(...))): the share of ratios outside [lo, hi], from two steep ReLU steps
-/// (exact for ratios more than 1e-6 outside the range).
-fn clip_fraction(tape: &mut crate::gpu::Tape, ratio: &Var, lo: f32, hi: f32) -> Result<Var> {
-    let steep = 1e6;
-    let step_of = |tape: &mut crate::gpu::Tape, alpha: f32, beta: f32| -> Result<Var> {
-        let x = tape.affine(ratio, alpha * steep, beta * steep)?;
-        let x = tape.relu(&x)?;
-        let x = tape.affine(&x, -1.0, 1.0)?;
-        let x = tape.relu(&x)?;
-        tape.affine(&x, -1.0, 1.0)
-    };
-    let high = step_of(tape, 1.0, -hi)?;
-    let low = step_of(tape, -1.0, lo)?;
-    let both = tape.add(&high, &low)?;
-    tape.mean_all(&both)
+    let loss = tape.add(&weighted, &weighted_entropy)?;
+    Ok(LossVars { loss, means, entropy })
 }
 
 /// Gradients of the loss for every parameter, in store order (zeros where it has none).

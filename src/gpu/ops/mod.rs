@@ -9,3 +9,4 @@ pub mod reduce;
 pub mod norm;
 pub mod shape;
 pub mod attention;
+pub mod ppo;
