@@ -6,7 +6,7 @@ use super::schedule::NoiseSchedule;
 use crate::gpu::ops::elementwise as ew;
 use crate::gpu::optim::{AdamW, AdamWConfig};
 use crate::gpu::{Gpu, RngStream, Tensor, Var};
-use crate::nn::dit::DitModel;
+use crate::nn::dit::{steps_per_modulation_chunk, DitModel};
 use crate::nn::params::Graph;
 use crate::rng::Rng;
 use anyhow::{ensure, Context, Result};
@@ -156,15 +156,22 @@ pub fn sample(model: &DitModel, schedule: &NoiseSchedule, gpu: &Gpu, opts: Sampl
     let shape = [opts.batch, cfg.tokens, cfg.features];
     let mut rng = RngStream::new(opts.seed);
     let mut x = rng.normal(gpu, &shape).context("initial noise")?;
-    for (i, t) in (0..steps).rev().enumerate() {
-        let mut g = Graph::inference(&model.params);
-        let c = model.timestep_condition(&mut g, gpu, &vec![t as f32; opts.batch])?;
-        let xv = g.constant(&x);
-        let x0_hat = model.forward(&mut g, &xv, &c)?;
-        let z = if t > 0 { Some(rng.normal(gpu, &shape)?) } else { None };
-        x = posterior_step(schedule, t, &x, x0_hat.value(), z.as_ref())?;
-        if (i + 1) % opts.steps_per_submit.max(1) == 0 {
-            gpu.submit();
+    let order: Vec<usize> = (0..steps).rev().collect();
+    let mut i = 0;
+    for chunk in order.chunks(steps_per_modulation_chunk(opts.batch)) {
+        let ts: Vec<f32> = chunk.iter().map(|&t| t as f32).collect();
+        let mods = model.step_modulations(&mut Graph::inference(&model.params), gpu, &ts, opts.batch, None)?;
+        for (j, &t) in chunk.iter().enumerate() {
+            let mut g = Graph::inference(&model.params);
+            let m = mods.rows(&mut g, j * opts.batch, opts.batch)?;
+            let xv = g.constant(&x);
+            let x0_hat = model.forward_modulated(&mut g, &xv, &m, None)?;
+            let z = if t > 0 { Some(rng.normal(gpu, &shape)?) } else { None };
+            x = posterior_step(schedule, t, &x, x0_hat.value(), z.as_ref())?;
+            i += 1;
+            if i % opts.steps_per_submit.max(1) == 0 {
+                gpu.submit();
+            }
         }
     }
     gpu.submit();

@@ -1,13 +1,16 @@
 //! Sampling the generator: DDPM ancestral sampling over the full 1000-step schedule or a
 //! respaced one (e.g. 200 steps), and deterministic DDIM (η = 0). Batched windows; many
-//! denoising steps are recorded per submit. After every step the given values S are written
+//! denoising steps are recorded per submit. The DiT's adaLN modulations of a chunk of steps are
+//! computed at once (`DitModel::step_modulations`: the timesteps and conditions are known
+//! before the loop), which spares a batch-1 loop its one-row products. After every step the given values S are written
 //! into the model's x̂0 (x̂0 ← x̂0 + mask·(S − x̂0)), so conditions hold exactly.
 
 use super::ddpm::posterior_step;
-use super::generator::{ConditionBatch, ConditionTerms, Generator};
+use super::generator::{ConditionBatch, Generator};
 use super::schedule::{BetaKind, NoiseSchedule};
 use crate::gpu::ops::elementwise as ew;
 use crate::gpu::{RngStream, Tensor};
+use crate::nn::dit::steps_per_modulation_chunk;
 use crate::nn::params::{Graph, ParamStore};
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
@@ -75,21 +78,32 @@ pub fn sample_tokens(model: &Generator, weights: &ParamStore, cond: &ConditionBa
     let mut x = rng.normal(&gpu, &shape).context("initial noise")?;
     let keep = ew::sub(&Tensor::full(&gpu, &shape, 1.0)?, &cond.mask)?;
     let given = ew::mul(&cond.values, &cond.mask)?;
-    for (i, step) in (0..timesteps.len()).rev().enumerate() {
-        let mut g = Graph::inference(weights);
-        let terms = ConditionTerms { input_bias: g.constant(&terms.0), text: g.constant(&terms.1) };
-        let xv = g.constant(&x);
-        let x0 = model.denoise(&mut g, &xv, &vec![timesteps[step] as f32; shape[0]], &terms)?;
-        let x0 = ew::add(&ew::mul(x0.value(), &keep)?, &given)?;
-        x = match sampler {
-            Sampler::Ddpm { .. } => {
-                let z = if step > 0 { Some(rng.normal(&gpu, &shape)?) } else { None };
-                posterior_step(&schedule, step, &x, &x0, z.as_ref())?
-            }
-            Sampler::Ddim { .. } => ddim_step(&schedule, step, &x, &x0)?,
+    let (batch, order): (usize, Vec<usize>) = (shape[0], (0..timesteps.len()).rev().collect());
+    let mut i = 0;
+    for chunk in order.chunks(steps_per_modulation_chunk(batch)) {
+        let ts: Vec<f32> = chunk.iter().map(|&step| timesteps[step] as f32).collect();
+        let mods = {
+            let mut g = Graph::inference(weights);
+            let text = g.constant(&terms.1);
+            model.dit.step_modulations(&mut g, &gpu, &ts, batch, Some(&text))?
         };
-        if (i + 1) % STEPS_PER_SUBMIT == 0 {
-            gpu.submit();
+        for (j, &step) in chunk.iter().enumerate() {
+            let mut g = Graph::inference(weights);
+            let m = mods.rows(&mut g, j * batch, batch)?;
+            let (xv, input_bias) = (g.constant(&x), g.constant(&terms.0));
+            let x0 = model.dit.forward_modulated(&mut g, &xv, &m, Some(&input_bias))?;
+            let x0 = ew::add(&ew::mul(x0.value(), &keep)?, &given)?;
+            x = match sampler {
+                Sampler::Ddpm { .. } => {
+                    let z = if step > 0 { Some(rng.normal(&gpu, &shape)?) } else { None };
+                    posterior_step(&schedule, step, &x, &x0, z.as_ref())?
+                }
+                Sampler::Ddim { .. } => ddim_step(&schedule, step, &x, &x0)?,
+            };
+            i += 1;
+            if i % STEPS_PER_SUBMIT == 0 {
+                gpu.submit();
+            }
         }
     }
     gpu.submit();

@@ -48,11 +48,18 @@ impl DitBlock {
     /// x [B, T, D] and `c_silu` = silu(c) [B, D] (computed once and shared by all blocks) →
     /// [B, T, D]. `key_valid` [B, T] masks padded tokens out of attention.
     pub fn forward(&self, g: &mut Graph, x: &Var, c_silu: &Var, key_valid: Option<&Tensor>) -> Result<Var> {
+        let ada = self.ada.forward(g, c_silu)?;
+        self.forward_modulated(g, x, &ada, key_valid)
+    }
+
+    /// [`DitBlock::forward`] with the six modulation vectors `ada` [B, 6D] given (computed
+    /// beforehand, e.g. for every step of a sampling loop at once).
+    pub fn forward_modulated(&self, g: &mut Graph, x: &Var, ada: &Var, key_valid: Option<&Tensor>) -> Result<Var> {
         let d = self.d_model;
         ensure!(x.shape().len() == 3 && x.shape()[2] == d, "DiT block of width {d} got x of shape {:?}", x.shape());
-        let ada = self.ada.forward(g, c_silu)?;
+        ensure!(ada.shape() == [x.shape()[0], 6 * d], "DiT block modulation must be [{}, {}], got {:?}", x.shape()[0], 6 * d, ada.shape());
         let [shift1, scale1, gate1, shift2, scale2, gate2]: [Var; 6] =
-            g.tape.split(&ada, 1, 6)?.try_into().expect("split into 6 gives 6 parts");
+            g.tape.split(ada, 1, 6)?.try_into().expect("split into 6 gives 6 parts");
         let norm = LayerNorm::plain(d, ADALN_EPS);
 
         let n1 = norm.forward(g, x)?;
@@ -125,6 +132,29 @@ impl DitConfig {
     }
 }
 
+/// Conditioning rows a sampling loop turns into modulations at once (a chunk of its steps).
+pub const MODULATION_ROWS: usize = 512;
+
+/// Sampling steps whose modulations are computed together for `batch` windows.
+pub fn steps_per_modulation_chunk(batch: usize) -> usize {
+    (MODULATION_ROWS / batch.max(1)).max(1)
+}
+
+/// The adaLN modulation vectors of a batch: [N, 6D] per block, [N, 2D] for the final layer.
+pub struct Modulations {
+    pub blocks: Vec<Var>,
+    pub final_layer: Var,
+}
+
+impl Modulations {
+    /// Rows `start .. start + len` of every vector (one step's windows, out of the modulations
+    /// of many steps computed at once).
+    pub fn rows(&self, g: &mut Graph, start: usize, len: usize) -> Result<Modulations> {
+        let blocks = self.blocks.iter().map(|b| g.tape.slice(b, 0, start, len)).collect::<Result<Vec<_>>>()?;
+        Ok(Modulations { blocks, final_layer: g.tape.slice(&self.final_layer, 0, start, len)? })
+    }
+}
+
 /// The DiT denoiser with its parameters.
 pub struct DitModel {
     pub config: DitConfig,
@@ -154,6 +184,23 @@ impl DitModel {
         Ok(DitModel { config, params: b.store, in_proj, pos_emb, t_embed, blocks, final_ada, final_linear })
     }
 
+    /// The modulations of `timesteps.len()` sampling steps of `batch` windows at once: rows
+    /// s·batch .. (s+1)·batch hold step s's, for c = t_embed(timesteps[s]) (+ `extra` [batch, D],
+    /// the same at every step, e.g. the projected text). Take a step's rows with
+    /// [`Modulations::rows`].
+    pub fn step_modulations(&self, g: &mut Graph, gpu: &Gpu, timesteps: &[f32], batch: usize, extra: Option<&Var>) -> Result<Modulations> {
+        let d = self.config.d_model;
+        let per_row: Vec<f32> = timesteps.iter().flat_map(|&t| std::iter::repeat_n(t, batch)).collect();
+        let mut c = self.timestep_condition(g, gpu, &per_row)?;
+        if let Some(extra) = extra {
+            ensure!(extra.shape() == [batch, d], "the conditioning added at every step must be [{batch}, {d}], got {:?}", extra.shape());
+            let steps = g.tape.reshape(&c, &[timesteps.len(), batch, d])?;
+            let summed = g.tape.add(&steps, extra)?;
+            c = g.tape.reshape(&summed, &[timesteps.len() * batch, d])?;
+        }
+        self.modulations(g, &c)
+    }
+
     /// The timestep part of the conditioning vector: c [B, D] for one timestep per window.
     pub fn timestep_condition(&self, g: &mut Graph, gpu: &Gpu, timesteps: &[f32]) -> Result<Var> {
         self.t_embed.forward(g, gpu, timesteps)
@@ -168,25 +215,48 @@ impl DitModel {
     /// tokens: per-token conditions concatenated to the input and projected by one linear layer
     /// are exactly `in_proj(x) + W_c · condition`, which the caller computes once per window.
     pub fn forward_with_input_bias(&self, g: &mut Graph, x: &Var, c: &Var, input_bias: Option<&Var>) -> Result<Var> {
-        let DitConfig { features, tokens, d_model: d, .. } = self.config;
+        let (batch, d) = (self.batch_of(x)?, self.config.d_model);
+        ensure!(c.shape() == [batch, d], "conditioning vector must be [{batch}, {d}], got {:?}", c.shape());
+        let m = self.modulations(g, c)?;
+        self.forward_modulated(g, x, &m, input_bias)
+    }
+
+    /// The batch size of a DiT input [batch, tokens, features], checked.
+    fn batch_of(&self, x: &Var) -> Result<usize> {
+        let DitConfig { features, tokens, .. } = self.config;
         let s = x.shape();
-        ensure!(
-            s.len() == 3 && s[1] == tokens && s[2] == features,
-            "DiT input must be [batch, {tokens}, {features}], got {s:?}"
-        );
-        ensure!(c.shape() == [s[0], d], "conditioning vector must be [{}, {d}], got {:?}", s[0], c.shape());
+        ensure!(s.len() == 3 && s[1] == tokens && s[2] == features, "DiT input must be [batch, {tokens}, {features}], got {s:?}");
+        Ok(s[0])
+    }
+
+    /// Every adaLN modulation for conditioning vectors c [N, D]: what each block and the final
+    /// layer compute from c. A sampling loop knows c for all its steps in advance (its timesteps
+    /// are fixed, its conditions too), so it computes them for every step in one batch of
+    /// products instead of a few one-row products per step.
+    pub fn modulations(&self, g: &mut Graph, c: &Var) -> Result<Modulations> {
+        let d = self.config.d_model;
+        ensure!(c.shape().len() == 2 && c.shape()[1] == d, "conditioning vectors must be [N, {d}], got {:?}", c.shape());
+        let c_silu = g.tape.silu(c)?;
+        let blocks = self.blocks.iter().map(|b| b.ada.forward(g, &c_silu)).collect::<Result<Vec<_>>>()?;
+        let final_layer = self.final_ada.forward(g, &c_silu)?;
+        Ok(Modulations { blocks, final_layer })
+    }
+
+    /// [`DitModel::forward_with_input_bias`] with the modulations of the batch's c given.
+    pub fn forward_modulated(&self, g: &mut Graph, x: &Var, m: &Modulations, input_bias: Option<&Var>) -> Result<Var> {
+        let (batch, d) = (self.batch_of(x)?, self.config.d_model);
+        ensure!(m.blocks.len() == self.blocks.len() && m.final_layer.shape() == [batch, 2 * d],
+            "modulations of {} blocks with final [{batch}, {}] expected, got {} blocks and {:?}", self.blocks.len(), 2 * d, m.blocks.len(), m.final_layer.shape());
         let mut h = self.in_proj.forward(g, x)?;
         if let Some(bias) = input_bias {
             h = g.tape.add(&h, bias)?;
         }
         let pos = g.param(self.pos_emb);
         let mut h = g.tape.add(&h, &pos)?;
-        let c_silu = g.tape.silu(c)?;
-        for block in &self.blocks {
-            h = block.forward(g, &h, &c_silu, None)?;
+        for (block, ada) in self.blocks.iter().zip(&m.blocks) {
+            h = block.forward_modulated(g, &h, ada, None)?;
         }
-        let ada = self.final_ada.forward(g, &c_silu)?;
-        let [shift, scale]: [Var; 2] = g.tape.split(&ada, 1, 2)?.try_into().expect("split into 2 gives 2 parts");
+        let [shift, scale]: [Var; 2] = g.tape.split(&m.final_layer, 1, 2)?.try_into().expect("split into 2 gives 2 parts");
         let n = LayerNorm::plain(d, ADALN_EPS).forward(g, &h)?;
         let m = g.tape.modulate(&n, &scale, &shift)?;
         self.final_linear.forward(g, &m)
