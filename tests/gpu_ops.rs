@@ -352,12 +352,17 @@ fn attention_with_and_without_mask_matches_cpu() {
     let (b, t, d, heads) = (2, 5, 12, 3);
     let qkv = rng.host(&[b, t, 3 * d]).map(|v| v * 2.0);
     let mask = HostTensor::new(&[b, t], vec![1.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0]).unwrap();
-    let qg = qkv.to_gpu(g).unwrap();
-    let got = attention::attention(&qg, heads, None).unwrap().y.to_vec().unwrap();
-    assert_close("attention", &got, &attention::attention_cpu(&qkv, heads, None).unwrap().data);
-    let mg = mask.to_gpu(g).unwrap();
-    let got = attention::attention(&qg, heads, Some(&mg)).unwrap().y.to_vec().unwrap();
-    assert_close("masked attention", &got, &attention::attention_cpu(&qkv, heads, Some(&mask)).unwrap().data);
+    let (qg, mg) = (qkv.to_gpu(g).unwrap(), mask.to_gpu(g).unwrap());
+    // Both forward kernels on this adapter: qkv from a texture (CPU adapters) and from its buffer.
+    for flavor in [KernelFlavor::Cpu, KernelFlavor::Gpu] {
+        let got = attention::attention_for(&qg, heads, None, false, flavor).unwrap();
+        assert_close(&format!("{flavor:?} attention"), &got.y.to_vec().unwrap(), &attention::attention_cpu(&qkv, heads, None).unwrap().data);
+        let got = attention::attention_for(&qg, heads, Some(&mg), false, flavor).unwrap();
+        assert_close(&format!("{flavor:?} masked attention"), &got.y.to_vec().unwrap(), &attention::attention_cpu(&qkv, heads, Some(&mask)).unwrap().data);
+    }
+    // Same arithmetic in the same order: the two kernels agree bit for bit, probabilities too.
+    let (tex, buf) = (attention::attention_for(&qg, heads, Some(&mg), false, KernelFlavor::Cpu).unwrap(), attention::attention_for(&qg, heads, Some(&mg), false, KernelFlavor::Gpu).unwrap());
+    assert_eq!((tex.y.to_vec().unwrap(), tex.probs.to_vec().unwrap()), (buf.y.to_vec().unwrap(), buf.probs.to_vec().unwrap()));
     assert!(attention::attention(&qg, 5, None).is_err(), "12 features do not split into 5 heads");
     assert!(attention::attention(&qg, 2, None).is_err(), "heads of 6 features are not a multiple of 4");
 }
@@ -371,7 +376,11 @@ fn causal_attention_matches_cpu_and_ignores_later_tokens() {
     let mask = HostTensor::new(&[b, t], vec![1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0]).unwrap();
     let causal = |x: &HostTensor, m: Option<&HostTensor>| {
         let m = m.map(|m| m.to_gpu(g).unwrap());
-        attention::attention_with(&x.to_gpu(g).unwrap(), heads, m.as_ref(), true).unwrap().y.to_vec().unwrap()
+        let x = x.to_gpu(g).unwrap();
+        let out = attention::attention_with(&x, heads, m.as_ref(), true).unwrap().y.to_vec().unwrap();
+        let buffer_kernel = attention::attention_for(&x, heads, m.as_ref(), true, KernelFlavor::Gpu).unwrap().y.to_vec().unwrap();
+        assert_eq!(out, buffer_kernel, "the texture and buffer forward kernels differ");
+        out
     };
     let got = causal(&qkv, None);
     assert_close("causal attention", &got, &attention::attention_with_cpu(&qkv, heads, None, true).unwrap().data);

@@ -34,10 +34,11 @@ shader!(OPTIM, "optim.wgsl");
 shader!(MATMUL_TEXTURE, "matmul_texture.wgsl");
 shader!(MATMUL_PACK, "matmul_pack.wgsl");
 shader!(PPO_LOSS, "ppo_loss.wgsl");
+shader!(ATTENTION_TEXTURE, "attention_texture.wgsl");
 
 /// Every shader file, for validation.
 #[cfg(test)]
-pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &REDUCE, &NORM, &SHAPE, &ATTENTION, &RNG, &OPTIM, &MATMUL_TEXTURE, &MATMUL_PACK, &PPO_LOSS];
+pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &REDUCE, &NORM, &SHAPE, &ATTENTION, &RNG, &OPTIM, &MATMUL_TEXTURE, &MATMUL_PACK, &PPO_LOSS, &ATTENTION_TEXTURE];
 
 /// What a kernel's inputs and outputs are bound as.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

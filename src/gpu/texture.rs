@@ -11,8 +11,12 @@
 //! of a rollout or a sampling loop; a minibatch read by two networks) is copied once.
 
 use super::device::{Cost, Gpu};
+use super::shaders::{Io, Kernel, MATMUL_PACK};
+use super::tensor::Tensor;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, Weak};
+
+const PACK: Kernel = Kernel { shader: &MATMUL_PACK, entry: "matmul_pack", reads: 1, writes: 1, constants: &[], io: Io::TexturesOut };
 
 /// Idle textures kept per size; more are released.
 const MAX_IDLE_PER_SIZE: usize = 8;
@@ -155,6 +159,38 @@ fn not_power_of_two(n: u32) -> u32 {
         n += 1;
     }
     n
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct PackParams {
+    rows: u32,
+    cols: u32,
+    tex_rows: u32,
+    tex_cols4: u32,
+}
+
+/// The row-major `rows` x `cols` matrix `x` in a texture of `tex_rows` (>= rows) rows of
+/// ceil(cols / 4) texels, zero past the matrix: the one kept since `x`'s buffer was last
+/// written, else a new one (then kept).
+pub(crate) fn stored_texture(gpu: &Gpu, x: &Tensor, (rows, cols): (usize, usize), tex_rows: usize) -> Arc<ScratchTexture> {
+    let layout = OperandLayout { rows, cols, tex_rows };
+    if let Some(kept) = gpu.recorder().operand_textures.get(x.buffer(), layout) {
+        return kept;
+    }
+    let tex_cols4 = cols.div_ceil(4);
+    let texture = Arc::new(ScratchTexture::new(gpu, tex_cols4 as u32, tex_rows as u32));
+    // Rows that are whole 256-byte texture rows, and no padding rows: the tensor is the texture.
+    if cols % 64 == 0 && tex_rows == rows {
+        texture.copy_from(gpu, x.buffer());
+    } else {
+        let params = PackParams { rows: rows as u32, cols: cols as u32, tex_rows: tex_rows as u32, tex_cols4: tex_cols4 as u32 };
+        let groups = [tex_cols4.div_ceil(64) as u32, tex_rows as u32, 1];
+        let cost = Cost { flops: None, bytes: x.buffer().size() + texture.bytes() };
+        gpu.launch_bound(&PACK, &params, &[x.buffer().as_entire_binding()], &[wgpu::BindingResource::TextureView(texture.view())], groups, cost);
+    }
+    gpu.recorder().operand_textures.keep(x.buffer(), layout, texture.clone());
+    texture
 }
 
 #[cfg(test)]

@@ -6,7 +6,9 @@
 //! (the kernels move features as vec4).
 
 use crate::gpu::host::HostTensor;
-use crate::gpu::shaders::{Kernel, ATTENTION};
+use crate::gpu::device::{Cost, KernelFlavor};
+use crate::gpu::shaders::{Io, Kernel, ATTENTION, ATTENTION_TEXTURE};
+use crate::gpu::texture::stored_texture;
 use crate::gpu::tensor::Tensor;
 use anyhow::ensure;
 
@@ -24,6 +26,8 @@ struct Params {
 }
 
 const FORWARD: Kernel = Kernel::new(&ATTENTION, "attention_forward", 2, 2);
+/// The forward reading qkv from a texture (CPU adapters, where texture loads are vectorised).
+const FORWARD_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_forward_texture", reads: 2, writes: 2, constants: &[], io: Io::TexturesIn(1) };
 const BACKWARD_Q: Kernel = Kernel::new(&ATTENTION, "attention_backward_q", 3, 2);
 const BACKWARD_KV: Kernel = Kernel::new(&ATTENTION, "attention_backward_kv", 4, 1);
 
@@ -66,13 +70,30 @@ pub fn attention(qkv: &Tensor, heads: usize, mask: Option<&Tensor>) -> anyhow::R
 
 /// Multi-head self-attention forward; with `causal`, token i attends only to tokens 0..=i.
 pub fn attention_with(qkv: &Tensor, heads: usize, mask: Option<&Tensor>, causal: bool) -> anyhow::Result<AttentionOut> {
+    attention_for(qkv, heads, mask, causal, qkv.gpu().flavor())
+}
+
+/// [`attention_with`] with the forward kernel the given adapter family would choose: on CPU
+/// adapters qkv is read from a texture (~27 % faster on lavapipe at the DiT's shapes), on GPUs
+/// from its buffer. Tests exercise both families on any adapter.
+pub fn attention_for(qkv: &Tensor, heads: usize, mask: Option<&Tensor>, causal: bool, flavor: KernelFlavor) -> anyhow::Result<AttentionOut> {
     let (b, t, d) = dims(qkv.shape(), heads, mask.map(Tensor::shape))?;
     let gpu = qkv.gpu();
     let y = Tensor::uninit(gpu, &[b, t, d])?;
     let probs = Tensor::uninit(gpu, &[b, heads, t, t])?;
     let m = mask.map(Tensor::buffer).unwrap_or(qkv.buffer());
     let p = params(b, t, d, heads, mask.is_some(), causal);
-    gpu.launch(&FORWARD, &p, &[qkv.buffer(), m], &[y.buffer(), probs.buffer()], gpu.groups_1d(b * heads * t, 64));
+    let groups = gpu.groups_1d(b * heads * t, 64);
+    let max_side = gpu.limits().max_texture_dimension_2d as usize;
+    if flavor == KernelFlavor::Cpu && b * t <= max_side && 3 * d / 4 <= max_side {
+        let texture = stored_texture(gpu, qkv, (b * t, 3 * d), b * t);
+        let reads = [wgpu::BindingResource::TextureView(texture.view()), m.as_entire_binding()];
+        let writes = [y.buffer().as_entire_binding(), probs.buffer().as_entire_binding()];
+        let cost = Cost { flops: None, bytes: texture.bytes() + m.size() + y.buffer().size() + probs.buffer().size() };
+        gpu.launch_bound(&FORWARD_TEXTURE, &p, &reads, &writes, groups, cost);
+    } else {
+        gpu.launch(&FORWARD, &p, &[qkv.buffer(), m], &[y.buffer(), probs.buffer()], groups);
+    }
     Ok(AttentionOut { y, probs })
 }
 

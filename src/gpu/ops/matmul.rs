@@ -5,10 +5,9 @@
 
 use crate::gpu::device::{Cost, Gpu, KernelFlavor};
 use crate::gpu::host::HostTensor;
-use crate::gpu::shaders::{Io, Kernel, MATMUL, MATMUL_PACK, MATMUL_TEXTURE, MATMUL_VEC4};
+use crate::gpu::shaders::{Io, Kernel, MATMUL, MATMUL_TEXTURE, MATMUL_VEC4};
 use crate::gpu::tensor::{numel, Tensor};
-use crate::gpu::texture::{OperandLayout, ScratchTexture};
-use std::sync::Arc;
+use crate::gpu::texture::stored_texture;
 use anyhow::{bail, ensure};
 
 #[repr(C)]
@@ -79,7 +78,6 @@ const fn kernels(shader: &'static crate::gpu::shaders::Shader, entry: &'static s
 const TEXTURE: [Kernel; 4] = [texture_kernel("matmul_texture_nn", 2), texture_kernel("matmul_texture_nt", 2), texture_kernel("matmul_texture_tn", 2), texture_kernel("matmul_texture_tt", 2)];
 /// x · Wᵀ + b (inputs: A's and B's textures, the bias buffer).
 const TEXTURE_NT_BIAS: Kernel = texture_kernel("matmul_texture_nt_bias", 3);
-const PACK: Kernel = Kernel { shader: &MATMUL_PACK, entry: "matmul_pack", reads: 1, writes: 1, constants: &[], io: Io::TexturesOut };
 
 const fn texture_kernel(entry: &'static str, reads: u32) -> Kernel {
     Kernel { shader: &MATMUL_TEXTURE, entry, reads, writes: 1, constants: &[], io: Io::TexturesIn(2) }
@@ -269,38 +267,6 @@ fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Fold
     };
     gpu.launch_bound(kernel, &f.params(), &reads, &[out.buffer().as_entire_binding()], groups, cost);
     bias.is_some()
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct PackParams {
-    rows: u32,
-    cols: u32,
-    tex_rows: u32,
-    tex_cols4: u32,
-}
-
-/// The row-major `rows` x `cols` matrix `x` in a texture of `tex_rows` (>= rows) rows of
-/// ceil(cols / 4) texels, zero past the matrix: the one kept since `x`'s buffer was last
-/// written, else a new one (then kept).
-fn stored_texture(gpu: &Gpu, x: &Tensor, (rows, cols): (usize, usize), tex_rows: usize) -> Arc<ScratchTexture> {
-    let layout = OperandLayout { rows, cols, tex_rows };
-    if let Some(kept) = gpu.recorder().operand_textures.get(x.buffer(), layout) {
-        return kept;
-    }
-    let tex_cols4 = cols.div_ceil(4);
-    let texture = Arc::new(ScratchTexture::new(gpu, tex_cols4 as u32, tex_rows as u32));
-    // Rows that are whole 256-byte texture rows, and no padding rows: the tensor is the texture.
-    if cols % 64 == 0 && tex_rows == rows {
-        texture.copy_from(gpu, x.buffer());
-    } else {
-        let params = PackParams { rows: rows as u32, cols: cols as u32, tex_rows: tex_rows as u32, tex_cols4: tex_cols4 as u32 };
-        let groups = [tex_cols4.div_ceil(64) as u32, tex_rows as u32, 1];
-        let cost = Cost { flops: None, bytes: x.buffer().size() + texture.bytes() };
-        gpu.launch_bound(&PACK, &params, &[x.buffer().as_entire_binding()], &[wgpu::BindingResource::TextureView(texture.view())], groups, cost);
-    }
-    gpu.recorder().operand_textures.keep(x.buffer(), layout, texture.clone());
-    texture
 }
 
 /// CPU reference of [`matmul`] (f64 accumulation).
