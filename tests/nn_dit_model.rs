@@ -86,3 +86,33 @@ fn timestep_sinusoid_has_known_values() {
     assert!((row[64] - 0.540_302_3).abs() < 1e-6 && (row[128 + 64] - 0.841_470_9).abs() < 1e-6, "{} {}", row[64], row[192]);
     assert!((row[0] - 0.862_318_9).abs() < 1e-6 && (row[128] - (-0.506_365_6)).abs() < 1e-6, "cos/sin(100): {} {}", row[0], row[128]);
 }
+
+#[test]
+fn modulations_computed_for_many_steps_at_once_give_each_step_its_own_forward() {
+    // A sampling loop computes every step's adaLN modulations in one batch (rows s·B .. (s+1)·B
+    // for step s, with the same extra conditioning added at every step); each step's forward from
+    // its rows equals the forward from that step's c = t_embed(t) + extra.
+    let (model, _) = random_model(21);
+    let (batch, timesteps) = (2, [999.0f32, 500.0, 3.0]);
+    let mut rng = Rng::new(22);
+    let mut tensor = |shape: &[usize]| Tensor::from_slice(gpu(), shape, &init_values(&mut rng, shape, Init::Normal { std: 1.0 })).unwrap();
+    let (x, extra) = (tensor(&[batch, CONFIG.tokens, CONFIG.features]), tensor(&[batch, CONFIG.d_model]));
+    let mut g = Graph::inference(&model.params);
+    let (xv, extra) = (g.constant(&x), g.constant(&extra));
+    let mods = model.step_modulations(&mut g, gpu(), &timesteps, batch, Some(&extra)).unwrap();
+    let mut outputs = Vec::new();
+    for (s, &t) in timesteps.iter().enumerate() {
+        let c = model.timestep_condition(&mut g, gpu(), &[t; 2]).unwrap();
+        let c = g.tape.add(&c, &extra).unwrap();
+        let want = model.forward(&mut g, &xv, &c).unwrap().value().to_vec().unwrap();
+        let rows = mods.rows(&mut g, s * batch, batch).unwrap();
+        let got = model.forward_modulated(&mut g, &xv, &rows, None).unwrap().value().to_vec().unwrap();
+        check_close(&format!("step {s} (t = {t})"), &got, &want, Tolerance::new(1e-6, 1e-5)).unwrap();
+        outputs.push(got);
+    }
+    assert!(outputs[0] != outputs[2], "different timesteps give different outputs");
+    // A step's rows from another step would not do: the modulations differ between steps.
+    let first_rows = mods.rows(&mut g, 0, batch).unwrap();
+    let wrong = model.forward_modulated(&mut g, &xv, &first_rows, None).unwrap().value().to_vec().unwrap();
+    assert!(check_close("step 2 from step 0's rows", &wrong, &outputs[2], Tolerance::new(1e-6, 1e-5)).is_err());
+}

@@ -3,8 +3,9 @@
 //!
 //! The step is the one `bench kernels` times (a training step: noising, forward, L1, backward,
 //! AdamW; or one denoising step of the sampling loop) or one training iteration of `bench ppo`
-//! (rollout and update; its physics runs on the CPU between dispatches), run once to warm up, timed unprofiled,
-//! then run once more with every dispatch timed alone (`Gpu::start_profile`). Each profiled
+//! (rollout and update; its physics runs on the CPU between dispatches). It runs once to warm
+//! up, once timed unprofiled, then once more with every dispatch timed alone
+//! (`Gpu::start_profile`). Each profiled
 //! dispatch also pays one submit-and-wait, so the per-op sum exceeds the unprofiled step; both
 //! are reported, and the shares are of the per-op sum.
 

@@ -16,6 +16,8 @@ use super::tensor::Tensor;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, Weak};
 
+/// Writes a row-major matrix into a zero-padded texture (`matmul_pack.wgsl`), for rows a plain
+/// copy cannot take.
 const PACK: Kernel = Kernel { shader: &MATMUL_PACK, entry: "matmul_pack", reads: 1, writes: 1, constants: &[], io: Io::TexturesOut };
 
 /// Idle textures kept per size; more are released.
@@ -112,6 +114,7 @@ pub(crate) struct OperandLayout {
 }
 
 /// Most bytes of textures kept; past it every kept texture is let go (they are rebuilt on use).
+/// A kept entry also keeps its buffer alive, so this bounds about twice as many bytes.
 const MAX_KEPT_BYTES: u64 = 1 << 30;
 
 /// Operand textures made from buffers, kept until the buffer is written again. The recorder
