@@ -1,6 +1,7 @@
 //! The PPO loss terms of every sample in one fused kernel (and their gradients in another), in
-//! place of the ~50 element-wise dispatches per direction the loss took on the tape; the terms
-//! are defined in `shaders/ppo_loss.wgsl` and `rl::loss`.
+//! place of the ~50 element-wise dispatches per direction the loss took on the tape. The terms
+//! are defined in `shaders/ppo_loss.wgsl` and `rl::loss`, whose `ppo_loss_cpu` is the f64 CPU
+//! reference the tests hold them to.
 
 use crate::gpu::ops::reduce;
 use crate::gpu::shaders::{Kernel, PPO_LOSS};
