@@ -56,27 +56,44 @@ fn density(i: u32) -> vec2<f32> {
     return vec2<f32>(-0.5 * sq - (sum_log_std + f32(p.a) * HALF_LN_2PI), bound);
 }
 
-@compute @workgroup_size(64)
-fn ppo_terms(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let i = index(gid, groups);
-    if i >= p.n {
-        return;
-    }
+// What both kernels need of row i: the ratio and both surrogates (clip range [lo, hi]).
+struct Ratio {
+    log_ratio: f32,
+    ratio: f32,
+    adv: f32,
+    bound: f32,
+    lo: f32,
+    hi: f32,
+    surr_unclipped: f32,
+    surr_clipped: f32,
+}
+
+fn ratio_of(i: u32) -> Ratio {
     let d = density(i);
     let log_ratio = d.x - samples[3u * i];
     let ratio = exp(log_ratio);
     let adv = samples[3u * i + 1u];
     let lo = 1.0 - p.clip;
     let hi = 1.0 + p.clip;
-    let policy = max(-adv * ratio, -adv * clamp(ratio, lo, hi));
+    return Ratio(log_ratio, ratio, adv, d.y, lo, hi, -adv * ratio, -adv * clamp(ratio, lo, hi));
+}
+
+@compute @workgroup_size(64)
+fn ppo_terms(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let i = index(gid, groups);
+    if i >= p.n {
+        return;
+    }
+    let r = ratio_of(i);
+    let policy = max(r.surr_unclipped, r.surr_clipped);
     let dv = value[i] - samples[3u * i + 2u];
     let o = 6u * i;
-    out0[o] = policy + p.value_coef * dv * dv + p.bound_coef * d.y;
+    out0[o] = policy + p.value_coef * dv * dv + p.bound_coef * r.bound;
     out0[o + 1u] = policy;
     out0[o + 2u] = dv * dv;
-    out0[o + 3u] = d.y;
-    out0[o + 4u] = (ratio - 1.0) - log_ratio;
-    out0[o + 5u] = select(0.0, 1.0, ratio < lo || ratio > hi);
+    out0[o + 3u] = r.bound;
+    out0[o + 4u] = (r.ratio - 1.0) - r.log_ratio;
+    out0[o + 5u] = select(0.0, 1.0, r.ratio < r.lo || r.ratio > r.hi);
 }
 
 // out0 = d mean [N, A], out1 = d log_std per row [N, A] (summed over the rows afterwards),
@@ -91,18 +108,11 @@ fn ppo_terms_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(nu
     let g_policy = dterms[o] + dterms[o + 1u];
     let g_value = p.value_coef * dterms[o] + dterms[o + 2u];
     let g_bound = p.bound_coef * dterms[o] + dterms[o + 3u];
-    let d = density(i);
-    let log_ratio = d.x - samples[3u * i];
-    let ratio = exp(log_ratio);
-    let adv = samples[3u * i + 1u];
-    let lo = 1.0 - p.clip;
-    let hi = 1.0 + p.clip;
+    let r = ratio_of(i);
     // max(surr1, surr2) takes the slope of the larger one; clamp passes the slope inside (lo, hi).
-    let surr1 = -adv * ratio;
-    let surr2 = -adv * clamp(ratio, lo, hi);
-    let inside = select(0.0, 1.0, ratio > lo) - select(0.0, 1.0, ratio > hi);
-    let d_policy_d_ratio = select(-adv * inside, -adv, surr1 > surr2);
-    let d_logp = g_policy * d_policy_d_ratio * ratio;
+    let inside = select(0.0, 1.0, r.ratio > r.lo) - select(0.0, 1.0, r.ratio > r.hi);
+    let d_policy_d_ratio = select(-r.adv * inside, -r.adv, r.surr_unclipped > r.surr_clipped);
+    let d_logp = g_policy * d_policy_d_ratio * r.ratio;
     for (var k = 0u; k < p.a; k++) {
         let j = i * p.a + k;
         let m = mean[j];

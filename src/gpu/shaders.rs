@@ -20,6 +20,13 @@ macro_rules! shader {
     ($id:ident, $file:literal) => {
         pub(crate) const $id: Shader = Shader { name: $file, source: include_str!(concat!("../../shaders/", $file)) };
     };
+    // A file with a shared part appended (WGSL has no includes).
+    ($id:ident, $file:literal + $shared:literal) => {
+        pub(crate) const $id: Shader = Shader {
+            name: $file,
+            source: concat!(include_str!(concat!("../../shaders/", $file)), "\n", include_str!(concat!("../../shaders/", $shared))),
+        };
+    };
 }
 
 shader!(MATMUL, "matmul.wgsl");
@@ -28,13 +35,13 @@ shader!(ELEMENTWISE, "elementwise.wgsl");
 shader!(REDUCE, "reduce.wgsl");
 shader!(NORM, "norm.wgsl");
 shader!(SHAPE, "shape.wgsl");
-shader!(ATTENTION, "attention.wgsl");
+shader!(ATTENTION, "attention.wgsl" + "attention_common.wgsl");
 shader!(RNG, "rng.wgsl");
 shader!(OPTIM, "optim.wgsl");
 shader!(MATMUL_TEXTURE, "matmul_texture.wgsl");
 shader!(MATMUL_PACK, "matmul_pack.wgsl");
 shader!(PPO_LOSS, "ppo_loss.wgsl");
-shader!(ATTENTION_TEXTURE, "attention_texture.wgsl");
+shader!(ATTENTION_TEXTURE, "attention_texture.wgsl" + "attention_common.wgsl");
 
 /// Every shader file, for validation.
 #[cfg(test)]

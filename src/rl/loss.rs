@@ -58,11 +58,9 @@ pub struct HostBatch {
 impl HostBatch {
     pub fn to_gpu(&self, gpu: &crate::gpu::Gpu) -> Result<Batch> {
         let n = self.obs.shape[0];
-        for (name, t) in [("actions", &self.actions), ("old_logp", &self.old_logp), ("advantages", &self.advantages), ("returns", &self.returns)] {
-            ensure!(t.shape.first() == Some(&n), "`{name}` has shape {:?} but `obs` has {n} rows", t.shape);
-        }
+        ensure!(self.actions.shape.first() == Some(&n), "`actions` has shape {:?} but `obs` has {n} rows", self.actions.shape);
         for (name, t) in [("old_logp", &self.old_logp), ("advantages", &self.advantages), ("returns", &self.returns)] {
-            ensure!(t.shape == [n], "`{name}` has shape {:?}, expected [{n}]", t.shape);
+            ensure!(t.shape == [n], "`{name}` has shape {:?}, expected [{n}] (one per row of `obs`)", t.shape);
         }
         let samples: Vec<f32> = (0..n).flat_map(|i| [self.old_logp.data[i], self.advantages.data[i], self.returns.data[i]]).collect();
         Ok(Batch { obs: self.obs.to_gpu(gpu)?, actions: self.actions.to_gpu(gpu)?, samples: Tensor::from_slice(gpu, &[n, 3], &samples)? })

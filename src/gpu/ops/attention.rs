@@ -27,7 +27,7 @@ struct Params {
 
 const FORWARD: Kernel = Kernel::new(&ATTENTION, "attention_forward", 2, 2);
 /// The forward reading qkv from a texture (CPU adapters, where texture loads are vectorised).
-const FORWARD_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_forward_texture", reads: 2, writes: 2, constants: &[], io: Io::TexturesIn(1) };
+const FORWARD_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_forward", reads: 2, writes: 2, constants: &[], io: Io::TexturesIn(1) };
 const BACKWARD_Q: Kernel = Kernel::new(&ATTENTION, "attention_backward_q", 3, 2);
 const BACKWARD_KV: Kernel = Kernel::new(&ATTENTION, "attention_backward_kv", 4, 1);
 
