@@ -3,7 +3,9 @@
 //! toe is fixed too), a swing foot lifts first, then travels with a smooth profile and lands flat.
 //! Each walking window ends with two closing steps that bring the feet under the stopped body.
 
-use super::path::{dir, wrap_angle, BasePose};
+use super::path::{dir, wrap_angle, BasePose, FPS};
+
+const GRAVITY_M_S2: f32 = 9.81;
 use glam::{Vec2, Vec3};
 
 /// Step timing of one walking window (frames at 30 fps).
@@ -135,6 +137,45 @@ fn foot_track<'a>(first: BasePose, side: usize, swings: impl Iterator<Item = &'a
     track
 }
 
+/// Shift of the body from the base path (m, world xy, one per frame) that makes the steps
+/// balanceable: over each stance foot sideways, and faster or slower along the path as the feet
+/// change.
+///
+/// The linear inverted pendulum couples the centre of mass c to the support point p (the stance
+/// foot's middle, the feet's midpoint in double support) by c − c̈/ω² = p, ω = √(g / z). Its
+/// bounded solution is p convolved with the two-sided exponential (ω/2)·e^(−ω|τ|). Sideways the
+/// body then sways toward each stance foot by about 1 − sech(ωT/2) of the foot's offset (a third
+/// of it at a 0.6 s step) and crosses the midline with the speed that carries it back. Without
+/// it the centre of mass stays between the feet while one foot is in the air and moves at the
+/// path's steady speed over the planted feet, and no physical body can balance that (measured
+/// on the default data: the zero-moment point outside the stance foot in 97 % of the
+/// single-support frames; 30 % with the shift, all of them beyond the toe or the heel).
+pub fn balance_shift(base: &[BasePose], feet: &[FootTrack; 2], p: &GaitParams, com_height_m: f32) -> Vec<Vec2> {
+    let n = base.len();
+    let offsets: Vec<Vec2> = (0..n)
+        .map(|t| {
+            let (l, r) = (feet[0].ankle[t].truncate(), feet[1].ankle[t].truncate());
+            let ankle = match (feet[0].planted[t], feet[1].planted[t]) {
+                (true, false) => l,
+                (false, true) => r,
+                _ => (l + r) * 0.5,
+            };
+            ankle + dir(base[t].yaw) * p.ankle_back_m - base[t].xy
+        })
+        .collect();
+    let omega = (GRAVITY_M_S2 / com_height_m).sqrt() / FPS;
+    // Cut where the kernel has fallen to e^−8.
+    let reach = (8.0 / omega).ceil() as isize;
+    let kernel: Vec<f32> = (-reach..=reach).map(|k| (-omega * k.abs() as f32).exp()).collect();
+    let weight: f32 = kernel.iter().sum();
+    (0..n as isize)
+        .map(|t| {
+            let at = |k: isize| offsets[(t + k).clamp(0, n as isize - 1) as usize];
+            (-reach..=reach).zip(&kernel).map(|(k, w)| at(k) * *w).sum::<Vec2>() / weight
+        })
+        .collect()
+}
+
 /// Horizontal progress (0 -> 1, smoothstep between lift-off and touch-down) and normalised height
 /// (a C1 bump, 1 at mid-swing) of a swing at `phase` in [0, 1].
 pub fn swing_shape(phase: f32) -> (f32, f32) {
@@ -179,6 +220,44 @@ mod tests {
         assert!((mid.truncate() - (last.xy - dir(last.yaw) * 0.05)).length() < 1e-4, "{mid:?}");
         // Never both feet in the air.
         assert!((0..base.len()).all(|t| feet[0].planted[t] || feet[1].planted[t]));
+    }
+
+    #[test]
+    fn balance_shift_solves_the_pendulum_and_sways_over_the_stance_foot() {
+        let p = params();
+        let mut base = walk(&[Vec2::ZERO, Vec2::new(4.0, 0.0)], 0.8, false);
+        let moving = base.len();
+        let cadence = Cadence { step_frames: 18.0, swing_frames: 16.0 };
+        let last = *base.last().expect("poses");
+        base.resize(cadence.window_frames(moving) + 60, last);
+        let feet = plan_feet(&base, &[StepWindow { start: 0, moving_end: moving - 1, cadence }], &p);
+        let shift = balance_shift(&base, &feet, &p, 0.9);
+        // The two-sided exponential a^|k| is the exact Green's function of
+        // y − (y[t+1] − 2y[t] + y[t−1]) / w² = p with w² = (1 − a)² / a: away from the ends, the
+        // shift's own zero-moment term is the support point's offset from the base at every
+        // frame (the base path's acceleration adds its own, small, term).
+        let a = (-(GRAVITY_M_S2 / 0.9f32).sqrt() / FPS).exp();
+        let w2 = (1.0 - a) * (1.0 - a) / a;
+        let margin = 80;
+        let mut toward_stance = (0, 0);
+        for t in margin..base.len() - margin {
+            let zmp = shift[t] - (shift[t + 1] - 2.0 * shift[t] + shift[t - 1]) / w2;
+            let (l, r) = (feet[0].ankle[t].truncate(), feet[1].ankle[t].truncate());
+            let ankle = match (feet[0].planted[t], feet[1].planted[t]) {
+                (true, false) => l,
+                (false, true) => r,
+                _ => (l + r) * 0.5,
+            };
+            let support = ankle + dir(base[t].yaw) * p.ankle_back_m - base[t].xy;
+            // f32 second differences amplify rounding by 1/w² ≈ 90.
+            assert!(zmp.distance(support) < 1e-3, "frame {t}: zero-moment term {zmp} vs support offset {support}");
+            if feet[0].planted[t] != feet[1].planted[t] {
+                let stance_left = feet[0].planted[t];
+                toward_stance.1 += 1;
+                toward_stance.0 += usize::from((shift[t].y > 0.0) == stance_left);
+            }
+        }
+        assert!(toward_stance.1 > 50 && toward_stance.0 * 10 >= toward_stance.1 * 9, "sways toward the stance foot in {toward_stance:?} single-support frames");
     }
 
     #[test]

@@ -15,7 +15,8 @@ use rayon::prelude::*;
 use std::path::Path;
 
 /// Name and version written to `dataset.json`.
-pub const GENERATOR: &str = concat!("hoi-gpu synth ", env!("CARGO_PKG_VERSION"));
+/// The gait revision counts from 2, the first whose body sways over its stance feet (`gait::balance_shift`).
+pub const GENERATOR: &str = concat!("hoi-gpu synth ", env!("CARGO_PKG_VERSION"), ", gait 2");
 /// The split rule written to `dataset.json`.
 pub const SPLIT_RULE: &str = "subjects 1-15 train, 16-17 test";
 /// Largest dataset the CLI accepts (sequences).

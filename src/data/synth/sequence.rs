@@ -5,7 +5,7 @@
 //! it; every frame is then posed by IK and forward kinematics.
 
 use super::body::{self, desired_pelvis_height, max_pelvis_height, Posture, PoseInputs, WristGoal};
-use super::gait::{plan_feet, Cadence, FootTrack, GaitParams, StepWindow};
+use super::gait::{balance_shift, plan_feet, Cadence, FootTrack, GaitParams, StepWindow};
 use super::grasp::{palm_joint, Grasp};
 use super::ik::Limb;
 use super::object::ObjectModel;
@@ -345,14 +345,18 @@ fn carry_pose(skel: &Skeleton, object: &ObjectModel, grasp: &Grasp, rel0: RigidP
 /// Poses every frame of a timeline.
 fn pose_timeline(skel: &Skeleton, tl: &Timeline, object: &ObjectModel, grasp: &Grasp, rest_pose: RigidPose) -> Vec<Frame> {
     let n = tl.base.len();
-    let feet = plan_feet(&tl.base, &tl.windows, &gait_params(skel));
+    let gait = gait_params(skel);
+    let feet = plan_feet(&tl.base, &tl.windows, &gait);
     let objects = object_poses(tl, rest_pose);
     let goals: Vec<[Option<(WristGoal, f32)>; 2]> = (0..n).map(|t| wrist_goals(skel, grasp, objects[t], tl.reach[t])).collect();
     let foot = |t: usize| [(feet[0].ankle[t], feet[0].yaw[t]), (feet[1].ankle[t], feet[1].yaw[t])];
+    // The trunk follows the balanced path; the object and the hands' goals keep the base path.
+    let shift = balance_shift(&tl.base, &feet, &gait, skel.pelvis_rest_height());
+    let trunk_base = |t: usize| BasePose { xy: tl.base[t].xy + shift[t], yaw: tl.base[t].yaw };
     let walking = box_average(&tl.walking, SMOOTH_RADIUS);
 
     // Bend where the hands need it, then smooth without going below the need.
-    let needed: Vec<f32> = (0..n).map(|t| needed_bend(skel, tl.base[t], tl.posture[t], &foot(t), &goals[t])).collect();
+    let needed: Vec<f32> = (0..n).map(|t| needed_bend(skel, trunk_base(t), tl.posture[t], &foot(t), &goals[t])).collect();
     let bend = box_average(&window_max(&needed, SMOOTH_RADIUS), SMOOTH_RADIUS);
     let posture = |t: usize| Posture { bend: bend[t], ..tl.posture[t] };
     let s = skel.shape.height_m / crate::motion::skeleton::NEUTRAL_HEIGHT_M;
@@ -361,7 +365,7 @@ fn pose_timeline(skel: &Skeleton, tl: &Timeline, object: &ObjectModel, grasp: &G
     let limit: Vec<f32> = (0..n)
         .map(|t| {
             let want = desired_pelvis_height(skel, posture(t), 0.02 * s * walking[t]);
-            want.min(max_pelvis_height(skel, &body::trunk(skel, tl.base[t], posture(t), want), &foot(t)))
+            want.min(max_pelvis_height(skel, &body::trunk(skel, trunk_base(t), posture(t), want), &foot(t)))
         })
         .collect();
     let pelvis_z = box_average(&window_min(&limit, SMOOTH_RADIUS), SMOOTH_RADIUS);
@@ -369,7 +373,7 @@ fn pose_timeline(skel: &Skeleton, tl: &Timeline, object: &ObjectModel, grasp: &G
 
     (0..n)
         .map(|t| {
-            let trunk = body::trunk(skel, tl.base[t], posture(t), pelvis_z[t]);
+            let trunk = body::trunk(skel, trunk_base(t), posture(t), pelvis_z[t]);
             let g = body::pose(skel, &PoseInputs { trunk, feet: foot(t), wrists: goals[t], arm_swing_rad: swing[t] });
             let contact = |hand: usize| f32::from(u8::from(tl.hands_in_contact[t] && grasp.hands[hand].is_some()));
             let planted = |f: &FootTrack| f32::from(u8::from(f.planted[t]));
