@@ -138,18 +138,19 @@ fn foot_track<'a>(first: BasePose, side: usize, swings: impl Iterator<Item = &'a
 }
 
 /// Shift of the body from the base path (m, world xy, one per frame) that makes the steps
-/// balanceable: over each stance foot sideways, and faster or slower along the path as the feet
-/// change.
+/// balanceable: over each stance foot sideways, leaning into every start and stop, faster or
+/// slower along the path as the feet change.
 ///
 /// The linear inverted pendulum couples the centre of mass c to the support point p (the stance
 /// foot's middle, the feet's midpoint in double support) by c − c̈/ω² = p, ω = √(g / z). Its
-/// bounded solution is p convolved with the two-sided exponential (ω/2)·e^(−ω|τ|). Sideways the
-/// body then sways toward each stance foot by about 1 − sech(ωT/2) of the foot's offset (a third
-/// of it at a 0.6 s step) and crosses the midline with the speed that carries it back. Without
-/// it the centre of mass stays between the feet while one foot is in the air and moves at the
-/// path's steady speed over the planted feet, and no physical body can balance that (measured
-/// on the default data: the zero-moment point outside the stance foot in 97 % of the
-/// single-support frames; 30 % with the shift, all of them beyond the toe or the heel).
+/// bounded solution is p convolved with the two-sided exponential (ω/2)·e^(−ω|τ|), so the
+/// body's path is the support points so smoothed. Sideways it sways toward each stance foot by
+/// about 1 − sech(ωT/2) of the foot's offset (a third of it at a 0.6 s step) and crosses the
+/// midline with the speed that carries it back; along the path it leans forward before the
+/// first step and back before stopping. Without it the centre of mass stayed between the feet
+/// while one foot was in the air and started and stopped with the base path, which no physical
+/// body can balance (measured on the default data: the zero-moment point outside the stance
+/// foot in 97 % of the single-support frames; 6.5 % with the shift).
 pub fn balance_shift(base: &[BasePose], feet: &[FootTrack; 2], p: &GaitParams, com_height_m: f32) -> Vec<Vec2> {
     let n = base.len();
     let offsets: Vec<Vec2> = (0..n)
@@ -160,7 +161,7 @@ pub fn balance_shift(base: &[BasePose], feet: &[FootTrack; 2], p: &GaitParams, c
                 (false, true) => r,
                 _ => (l + r) * 0.5,
             };
-            ankle + dir(base[t].yaw) * p.ankle_back_m - base[t].xy
+            ankle + dir(base[t].yaw) * p.ankle_back_m
         })
         .collect();
     let omega = (GRAVITY_M_S2 / com_height_m).sqrt() / FPS;
@@ -171,7 +172,7 @@ pub fn balance_shift(base: &[BasePose], feet: &[FootTrack; 2], p: &GaitParams, c
     (0..n as isize)
         .map(|t| {
             let at = |k: isize| offsets[(t + k).clamp(0, n as isize - 1) as usize];
-            (-reach..=reach).zip(&kernel).map(|(k, w)| at(k) * *w).sum::<Vec2>() / weight
+            (-reach..=reach).zip(&kernel).map(|(k, w)| at(k) * *w).sum::<Vec2>() / weight - base[t as usize].xy
         })
         .collect()
 }
@@ -234,23 +235,23 @@ mod tests {
         let shift = balance_shift(&base, &feet, &p, 0.9);
         // The two-sided exponential a^|k| is the exact Green's function of
         // y − (y[t+1] − 2y[t] + y[t−1]) / w² = p with w² = (1 − a)² / a: away from the ends, the
-        // shift's own zero-moment term is the support point's offset from the base at every
-        // frame (the base path's acceleration adds its own, small, term).
+        // zero-moment point of the shifted body is the support point at every frame.
         let a = (-(GRAVITY_M_S2 / 0.9f32).sqrt() / FPS).exp();
         let w2 = (1.0 - a) * (1.0 - a) / a;
         let margin = 80;
         let mut toward_stance = (0, 0);
         for t in margin..base.len() - margin {
-            let zmp = shift[t] - (shift[t + 1] - 2.0 * shift[t] + shift[t - 1]) / w2;
+            let c = |t: usize| base[t].xy + shift[t];
+            let zmp = c(t) - (c(t + 1) - 2.0 * c(t) + c(t - 1)) / w2;
             let (l, r) = (feet[0].ankle[t].truncate(), feet[1].ankle[t].truncate());
             let ankle = match (feet[0].planted[t], feet[1].planted[t]) {
                 (true, false) => l,
                 (false, true) => r,
                 _ => (l + r) * 0.5,
             };
-            let support = ankle + dir(base[t].yaw) * p.ankle_back_m - base[t].xy;
+            let support = ankle + dir(base[t].yaw) * p.ankle_back_m;
             // f32 second differences amplify rounding by 1/w² ≈ 90.
-            assert!(zmp.distance(support) < 1e-3, "frame {t}: zero-moment term {zmp} vs support offset {support}");
+            assert!(zmp.distance(support) < 1e-3, "frame {t}: zero-moment point {zmp} vs support {support}");
             if feet[0].planted[t] != feet[1].planted[t] {
                 let stance_left = feet[0].planted[t];
                 toward_stance.1 += 1;
