@@ -136,12 +136,15 @@ fn ppo_loss_gradients_match_finite_differences_of_the_cpu_reference() {
 }
 
 /// Training on a standing reference with a small box in front (episodes end at 60 frames).
+/// The strict 0.25 m training rule and a learned log-std from −2.3 (not the defaults) keep the
+/// starting episodes short and the exploration wide enough to see improvement in 24 iterations.
 fn tiny_config() -> (TrainConfig, Vec<Arc<hoi_gpu::sim::vec_env::Reference>>) {
-    let task = TrainConfig::default().task;
+    let mut task = TrainConfig::default().task;
+    task.termination.train_body_dist_m = 0.25;
     let box_ = hoi_gpu::geometry::objects::object("smallbox").unwrap();
     let reference = Arc::new(standing_reference(&Skeleton::neutral(), Some(&box_), 60, &task));
     let config = TrainConfig {
-        policy: PolicyConfig { hidden: vec![32, 32], ..PolicyConfig::default() },
+        policy: PolicyConfig { hidden: vec![32, 32], init_log_std: -2.3, learn_log_std: true },
         envs: 6,
         threads: 2,
         horizon: 16,

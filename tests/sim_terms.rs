@@ -397,7 +397,8 @@ mod termination {
         let cfg = TaskConfig::default();
         let reference = scene(50);
         let contacts = matching_contacts(&reference);
-        for (d, fires) in [(0.249, false), (0.251, true)] {
+        let limit = cfg.termination.train_body_dist_m;
+        for (d, fires) in [(limit - 0.001, false), (limit + 0.001, true)] {
             let mut sim = reference.clone();
             sim.bodies[joint::LEFT_ELBOW].pos.x += d;
             let t = check(&cfg, Mode::Training, &sim, &contacts, &reference);

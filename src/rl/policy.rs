@@ -22,15 +22,19 @@ pub struct PolicyConfig {
     /// [1024, 512] (`PolicyConfig::phc()`).
     pub hidden: Vec<usize>,
     /// Initial log standard deviation of every action, in action units (PHC: −2.9, fixed; ours
-    /// −2.3 with a 0.5 rad action scale: 0.05 rad of PD-target noise per axis).
+    /// −3.0 with a 0.5 rad action scale: 0.025 rad of PD-target noise per axis). Why so low:
+    /// under the training rules, zero actions with 0.05 action units of noise end their
+    /// episodes after 18 policy steps instead of 30, with 0.1 (the earlier −2.3) after 10, so
+    /// the noise, not the policy, decided what the rollouts saw (measured on gait 2 data).
     pub init_log_std: f32,
-    /// Whether PPO updates the log-std (PHC: fixed; ours: learned, no entropy bonus).
+    /// Whether PPO updates the log-std (PHC: fixed, as ours; learned, it stayed near −2.3 with
+    /// no entropy bonus).
     pub learn_log_std: bool,
 }
 
 impl Default for PolicyConfig {
     fn default() -> Self {
-        PolicyConfig { hidden: vec![256, 128], init_log_std: -2.3, learn_log_std: true }
+        PolicyConfig { hidden: vec![256, 128], init_log_std: -3.0, learn_log_std: false }
     }
 }
 

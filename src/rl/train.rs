@@ -81,10 +81,9 @@ pub struct TrainConfig {
     pub critic_lr: f32,
 }
 
-/// PD-target offset of a full action (rad). Our choice: 0.5 rather than π. The training rule ends
-/// an episode when any key joint is 0.25 m off, and a uniform offset of 0.1 rad on every joint
-/// already moves the hands that far; with a smaller scale the policy's action-space noise can stay
-/// at e^-2.3 (0.05 rad per axis), which keeps the PPO ratio well conditioned.
+/// PD-target offset of a full action (rad). Our choice: 0.5 rather than π. A uniform offset of
+/// 0.1 rad on every joint already moves the hands 0.25 m; with a smaller scale the policy's
+/// action-space noise can be e^-3 (0.025 rad per axis) and keep the PPO ratio well conditioned.
 pub const TRACKER_ACTION_SCALE_RAD: f32 = 0.5;
 
 impl Default for TrainConfig {
