@@ -4,9 +4,9 @@
 //! Each walking window ends with two closing steps that bring the feet under the stopped body.
 
 use super::path::{dir, wrap_angle, BasePose, FPS};
+use glam::{Vec2, Vec3};
 
 const GRAVITY_M_S2: f32 = 9.81;
-use glam::{Vec2, Vec3};
 
 /// Step timing of one walking window (frames at 30 fps).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -153,7 +153,7 @@ fn foot_track<'a>(first: BasePose, side: usize, swings: impl Iterator<Item = &'a
 /// foot in 97 % of the single-support frames; 6.5 % with the shift).
 pub fn balance_shift(base: &[BasePose], feet: &[FootTrack; 2], p: &GaitParams, com_height_m: f32) -> Vec<Vec2> {
     let n = base.len();
-    let offsets: Vec<Vec2> = (0..n)
+    let support: Vec<Vec2> = (0..n)
         .map(|t| {
             let (l, r) = (feet[0].ankle[t].truncate(), feet[1].ankle[t].truncate());
             let ankle = match (feet[0].planted[t], feet[1].planted[t]) {
@@ -171,7 +171,7 @@ pub fn balance_shift(base: &[BasePose], feet: &[FootTrack; 2], p: &GaitParams, c
     let weight: f32 = kernel.iter().sum();
     (0..n as isize)
         .map(|t| {
-            let at = |k: isize| offsets[(t + k).clamp(0, n as isize - 1) as usize];
+            let at = |k: isize| support[(t + k).clamp(0, n as isize - 1) as usize];
             (-reach..=reach).zip(&kernel).map(|(k, w)| at(k) * *w).sum::<Vec2>() / weight - base[t as usize].xy
         })
         .collect()
