@@ -71,7 +71,7 @@ fn gae_golden_values_and_shape_errors() {
 /// outside the clip range, and advantages of both signs.
 fn tiny_problem() -> (ActorCritic, BTreeMap<String, HostTensor>, HostBatch) {
     let (n, o, a) = (12, 5, 3);
-    let cfg = PolicyConfig { hidden: vec![6, 4], init_log_std: -0.3, learn_log_std: true };
+    let cfg = PolicyConfig { hidden: vec![6, 4], init_log_std: -0.3, learn_log_std: true, ..PolicyConfig::default() };
     let model = ActorCritic::new(gpu(), &cfg, o, a, 11).expect("model");
     model.store.set("log_std", &[-0.5, 0.3, 0.1]).expect("log_std");
     model.store.set("actor.4.bias", &[1.3, -1.4, 0.2]).expect("bias beyond the action bounds");
@@ -144,7 +144,7 @@ fn tiny_config() -> (TrainConfig, Vec<Arc<hoi_gpu::sim::vec_env::Reference>>) {
     let box_ = hoi_gpu::geometry::objects::object("smallbox").unwrap();
     let reference = Arc::new(standing_reference(&Skeleton::neutral(), Some(&box_), 60, &task));
     let config = TrainConfig {
-        policy: PolicyConfig { hidden: vec![32, 32], init_log_std: -2.3, learn_log_std: true },
+        policy: PolicyConfig { hidden: vec![32, 32], init_log_std: -2.3, learn_log_std: true, ..PolicyConfig::default() },
         envs: 6,
         threads: 2,
         horizon: 16,

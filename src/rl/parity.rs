@@ -50,7 +50,7 @@ pub fn run_ppo_loss(gpu: &Gpu, path: &Path) -> Result<Vec<(String, HostTensor)>>
     let (o, a) = (batch.obs.shape[1], batch.actions.shape[1]);
     let h1 = t.tensor("actor.0.weight")?.shape.first().copied().context("`actor.0.weight` is empty")?;
     let h2 = t.tensor("actor.2.weight")?.shape.first().copied().context("`actor.2.weight` is empty")?;
-    let model = ActorCritic::new(gpu, &PolicyConfig { hidden: vec![h1, h2], init_log_std: 0.0, learn_log_std: true }, o, a, 0)?;
+    let model = ActorCritic::new(gpu, &PolicyConfig { hidden: vec![h1, h2], init_log_std: 0.0, learn_log_std: true, ..PolicyConfig::default() }, o, a, 0)?;
     let names: Vec<String> = model.store.named().map(|(n, _)| n.to_string()).collect();
     for name in &names {
         let w = t.tensor(name)?;

@@ -30,11 +30,15 @@ pub struct PolicyConfig {
     /// Whether PPO updates the log-std (PHC: fixed, as ours; learned, it stayed near −2.3 with
     /// no entropy bonus).
     pub learn_log_std: bool,
+    /// Correlation α of successive exploration noise draws (`rl::noise`; 0 = white noise, the
+    /// default; configs written before it existed read 0).
+    #[serde(default)]
+    pub noise_correlation: f32,
 }
 
 impl Default for PolicyConfig {
     fn default() -> Self {
-        PolicyConfig { hidden: vec![256, 128], init_log_std: -3.0, learn_log_std: false }
+        PolicyConfig { hidden: vec![256, 128], init_log_std: -3.0, learn_log_std: false, noise_correlation: 0.0 }
     }
 }
 
@@ -47,6 +51,7 @@ impl PolicyConfig {
     pub fn validate(&self) -> Result<()> {
         ensure!(!self.hidden.is_empty() && self.hidden.iter().all(|&h| h > 0), "policy hidden widths {:?} must be a non-empty list of positive sizes", self.hidden);
         ensure!(self.init_log_std.is_finite() && (-10.0..=2.0).contains(&self.init_log_std), "init_log_std {} must lie in [-10, 2]", self.init_log_std);
+        super::noise::validate_correlation(self.noise_correlation)?;
         Ok(())
     }
 }

@@ -1,19 +1,20 @@
 //! PPO training of the tracking policy (`hoi-gpu train tracker`).
 //!
 //! One iteration: `horizon` policy steps of every environment (one batched forward per step,
-//! Gaussian actions sampled on the CPU), GAE, then `epochs` passes over the samples in shuffled
+//! Gaussian actions sampled on the CPU, white or correlated in time as `rl::noise` says), GAE, then `epochs` passes over the samples in shuffled
 //! minibatches (separate AdamW optimisers for actor and critic, each with global-norm clipping,
 //! the learning rate adapted to keep the approximate KL near its target, as rl_games/PHC do).
 //!
 //! Reproducibility and resume: the action noise of iteration k and the environments' random
 //! streams at each checkpoint boundary (every `checkpoint_every` iterations, where every
-//! environment is reseeded and reset) derive from (seed, k). A checkpoint therefore holds the
+//! environment is reseeded and reset, and its exploration noise restarts) derive from (seed, k). A checkpoint therefore holds the
 //! networks, normaliser, optimiser moments, learning rate and iteration; restoring it gives the
 //! same run as never stopping (same adapter, same thread count). Physics worlds need no
 //! serialising.
 
 use super::gae::gae;
 use super::loss::{loss_gradients, ppo_loss, HostBatch, LossCoefs, LossValues};
+use super::noise::ExplorationNoise;
 use super::policy::{gaussian_log_prob, input_width, network_input, ActorCritic, PolicyConfig};
 use crate::gpu::{AdamW, AdamWConfig, Checkpoint, Gpu, HostTensor, Tensor};
 use crate::nn::params::{Graph, ParamId};
@@ -186,6 +187,7 @@ pub struct Trainer {
     actor_ids: Vec<ParamId>,
     critic_ids: Vec<ParamId>,
     env: VecEnv,
+    noise: ExplorationNoise,
     pub iteration: u64,
     pub policy_steps: u64,
     pub seconds: f64,
@@ -215,7 +217,8 @@ impl Trainer {
         let norm = RunningNorm::new(env.obs_dim(), config.task.obs.clip);
         let value_norm = config.normalize_value.then(|| RunningNorm::new(1, f32::INFINITY));
         let lr = config.lr;
-        Ok(Trainer { config, model, norm, value_norm, actor_opt, critic_opt, actor_ids, critic_ids, env, iteration: 0, policy_steps: 0, seconds: 0.0, lr, history: Vec::new() })
+        let noise = ExplorationNoise::new(config.policy.noise_correlation, config.envs, ACTION_DIM)?;
+        Ok(Trainer { config, model, norm, value_norm, actor_opt, critic_opt, actor_ids, critic_ids, env, noise, iteration: 0, policy_steps: 0, seconds: 0.0, lr, history: Vec::new() })
     }
 
     /// One PPO iteration: rollout, GAE, update. Errors on a non-finite action or loss (the run's
@@ -225,6 +228,7 @@ impl Trainer {
         let c = self.config.clone();
         if self.iteration.is_multiple_of(c.checkpoint_every) {
             self.env.reseed_and_reset(mix(c.seed, self.iteration, 1)).context("resetting the environments")?;
+            self.noise.restart_all(&mut Rng::new(mix(c.seed, self.iteration, 3)));
         }
         let mut rng = Rng::new(mix(c.seed, self.iteration, 2));
         let mut tally = EpisodeTally::default();
@@ -285,7 +289,8 @@ impl Trainer {
             let obs = self.normalised(self.env.observations())?;
             let mean = self.model.mean(&obs, n)?;
             ensure_finite("action mean", &mean)?;
-            let actions: Vec<f32> = mean.iter().enumerate().map(|(i, &m)| m + std[i % ACTION_DIM] * rng.normal()).collect();
+            let noise = self.noise.advance(rng);
+            let actions: Vec<f32> = mean.iter().zip(noise).enumerate().map(|(i, (&m, &z))| m + std[i % ACTION_DIM] * z).collect();
             for (a, m) in actions.chunks_exact(ACTION_DIM).zip(mean.chunks_exact(ACTION_DIM)) {
                 r.logp.push(gaussian_log_prob(a, m, &log_std));
             }
@@ -293,6 +298,9 @@ impl Trainer {
             cut.extend(self.cut_episodes()?.into_iter().map(|(e, row)| (step * n + e, row)));
             // Lengths from the environments: an episode may have started in an earlier iteration.
             for (e, end) in self.env.last_episode_ends().into_iter().enumerate() {
+                if self.env.dones()[e] > 0.5 {
+                    self.noise.restart(e, rng);
+                }
                 if let (true, Some(end)) = (self.env.dones()[e] > 0.5, end) {
                     tally.ended += 1;
                     tally.length_sum += end.steps as u64;
@@ -670,6 +678,38 @@ mod tests {
         assert_eq!(r.values.len(), (steps + 1) * n);
         let direct = t.model.values(&r.obs, steps * n).expect("values");
         crate::gpu::check_close("rollout values", &r.values[..steps * n], &direct, crate::gpu::Tolerance::new(1e-6, 1e-6)).expect("the values of the observed rows");
+    }
+
+    #[test]
+    fn correlated_noise_carries_over_steps_of_an_episode_and_restarts_with_the_next() {
+        let mut t = trainer();
+        let alpha = 0.9f32;
+        t.noise = ExplorationNoise::new(alpha, t.config.envs, ACTION_DIM).expect("noise");
+        let mut rng = Rng::new(3);
+        t.noise.restart_all(&mut rng);
+        let r = t.rollout(&mut rng, &mut EpisodeTally::default()).expect("rollout");
+        let (n, steps) = (t.config.envs, t.config.horizon);
+        let mean = t.model.mean(&r.obs, steps * n).expect("means");
+        let std: Vec<f64> = t.model.log_std_values().expect("log-std").iter().map(|&v| (v as f64).exp()).collect();
+        let z = |row: usize, d: usize| (r.actions[row * ACTION_DIM + d] as f64 - mean[row * ACTION_DIM + d] as f64) / std[d];
+        // Correlation of (z_t, z_t+1) pairs of the same environment, within an episode or across
+        // an episode's end.
+        let (mut within, mut across) = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0));
+        for step in 0..steps - 1 {
+            for e in 0..n {
+                let (row, next) = (step * n + e, (step + 1) * n + e);
+                let sums = if r.dones[row] > 0.5 { &mut across } else { &mut within };
+                for d in 0..ACTION_DIM {
+                    let (a, b) = (z(row, d), z(next, d));
+                    *sums = (sums.0 + a * b, sums.1 + a * a, sums.2 + b * b);
+                }
+            }
+        }
+        let corr = |s: (f64, f64, f64)| s.0 / (s.1 * s.2).sqrt();
+        assert!((corr(within) - alpha as f64).abs() < 0.06, "within episodes: correlation {}", corr(within));
+        assert!(corr(across).abs() < 0.1, "across an episode's end: correlation {}", corr(across));
+        let var = (0..steps * n).flat_map(|row| (0..ACTION_DIM).map(move |d| (row, d))).map(|(row, d)| z(row, d).powi(2)).sum::<f64>() / (steps * n * ACTION_DIM) as f64;
+        assert!((var - 1.0).abs() < 0.1, "deviations in units of σ have variance {var}");
     }
 
     #[test]
