@@ -1,14 +1,15 @@
-// Row-wise kernels over the last axis (one invocation per row): softmax, layer norm (optionally
-// affine), and the adaLN modulation y = x * (1 + scale) + shift used by the DiT, each with its
-// backward. Invocation index = gid.x + gid.y * num_workgroups.x * 64.
+// Row-wise kernels over the last axis (one invocation per row): softmax and layer norm
+// (optionally affine); and the DiT's adaLN element-wise ops with a per-item vector broadcast over
+// the tokens, the modulation y = x * (1 + scale) + shift and the gated residual y = base + v * gate;
+// each with its backward. Invocation index = gid.x + gid.y * num_workgroups.x * 64.
 
 struct Params {
     rows: u32,    // number of rows (all leading dimensions flattened)
     dim: u32,     // row length (the normalised / softmaxed axis)
     eps: f32,
     affine: u32,  // layer norm: 1 when gamma and beta are applied
-    tokens: u32,  // modulate: rows per batch item (scale/shift are per batch item)
-    _pad0: u32,
+    tokens: u32,  // modulate, gated residual: rows per batch item (scale/shift/gate are per item)
+    offset: f32,  // modulate_backward: 1 (modulate) or 0 (gated residual)
     _pad1: u32,
     _pad2: u32,
 }
@@ -149,32 +150,83 @@ fn layer_norm_param_grads(@builtin(global_invocation_id) gid: vec3<u32>, @builti
     out1[j] = db;
 }
 
-// One invocation per element: out0 = x * (1 + scale[b]) + shift[b], b = row / tokens.
-// x = in0, scale = in1, shift = in2.
-@compute @workgroup_size(64)
-fn modulate(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let i = index(gid, groups);
-    if i >= p.rows * p.dim {
-        return;
-    }
-    let b = i / (p.tokens * p.dim);
-    let c = b * p.dim + i % p.dim;
-    out0[i] = in0[i] * (1.0 + in1[c]) + in2[c];
+// The per-item vector index of element i of a [B, tokens, dim] tensor: item * dim + feature.
+fn channel(i: u32) -> u32 {
+    return (i / (p.tokens * p.dim)) * p.dim + i % p.dim;
 }
 
-// One invocation per element: out0 = dx = dy * (1 + scale[b]). scale = in1, dy = in2.
+// Element-wise kernels over [B, tokens, dim] with a [B, dim] operand broadcast over the tokens
+// take 4 elements per invocation: when dim is a multiple of 4 those share one row, so the index
+// arithmetic runs once (twice as fast on llvmpipe as one element per invocation).
+fn first_of_four(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
+    return 4u * index(gid, groups);
+}
+
+fn shares_row(first: u32) -> bool {
+    return p.dim % 4u == 0u && first + 3u < p.rows * p.dim;
+}
+
+// out0 = x * (1 + scale[c]) + shift[c]. x = in0, scale = in1, shift = in2.
 @compute @workgroup_size(64)
-fn modulate_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let i = index(gid, groups);
-    if i >= p.rows * p.dim {
+fn modulate(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let first = first_of_four(gid, groups);
+    if first >= p.rows * p.dim {
         return;
     }
-    let b = i / (p.tokens * p.dim);
-    out0[i] = in2[i] * (1.0 + in1[b * p.dim + i % p.dim]);
+    if shares_row(first) {
+        let c = channel(first);
+        for (var k = 0u; k < 4u; k++) {
+            out0[first + k] = in0[first + k] * (1.0 + in1[c + k]) + in2[c + k];
+        }
+        return;
+    }
+    for (var i = first; i < min(first + 4u, p.rows * p.dim); i++) {
+        let c = channel(i);
+        out0[i] = in0[i] * (1.0 + in1[c]) + in2[c];
+    }
+}
+
+// out0 = dy * (offset + s[c]): the input gradient of modulate (offset 1, s = scale) and of the
+// gated residual (offset 0, s = gate). s = in1, dy = in2.
+@compute @workgroup_size(64)
+fn modulate_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let first = first_of_four(gid, groups);
+    if first >= p.rows * p.dim {
+        return;
+    }
+    if shares_row(first) {
+        let c = channel(first);
+        for (var k = 0u; k < 4u; k++) {
+            out0[first + k] = in2[first + k] * (p.offset + in1[c + k]);
+        }
+        return;
+    }
+    for (var i = first; i < min(first + 4u, p.rows * p.dim); i++) {
+        out0[i] = in2[i] * (p.offset + in1[channel(i)]);
+    }
+}
+
+// The DiT's gated residual: out0 = base + v * gate[c]. base = in0, v = in1, gate = in2.
+@compute @workgroup_size(64)
+fn gated_residual(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let first = first_of_four(gid, groups);
+    if first >= p.rows * p.dim {
+        return;
+    }
+    if shares_row(first) {
+        let c = channel(first);
+        for (var k = 0u; k < 4u; k++) {
+            out0[first + k] = in0[first + k] + in1[first + k] * in2[c + k];
+        }
+        return;
+    }
+    for (var i = first; i < min(first + 4u, p.rows * p.dim); i++) {
+        out0[i] = in0[i] + in1[i] * in2[channel(i)];
+    }
 }
 
 // One invocation per (batch item, feature) c: out0[c] = dscale = sum_t dy * x,
-// out1[c] = dshift = sum_t dy. x = in0, dy = in1.
+// out1[c] = dshift = sum_t dy. x = in0, dy = in1. (For the gated residual x = v, out0 = dgate.)
 @compute @workgroup_size(64)
 fn modulate_param_grads(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let c = index(gid, groups);

@@ -345,6 +345,25 @@ fn softmax_layer_norm_and_modulate_match_cpu() {
     assert!(norm::modulate(&xg, &gg, &bg).is_err(), "scale must be [B, D]");
 }
 
+/// The per-item element-wise kernels take 4 elements per invocation: rows whose length is a
+/// multiple of 4 take the shared-row path, others (and the tail) the element-by-element one.
+#[test]
+fn modulate_and_gated_residual_match_cpu_on_both_paths() {
+    let g = gpu();
+    let mut rng = Rng::new(12);
+    for (b, t, d) in [(2, 3, 37), (3, 5, 8), (1, 1, 3), (2, 25, 64)] {
+        let (x, v) = (rng.host(&[b, t, d]), rng.host(&[b, t, d]));
+        let (scale, shift) = (rng.host(&[b, d]), rng.host(&[b, d]));
+        let got = norm::modulate(&x.to_gpu(g).unwrap(), &scale.to_gpu(g).unwrap(), &shift.to_gpu(g).unwrap()).unwrap().to_vec().unwrap();
+        assert_close(&format!("modulate [{b},{t},{d}]"), &got, &norm::modulate_cpu(&x, &scale, &shift).unwrap().data);
+        let got = norm::gated_residual(&x.to_gpu(g).unwrap(), &v.to_gpu(g).unwrap(), &scale.to_gpu(g).unwrap()).unwrap().to_vec().unwrap();
+        assert_close(&format!("gated residual [{b},{t},{d}]"), &got, &norm::gated_residual_cpu(&x, &v, &scale).unwrap().data);
+    }
+    let (x, gate) = (rng.host(&[2, 3, 8]).to_gpu(g).unwrap(), rng.host(&[2, 8]).to_gpu(g).unwrap());
+    assert!(norm::gated_residual(&x, &rng.host(&[2, 4, 8]).to_gpu(g).unwrap(), &gate).is_err(), "base and v must agree");
+    assert!(norm::gated_residual(&x, &x, &rng.host(&[3, 8]).to_gpu(g).unwrap()).is_err(), "gate must be [B, D]");
+}
+
 #[test]
 fn attention_with_and_without_mask_matches_cpu() {
     let g = gpu();

@@ -204,6 +204,14 @@ fn softmax_layer_norm_and_modulate_backward() {
         |t, v| t.modulate(&v[0], &v[1], &v[2]).unwrap(),
         |h| norm::modulate_cpu(&h[0], &h[1], &h[2]).unwrap(),
     );
+    for d in [6, 8] {
+        check_grads(
+            &format!("gated residual, {d} features"),
+            &[rng.host(&[2, 3, d]), rng.host(&[2, 3, d]), rng.host(&[2, d])],
+            |t, v| t.gated_residual(&v[0], &v[1], &v[2]).unwrap(),
+            |h| norm::gated_residual_cpu(&h[0], &h[1], &h[2]).unwrap(),
+        );
+    }
 }
 
 #[test]

@@ -54,6 +54,8 @@ enum Op {
     LayerNorm { x: Tensor, stats: Tensor, gamma: Option<Tensor> },
     /// Operands: x, scale, shift.
     Modulate { x: Tensor, scale: Tensor },
+    /// Operands: base, v, gate.
+    GatedResidual { v: Tensor, gate: Tensor },
     /// Operand: the packed qkv (masks are constants, and carried by the zero probabilities).
     Attention { qkv: Tensor, probs: Tensor, heads: usize },
     Slice { in_shape: Vec<usize>, axis: usize, start: usize },
@@ -280,6 +282,12 @@ impl Tape {
         Ok(self.record(y, &[x, scale, shift], || Op::Modulate { x: x.value.clone(), scale: scale.value.clone() }))
     }
 
+    /// The DiT's gated residual `base + v·gate`, gate `[B, D]` broadcast over the tokens of v.
+    pub fn gated_residual(&mut self, base: &Var, v: &Var, gate: &Var) -> anyhow::Result<Var> {
+        let y = norm::gated_residual(&base.value, &v.value, &gate.value)?;
+        Ok(self.record(y, &[base, v, gate], || Op::GatedResidual { v: v.value.clone(), gate: gate.value.clone() }))
+    }
+
     /// Multi-head self-attention of a packed qkv `[B, T, 3D]`; see [`attention::attention`].
     pub fn attention(&mut self, qkv: &Var, heads: usize, key_mask: Option<&Tensor>) -> anyhow::Result<Var> {
         self.attention_with(qkv, heads, key_mask, false)
@@ -433,6 +441,10 @@ fn node_backward(node: &Node, g: &Tensor) -> anyhow::Result<Vec<Option<Tensor>>>
         Op::Modulate { x, scale } => {
             let (dx, dscale, dshift) = norm::modulate_backward(x, scale, g)?;
             vec![Some(dx), Some(dscale), Some(dshift)]
+        }
+        Op::GatedResidual { v, gate } => {
+            let (dv, dgate) = norm::gated_residual_backward(v, gate, g)?;
+            vec![Some(g.clone()), Some(dv), Some(dgate)]
         }
         Op::Attention { qkv, probs, heads } => vec![Some(attention::attention_backward(qkv, probs, g, *heads)?)],
         Op::Slice { in_shape, axis, start } => vec![Some(shape::slice_backward(g, in_shape, *axis, *start)?)],

@@ -65,22 +65,15 @@ impl DitBlock {
         let n1 = norm.forward(g, x)?;
         let m1 = g.tape.modulate(&n1, &scale1, &shift1)?;
         let a = self.attn.forward(g, &m1, key_valid)?;
-        let h = gated_residual(g, x, &a, &gate1)?;
+        let h = g.tape.gated_residual(x, &a, &gate1)?;
 
         let n2 = norm.forward(g, &h)?;
         let m2 = g.tape.modulate(&n2, &scale2, &shift2)?;
         let f = self.mlp.forward(g, &m2)?;
-        gated_residual(g, &h, &f, &gate2)
+        g.tape.gated_residual(&h, &f, &gate2)
     }
 }
 
-/// base + gate · v, with gate [B, D] broadcast over the tokens of v [B, T, D].
-fn gated_residual(g: &mut Graph, base: &Var, v: &Var, gate: &Var) -> Result<Var> {
-    let s = gate.shape().to_vec();
-    let gate = g.tape.reshape(gate, &[s[0], 1, s[1]])?;
-    let gated = g.tape.mul(v, &gate)?;
-    g.tape.add(base, &gated)
-}
 
 /// Sizes of a DiT denoiser.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

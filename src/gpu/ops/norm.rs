@@ -1,5 +1,7 @@
-//! Row-wise ops over the last axis: softmax, layer norm (with or without affine gamma/beta) and
-//! the adaLN modulation `x·(1+scale)+shift` (scale/shift per batch item, broadcast over tokens).
+//! Row-wise ops over the last axis: softmax, layer norm (with or without affine gamma/beta); and
+//! the DiT's element-wise ops with a per-item vector broadcast over the tokens: the adaLN
+//! modulation `x·(1+scale)+shift` and the gated residual `base + v·gate`, each one kernel where
+//! the general broadcasting ops took two (multiply, add) and a full-size intermediate.
 
 use crate::gpu::host::HostTensor;
 use crate::gpu::shaders::{Kernel, NORM};
@@ -14,7 +16,8 @@ struct Params {
     eps: f32,
     affine: u32,
     tokens: u32,
-    _pad: [u32; 3],
+    offset: f32,
+    _pad: [u32; 2],
 }
 
 const SOFTMAX: Kernel = Kernel::new(&NORM, "softmax", 1, 1);
@@ -25,6 +28,7 @@ const LAYER_NORM_PARAM_GRADS: Kernel = Kernel::new(&NORM, "layer_norm_param_grad
 const MODULATE: Kernel = Kernel::new(&NORM, "modulate", 3, 1);
 const MODULATE_BACKWARD: Kernel = Kernel::new(&NORM, "modulate_backward", 3, 1);
 const MODULATE_PARAM_GRADS: Kernel = Kernel::new(&NORM, "modulate_param_grads", 2, 2);
+const GATED_RESIDUAL: Kernel = Kernel::new(&NORM, "gated_residual", 3, 1);
 
 /// Workgroup size of every kernel in norm.wgsl.
 const GROUP: u32 = 64;
@@ -116,25 +120,52 @@ fn modulate_dims(x: &[usize], scale: &[usize], shift: &[usize]) -> anyhow::Resul
 /// adaLN modulation `x·(1 + scale) + shift`; x `[B, T, D]`, scale and shift `[B, D]`.
 pub fn modulate(x: &Tensor, scale: &Tensor, shift: &Tensor) -> anyhow::Result<Tensor> {
     let (b, t, d) = modulate_dims(x.shape(), scale.shape(), shift.shape())?;
-    let gpu = x.gpu();
-    let y = Tensor::uninit(gpu, x.shape())?;
-    let p = Params { tokens: t as u32, ..params(b * t, d) };
-    gpu.launch(&MODULATE, &p, &[x.buffer(), scale.buffer(), shift.buffer()], &[y.buffer()], gpu.groups_1d(b * t * d, GROUP));
-    Ok(y)
+    per_element(&MODULATE, item_params(b, t, d, 0.0), &[x, scale, shift], x.shape())
 }
 
 /// Gradients (dx, dscale, dshift) of [`modulate`].
 pub fn modulate_backward(x: &Tensor, scale: &Tensor, dy: &Tensor) -> anyhow::Result<(Tensor, Tensor, Tensor)> {
     let (b, t, d) = modulate_dims(x.shape(), scale.shape(), scale.shape())?;
     ensure!(dy.shape() == x.shape(), "modulate backward: dy {:?} vs x {:?}", dy.shape(), x.shape());
-    let gpu = x.gpu();
-    let p = Params { tokens: t as u32, ..params(b * t, d) };
-    let dx = Tensor::uninit(gpu, x.shape())?;
-    gpu.launch(&MODULATE_BACKWARD, &p, &[x.buffer(), scale.buffer(), dy.buffer()], &[dx.buffer()], gpu.groups_1d(b * t * d, GROUP));
-    let dscale = Tensor::uninit(gpu, &[b, d])?;
-    let dshift = Tensor::uninit(gpu, &[b, d])?;
-    gpu.launch(&MODULATE_PARAM_GRADS, &p, &[x.buffer(), dy.buffer()], &[dscale.buffer(), dshift.buffer()], gpu.groups_1d(b * d, GROUP));
+    let dx = per_element(&MODULATE_BACKWARD, item_params(b, t, d, 1.0), &[x, scale, dy], x.shape())?;
+    let (dscale, dshift) = item_sums(x, dy, b, t, d)?;
     Ok((dx, dscale, dshift))
+}
+
+/// The DiT's gated residual `base + v·gate`; base and v `[B, T, D]`, gate `[B, D]`.
+pub fn gated_residual(base: &Tensor, v: &Tensor, gate: &Tensor) -> anyhow::Result<Tensor> {
+    let (b, t, d) = modulate_dims(v.shape(), gate.shape(), gate.shape())?;
+    ensure!(base.shape() == v.shape(), "gated residual: base {:?} and v {:?} differ", base.shape(), v.shape());
+    per_element(&GATED_RESIDUAL, item_params(b, t, d, 0.0), &[base, v, gate], v.shape())
+}
+
+/// Gradients (dv, dgate) of [`gated_residual`] (dbase is dy itself).
+pub fn gated_residual_backward(v: &Tensor, gate: &Tensor, dy: &Tensor) -> anyhow::Result<(Tensor, Tensor)> {
+    let (b, t, d) = modulate_dims(v.shape(), gate.shape(), gate.shape())?;
+    ensure!(dy.shape() == v.shape(), "gated residual backward: dy {:?} vs v {:?}", dy.shape(), v.shape());
+    let dv = per_element(&MODULATE_BACKWARD, item_params(b, t, d, 0.0), &[v, gate, dy], v.shape())?;
+    Ok((dv, item_sums(v, dy, b, t, d)?.0))
+}
+
+fn item_params(b: usize, t: usize, d: usize, offset: f32) -> Params {
+    Params { tokens: t as u32, offset, ..params(b * t, d) }
+}
+
+/// An element-wise kernel of `[B, T, D]` output (4 elements per invocation).
+fn per_element(kernel: &Kernel, p: Params, inputs: &[&Tensor], shape: &[usize]) -> anyhow::Result<Tensor> {
+    let gpu = inputs[0].gpu();
+    let y = Tensor::uninit(gpu, shape)?;
+    let buffers: Vec<&wgpu::Buffer> = inputs.iter().map(|x| x.buffer()).collect();
+    gpu.launch(kernel, &p, &buffers, &[y.buffer()], gpu.groups_1d(y.numel().div_ceil(4), GROUP));
+    Ok(y)
+}
+
+/// `(Σ_t dy·x, Σ_t dy)` per (batch item, feature), each `[B, D]`.
+fn item_sums(x: &Tensor, dy: &Tensor, b: usize, t: usize, d: usize) -> anyhow::Result<(Tensor, Tensor)> {
+    let gpu = x.gpu();
+    let (dx_sum, d_sum) = (Tensor::uninit(gpu, &[b, d])?, Tensor::uninit(gpu, &[b, d])?);
+    gpu.launch(&MODULATE_PARAM_GRADS, &item_params(b, t, d, 0.0), &[x.buffer(), dy.buffer()], &[dx_sum.buffer(), d_sum.buffer()], gpu.groups_1d(b * d, GROUP));
+    Ok((dx_sum, d_sum))
 }
 
 /// CPU reference of [`softmax`].
@@ -166,6 +197,17 @@ pub fn layer_norm_cpu(x: &HostTensor, affine: Option<(&HostTensor, &HostTensor)>
             }
             *v = y as f32;
         }
+    }
+    Ok(out)
+}
+
+/// CPU reference of [`gated_residual`].
+pub fn gated_residual_cpu(base: &HostTensor, v: &HostTensor, gate: &HostTensor) -> anyhow::Result<HostTensor> {
+    let (_, t, d) = modulate_dims(&v.shape, &gate.shape, &gate.shape)?;
+    ensure!(base.shape == v.shape, "gated residual: base {:?} and v {:?} differ", base.shape, v.shape);
+    let mut out = base.clone();
+    for (i, y) in out.data.iter_mut().enumerate() {
+        *y += v.data[i] * gate.data[(i / (t * d)) * d + i % d];
     }
     Ok(out)
 }
