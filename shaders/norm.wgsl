@@ -1,15 +1,15 @@
-// Row-wise kernels over the last axis (one invocation per row): softmax and layer norm
-// (optionally affine); and the DiT's adaLN element-wise ops with a per-item vector broadcast over
-// the tokens, the modulation y = x * (1 + scale) + shift and the gated residual y = base + v * gate;
-// each with its backward. Invocation index = gid.x + gid.y * num_workgroups.x * 64.
+// Row-wise kernels over the last axis (one invocation per row): softmax and layer norm, plain,
+// affine, or followed by the DiT's adaLN modulation y = LN(x) * (1 + scale) + shift with scale
+// and shift per batch item; and the DiT's gated residual y = base + v * gate (gate per item,
+// broadcast over the tokens); each with its backward. Invocation index = gid.x + gid.y * num_workgroups.x * 64.
 
 struct Params {
     rows: u32,    // number of rows (all leading dimensions flattened)
     dim: u32,     // row length (the normalised / softmaxed axis)
     eps: f32,
-    affine: u32,  // layer norm: 1 when gamma and beta are applied
-    tokens: u32,  // modulate, gated residual: rows per batch item (scale/shift/gate are per item)
-    offset: f32,  // modulate_backward: 1 (modulate) or 0 (gated residual)
+    affine: u32,  // layer norm: 0 plain, 1 gamma and beta per feature, 2 adaLN modulation per item
+    tokens: u32,  // rows per batch item (the adaLN scale/shift and the gate are per item)
+    _pad0: u32,
     _pad1: u32,
     _pad2: u32,
 }
@@ -67,8 +67,9 @@ fn softmax_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
     }
 }
 
-// out0 = (x - mean) * rstd [* gamma + beta]; out1 = (mean, rstd) per row.
-// x = in0, gamma = in1, beta = in2.
+// out0 = (x - mean) * rstd, then * gamma + beta (affine 1) or * (1 + scale) + shift of the
+// row's batch item (affine 2); out1 = (mean, rstd) per row.
+// x = in0, gamma or scale = in1, beta or shift = in2.
 @compute @workgroup_size(64)
 fn layer_norm(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let r = index(gid, groups);
@@ -87,10 +88,13 @@ fn layer_norm(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
         var_sum += d * d;
     }
     let rstd = inverseSqrt(var_sum / f32(p.dim) + p.eps);
+    let item = item_base(r);
     for (var j = 0u; j < p.dim; j++) {
         var y = (in0[base + j] - mean) * rstd;
         if p.affine == 1u {
             y = y * in1[j] + in2[j];
+        } else if p.affine == 2u {
+            y = y * (1.0 + in1[item + j]) + in2[item + j];
         }
         out0[base + j] = y;
     }
@@ -98,7 +102,23 @@ fn layer_norm(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     out1[2u * r + 1u] = rstd;
 }
 
-// out0 = dx. x = in0, stats = in1, gamma = in2 (unused unless affine), dy = in3.
+// Offset of row r's batch item in a [B, dim] per-item vector.
+fn item_base(r: u32) -> u32 {
+    return (r / max(p.tokens, 1u)) * p.dim;
+}
+
+// The factor between the normalised value and the output (layer_norm_backward's bindings).
+fn output_factor(item: u32, j: u32) -> f32 {
+    if p.affine == 1u {
+        return in2[j];
+    }
+    if p.affine == 2u {
+        return 1.0 + in2[item + j];
+    }
+    return 1.0;
+}
+
+// out0 = dx. x = in0, stats = in1, gamma or scale = in2 (unused when plain), dy = in3.
 @compute @workgroup_size(64)
 fn layer_norm_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let r = index(gid, groups);
@@ -108,23 +128,18 @@ fn layer_norm_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(n
     let base = r * p.dim;
     let mean = in1[2u * r];
     let rstd = in1[2u * r + 1u];
+    let item = item_base(r);
     var sum_g = 0.0;
     var sum_gx = 0.0;
     for (var j = 0u; j < p.dim; j++) {
-        var g = in3[base + j];
-        if p.affine == 1u {
-            g *= in2[j];
-        }
+        let g = in3[base + j] * output_factor(item, j);
         let xh = (in0[base + j] - mean) * rstd;
         sum_g += g;
         sum_gx += g * xh;
     }
     let inv_n = 1.0 / f32(p.dim);
     for (var j = 0u; j < p.dim; j++) {
-        var g = in3[base + j];
-        if p.affine == 1u {
-            g *= in2[j];
-        }
+        let g = in3[base + j] * output_factor(item, j);
         let xh = (in0[base + j] - mean) * rstd;
         out0[base + j] = rstd * (g - sum_g * inv_n - xh * sum_gx * inv_n);
     }
@@ -150,14 +165,37 @@ fn layer_norm_param_grads(@builtin(global_invocation_id) gid: vec3<u32>, @builti
     out1[j] = db;
 }
 
+// One invocation per (batch item, feature) c of the adaLN-modulated layer norm:
+// out0[c] = dscale = sum_t dy * xhat, out1[c] = dshift = sum_t dy. x = in0, stats = in1, dy = in2.
+@compute @workgroup_size(64)
+fn layer_norm_modulate_param_grads(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let c = index(gid, groups);
+    let batch = p.rows / p.tokens;
+    if c >= batch * p.dim {
+        return;
+    }
+    let b = c / p.dim;
+    let j = c % p.dim;
+    var ds = 0.0;
+    var dh = 0.0;
+    for (var t = 0u; t < p.tokens; t++) {
+        let r = b * p.tokens + t;
+        let i = r * p.dim + j;
+        let xh = (in0[i] - in1[2u * r]) * in1[2u * r + 1u];
+        ds += in2[i] * xh;
+        dh += in2[i];
+    }
+    out0[c] = ds;
+    out1[c] = dh;
+}
+
 // The per-item vector index of element i of a [B, tokens, dim] tensor: item * dim + feature.
 fn channel(i: u32) -> u32 {
     return (i / (p.tokens * p.dim)) * p.dim + i % p.dim;
 }
 
-// Element-wise kernels over [B, tokens, dim] with a [B, dim] operand broadcast over the tokens
-// take 4 elements per invocation: when dim is a multiple of 4 those share one row, so the index
-// arithmetic runs once (twice as fast on llvmpipe as one element per invocation).
+// The gated residual's kernels over [B, tokens, dim] take 4 elements per invocation: when dim
+// is a multiple of 4 those share one row, so the index arithmetic runs once.
 fn first_of_four(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
     return 4u * index(gid, groups);
 }
@@ -166,47 +204,7 @@ fn shares_row(first: u32) -> bool {
     return p.dim % 4u == 0u && first + 3u < p.rows * p.dim;
 }
 
-// out0 = x * (1 + scale[c]) + shift[c]. x = in0, scale = in1, shift = in2.
-@compute @workgroup_size(64)
-fn modulate(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let first = first_of_four(gid, groups);
-    if first >= p.rows * p.dim {
-        return;
-    }
-    if shares_row(first) {
-        let c = channel(first);
-        for (var k = 0u; k < 4u; k++) {
-            out0[first + k] = in0[first + k] * (1.0 + in1[c + k]) + in2[c + k];
-        }
-        return;
-    }
-    for (var i = first; i < min(first + 4u, p.rows * p.dim); i++) {
-        let c = channel(i);
-        out0[i] = in0[i] * (1.0 + in1[c]) + in2[c];
-    }
-}
-
-// out0 = dy * (offset + s[c]): the input gradient of modulate (offset 1, s = scale) and of the
-// gated residual (offset 0, s = gate). s = in1, dy = in2.
-@compute @workgroup_size(64)
-fn modulate_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let first = first_of_four(gid, groups);
-    if first >= p.rows * p.dim {
-        return;
-    }
-    if shares_row(first) {
-        let c = channel(first);
-        for (var k = 0u; k < 4u; k++) {
-            out0[first + k] = in2[first + k] * (p.offset + in1[c + k]);
-        }
-        return;
-    }
-    for (var i = first; i < min(first + 4u, p.rows * p.dim); i++) {
-        out0[i] = in2[i] * (p.offset + in1[channel(i)]);
-    }
-}
-
-// The DiT's gated residual: out0 = base + v * gate[c]. base = in0, v = in1, gate = in2.
+// out0 = base + v * gate[c]. base = in0, v = in1, gate = in2.
 @compute @workgroup_size(64)
 fn gated_residual(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let first = first_of_four(gid, groups);
@@ -225,10 +223,28 @@ fn gated_residual(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wo
     }
 }
 
-// One invocation per (batch item, feature) c: out0[c] = dscale = sum_t dy * x,
-// out1[c] = dshift = sum_t dy. x = in0, dy = in1. (For the gated residual x = v, out0 = dgate.)
+// out0 = dv = dy * gate[c]. gate = in0, dy = in1.
 @compute @workgroup_size(64)
-fn modulate_param_grads(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+fn gated_residual_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let first = first_of_four(gid, groups);
+    if first >= p.rows * p.dim {
+        return;
+    }
+    if shares_row(first) {
+        let c = channel(first);
+        for (var k = 0u; k < 4u; k++) {
+            out0[first + k] = in1[first + k] * in0[c + k];
+        }
+        return;
+    }
+    for (var i = first; i < min(first + 4u, p.rows * p.dim); i++) {
+        out0[i] = in1[i] * in0[channel(i)];
+    }
+}
+
+// One invocation per (batch item, feature) c: out0[c] = dgate = sum_t dy * v. v = in0, dy = in1.
+@compute @workgroup_size(64)
+fn gate_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let c = index(gid, groups);
     let batch = p.rows / p.tokens;
     if c >= batch * p.dim {
@@ -236,13 +252,10 @@ fn modulate_param_grads(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(
     }
     let b = c / p.dim;
     let j = c % p.dim;
-    var ds = 0.0;
-    var dh = 0.0;
+    var dg = 0.0;
     for (var t = 0u; t < p.tokens; t++) {
         let i = (b * p.tokens + t) * p.dim + j;
-        ds += in1[i] * in0[i];
-        dh += in1[i];
+        dg += in1[i] * in0[i];
     }
-    out0[c] = ds;
-    out1[c] = dh;
+    out0[c] = dg;
 }

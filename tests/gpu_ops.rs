@@ -327,7 +327,7 @@ fn reductions_match_cpu() {
 }
 
 #[test]
-fn softmax_layer_norm_and_modulate_match_cpu() {
+fn softmax_and_layer_norm_match_cpu() {
     let g = gpu();
     let mut rng = Rng::new(11);
     let x = rng.host(&[2, 3, 37]).map(|v| v * 4.0);
@@ -339,23 +339,22 @@ fn softmax_layer_norm_and_modulate_match_cpu() {
     let (gg, bg) = (gamma.to_gpu(g).unwrap(), beta.to_gpu(g).unwrap());
     let ln = norm::layer_norm(&xg, Some((&gg, &bg)), 1e-5).unwrap();
     assert_close("affine layer norm", &ln.y.to_vec().unwrap(), &norm::layer_norm_cpu(&x, Some((&gamma, &beta)), 1e-5).unwrap().data);
-    let (scale, shift) = (rng.host(&[2, 37]), rng.host(&[2, 37]));
-    let got = norm::modulate(&xg, &scale.to_gpu(g).unwrap(), &shift.to_gpu(g).unwrap()).unwrap().to_vec().unwrap();
-    assert_close("modulate", &got, &norm::modulate_cpu(&x, &scale, &shift).unwrap().data);
-    assert!(norm::modulate(&xg, &gg, &bg).is_err(), "scale must be [B, D]");
+    assert!(norm::layer_norm_modulate(&xg, &gg, &bg, 1e-6).is_err(), "scale must be [B, D]");
 }
 
-/// The per-item element-wise kernels take 4 elements per invocation: rows whose length is a
-/// multiple of 4 take the shared-row path, others (and the tail) the element-by-element one.
+/// The fused adaLN layer norm against the CPU layer norm followed by the CPU modulation; the gated
+/// residual's kernels take 4 elements per invocation: rows whose length is a multiple of 4 take
+/// the shared-row path, others (and the tail) the element-by-element one.
 #[test]
-fn modulate_and_gated_residual_match_cpu_on_both_paths() {
+fn layer_norm_modulate_and_gated_residual_match_cpu() {
     let g = gpu();
     let mut rng = Rng::new(12);
     for (b, t, d) in [(2, 3, 37), (3, 5, 8), (1, 1, 3), (2, 25, 64)] {
-        let (x, v) = (rng.host(&[b, t, d]), rng.host(&[b, t, d]));
+        let (x, v) = (rng.host(&[b, t, d]).map(|v| v * 3.0 + 0.5), rng.host(&[b, t, d]));
         let (scale, shift) = (rng.host(&[b, d]), rng.host(&[b, d]));
-        let got = norm::modulate(&x.to_gpu(g).unwrap(), &scale.to_gpu(g).unwrap(), &shift.to_gpu(g).unwrap()).unwrap().to_vec().unwrap();
-        assert_close(&format!("modulate [{b},{t},{d}]"), &got, &norm::modulate_cpu(&x, &scale, &shift).unwrap().data);
+        let got = norm::layer_norm_modulate(&x.to_gpu(g).unwrap(), &scale.to_gpu(g).unwrap(), &shift.to_gpu(g).unwrap(), 1e-6).unwrap().y.to_vec().unwrap();
+        let want = norm::modulate_cpu(&norm::layer_norm_cpu(&x, None, 1e-6).unwrap(), &scale, &shift).unwrap();
+        assert_close(&format!("layer norm modulate [{b},{t},{d}]"), &got, &want.data);
         let got = norm::gated_residual(&x.to_gpu(g).unwrap(), &v.to_gpu(g).unwrap(), &scale.to_gpu(g).unwrap()).unwrap().to_vec().unwrap();
         assert_close(&format!("gated residual [{b},{t},{d}]"), &got, &norm::gated_residual_cpu(&x, &v, &scale).unwrap().data);
     }

@@ -111,7 +111,8 @@ fn row_and_elementwise_ops_ms_at_dit_shapes() {
         ("same-shape mul [32,25,2048]", Box::new(|| ew::mul(&x, &x).unwrap())),
         ("bias grad sum_to [32,25,2048]->[2048]", Box::new(|| reduce::sum_to(&x, &[2048]).unwrap())),
         ("layer norm [800,512]", Box::new(|| norm::layer_norm(&x512, None, 1e-6).unwrap().y)),
-        ("modulate [32,25,512]", Box::new(|| norm::modulate(&x512, &cond, &cond).unwrap())),
+        ("layer norm + modulate [32,25,512]", Box::new(|| norm::layer_norm_modulate(&x512, &cond, &cond, 1e-6).unwrap().y)),
+        ("gated residual [32,25,512]", Box::new(|| norm::gated_residual(&x512, &x512, &cond).unwrap())),
         ("mean_all [32,25,2048]", Box::new(|| reduce::mean_all(&x).unwrap())),
     ];
     for (name, mut f) in cases {

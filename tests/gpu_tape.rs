@@ -187,7 +187,7 @@ fn inference_tape_records_nothing_and_constants_get_no_gradient() {
 use hoi_gpu::gpu::ops::{attention, norm, shape};
 
 #[test]
-fn softmax_layer_norm_and_modulate_backward() {
+fn softmax_layer_norm_layer_norm_modulate_and_gated_residual_backward() {
     let mut rng = Rng::new(14);
     let x = rng.host(&[2, 3, 6]).map(|v| v * 2.0);
     check_grads("softmax", std::slice::from_ref(&x), |t, v| t.softmax(&v[0]).unwrap(), |h| norm::softmax_cpu(&h[0]).unwrap());
@@ -199,10 +199,10 @@ fn softmax_layer_norm_and_modulate_backward() {
         |h| norm::layer_norm_cpu(&h[0], Some((&h[1], &h[2])), 1e-5).unwrap(),
     );
     check_grads(
-        "modulate",
+        "layer norm modulate",
         &[x, rng.host(&[2, 6]), rng.host(&[2, 6])],
-        |t, v| t.modulate(&v[0], &v[1], &v[2]).unwrap(),
-        |h| norm::modulate_cpu(&h[0], &h[1], &h[2]).unwrap(),
+        |t, v| t.layer_norm_modulate(&v[0], &v[1], &v[2], 1e-5).unwrap(),
+        |h| norm::modulate_cpu(&norm::layer_norm_cpu(&h[0], None, 1e-5).unwrap(), &h[1], &h[2]).unwrap(),
     );
     for d in [6, 8] {
         check_grads(

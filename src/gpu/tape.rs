@@ -53,7 +53,7 @@ enum Op {
     /// Operands: x, then gamma and beta when affine.
     LayerNorm { x: Tensor, stats: Tensor, gamma: Option<Tensor> },
     /// Operands: x, scale, shift.
-    Modulate { x: Tensor, scale: Tensor },
+    LayerNormModulate { x: Tensor, stats: Tensor, scale: Tensor },
     /// Operands: base, v, gate.
     GatedResidual { v: Tensor, gate: Tensor },
     /// Operand: the packed qkv (masks are constants, and carried by the zero probabilities).
@@ -276,10 +276,11 @@ impl Tape {
         Ok(self.record(out.y, &inputs, || Op::LayerNorm { x: x.value.clone(), stats: out.stats, gamma }))
     }
 
-    /// adaLN modulation `x·(1+scale)+shift`: x `[B, T, D]`, scale and shift `[B, D]`.
-    pub fn modulate(&mut self, x: &Var, scale: &Var, shift: &Var) -> anyhow::Result<Var> {
-        let y = norm::modulate(&x.value, &scale.value, &shift.value)?;
-        Ok(self.record(y, &[x, scale, shift], || Op::Modulate { x: x.value.clone(), scale: scale.value.clone() }))
+    /// The DiT's adaLN-modulated layer norm `LN(x)·(1+scale)+shift` (LN without affine): x
+    /// `[B, T, D]`, scale and shift `[B, D]`.
+    pub fn layer_norm_modulate(&mut self, x: &Var, scale: &Var, shift: &Var, eps: f32) -> anyhow::Result<Var> {
+        let out = norm::layer_norm_modulate(&x.value, &scale.value, &shift.value, eps)?;
+        Ok(self.record(out.y, &[x, scale, shift], || Op::LayerNormModulate { x: x.value.clone(), stats: out.stats, scale: scale.value.clone() }))
     }
 
     /// The DiT's gated residual `base + v·gate`, gate `[B, D]` broadcast over the tokens of v.
@@ -438,8 +439,8 @@ fn node_backward(node: &Node, g: &Tensor) -> anyhow::Result<Vec<Option<Tensor>>>
                 _ => vec![dx],
             }
         }
-        Op::Modulate { x, scale } => {
-            let (dx, dscale, dshift) = norm::modulate_backward(x, scale, g)?;
+        Op::LayerNormModulate { x, stats, scale } => {
+            let (dx, dscale, dshift) = norm::layer_norm_modulate_backward(x, stats, scale, g)?;
             vec![Some(dx), Some(dscale), Some(dshift)]
         }
         Op::GatedResidual { v, gate } => {

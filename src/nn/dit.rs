@@ -16,7 +16,6 @@ use super::attention::MultiHeadAttention;
 use super::embeddings::TimestepEmbedding;
 use super::linear::Linear;
 use super::mlp::Mlp;
-use super::norm::LayerNorm;
 use super::params::{join, Builder, Graph, ParamId, ParamStore};
 use crate::gpu::ops::elementwise::Unary;
 use crate::gpu::{Gpu, Tensor, Var};
@@ -60,15 +59,11 @@ impl DitBlock {
         ensure!(ada.shape() == [x.shape()[0], 6 * d], "DiT block modulation must be [{}, {}], got {:?}", x.shape()[0], 6 * d, ada.shape());
         let [shift1, scale1, gate1, shift2, scale2, gate2]: [Var; 6] =
             g.tape.split(ada, 1, 6)?.try_into().expect("split into 6 gives 6 parts");
-        let norm = LayerNorm::plain(d, ADALN_EPS);
-
-        let n1 = norm.forward(g, x)?;
-        let m1 = g.tape.modulate(&n1, &scale1, &shift1)?;
+        let m1 = g.tape.layer_norm_modulate(x, &scale1, &shift1, ADALN_EPS)?;
         let a = self.attn.forward(g, &m1, key_valid)?;
         let h = g.tape.gated_residual(x, &a, &gate1)?;
 
-        let n2 = norm.forward(g, &h)?;
-        let m2 = g.tape.modulate(&n2, &scale2, &shift2)?;
+        let m2 = g.tape.layer_norm_modulate(&h, &scale2, &shift2, ADALN_EPS)?;
         let f = self.mlp.forward(g, &m2)?;
         g.tape.gated_residual(&h, &f, &gate2)
     }
@@ -250,8 +245,7 @@ impl DitModel {
             h = block.forward_modulated(g, &h, ada, None)?;
         }
         let [shift, scale]: [Var; 2] = g.tape.split(&m.final_layer, 1, 2)?.try_into().expect("split into 2 gives 2 parts");
-        let n = LayerNorm::plain(d, ADALN_EPS).forward(g, &h)?;
-        let m = g.tape.modulate(&n, &scale, &shift)?;
+        let m = g.tape.layer_norm_modulate(&h, &scale, &shift, ADALN_EPS)?;
         self.final_linear.forward(g, &m)
     }
 }

@@ -9,7 +9,8 @@ use anyhow::{ensure, Result};
 pub struct LayerNorm {
     pub dim: usize,
     pub eps: f32,
-    /// (gamma, beta), both [dim]; None for the parameter-free norm of adaLN.
+    /// (gamma, beta), both [dim]; None for a norm without parameters (the DiT's adaLN norm is
+    /// the fused `Tape::layer_norm_modulate` instead).
     pub affine: Option<(ParamId, ParamId)>,
 }
 
@@ -19,11 +20,6 @@ impl LayerNorm {
         let gamma = b.param(&join(name, "weight"), &[dim], Init::Ones)?;
         let beta = b.param(&join(name, "bias"), &[dim], Init::Zeros)?;
         Ok(LayerNorm { dim, eps, affine: Some((gamma, beta)) })
-    }
-
-    /// A norm without parameters.
-    pub fn plain(dim: usize, eps: f32) -> LayerNorm {
-        LayerNorm { dim, eps, affine: None }
     }
 
     pub fn forward(&self, g: &mut Graph, x: &Var) -> Result<Var> {

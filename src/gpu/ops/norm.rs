@@ -1,7 +1,8 @@
-//! Row-wise ops over the last axis: softmax, layer norm (with or without affine gamma/beta); and
-//! the DiT's element-wise ops with a per-item vector broadcast over the tokens: the adaLN
-//! modulation `x·(1+scale)+shift` and the gated residual `base + v·gate`, each one kernel where
-//! the general broadcasting ops took two (multiply, add) and a full-size intermediate.
+//! Row-wise ops over the last axis: softmax, layer norm (with or without affine gamma/beta) and
+//! the DiT's layer norm with adaLN modulation `LN(x)·(1+scale)+shift` (scale/shift per batch
+//! item, broadcast over tokens) in one pass; and the DiT's gated residual `base + v·gate`. The
+//! fused forms save the full-size intermediates (and their dispatches) that a layer norm followed
+//! by a modulation, or a broadcast multiply followed by an add, would write and read again.
 
 use crate::gpu::host::HostTensor;
 use crate::gpu::shaders::{Kernel, NORM};
@@ -16,8 +17,7 @@ struct Params {
     eps: f32,
     affine: u32,
     tokens: u32,
-    offset: f32,
-    _pad: [u32; 2],
+    _pad: [u32; 3],
 }
 
 const SOFTMAX: Kernel = Kernel::new(&NORM, "softmax", 1, 1);
@@ -25,10 +25,15 @@ const SOFTMAX_BACKWARD: Kernel = Kernel::new(&NORM, "softmax_backward", 2, 1);
 const LAYER_NORM: Kernel = Kernel::new(&NORM, "layer_norm", 3, 2);
 const LAYER_NORM_BACKWARD: Kernel = Kernel::new(&NORM, "layer_norm_backward", 4, 1);
 const LAYER_NORM_PARAM_GRADS: Kernel = Kernel::new(&NORM, "layer_norm_param_grads", 3, 2);
-const MODULATE: Kernel = Kernel::new(&NORM, "modulate", 3, 1);
-const MODULATE_BACKWARD: Kernel = Kernel::new(&NORM, "modulate_backward", 3, 1);
-const MODULATE_PARAM_GRADS: Kernel = Kernel::new(&NORM, "modulate_param_grads", 2, 2);
+const LAYER_NORM_MODULATE_PARAM_GRADS: Kernel = Kernel::new(&NORM, "layer_norm_modulate_param_grads", 3, 2);
 const GATED_RESIDUAL: Kernel = Kernel::new(&NORM, "gated_residual", 3, 1);
+const GATED_RESIDUAL_BACKWARD: Kernel = Kernel::new(&NORM, "gated_residual_backward", 2, 1);
+const GATE_GRAD: Kernel = Kernel::new(&NORM, "gate_grad", 2, 1);
+
+/// `Params::affine` of the three layer-norm forms.
+const PLAIN: u32 = 0;
+const PER_FEATURE: u32 = 1;
+const PER_ITEM_MODULATION: u32 = 2;
 
 /// Workgroup size of every kernel in norm.wgsl.
 const GROUP: u32 = 64;
@@ -81,9 +86,35 @@ pub fn layer_norm(x: &Tensor, affine: Option<(&Tensor, &Tensor)>, eps: f32) -> a
     let y = Tensor::uninit(gpu, x.shape())?;
     let stats = Tensor::uninit(gpu, &[rows, 2])?;
     let (g, b) = affine.map(|(g, b)| (g.buffer(), b.buffer())).unwrap_or((x.buffer(), x.buffer()));
-    let p = Params { eps, affine: affine.is_some() as u32, ..params(rows, dim) };
+    let form = if affine.is_some() { PER_FEATURE } else { PLAIN };
+    let p = Params { eps, affine: form, ..params(rows, dim) };
     gpu.launch(&LAYER_NORM, &p, &[x.buffer(), g, b], &[y.buffer(), stats.buffer()], gpu.groups_1d(rows, GROUP));
     Ok(LayerNormOut { y, stats })
+}
+
+/// The DiT's `LN(x)·(1 + scale) + shift` (LN without affine): x `[B, T, D]`, scale and shift
+/// `[B, D]`.
+pub fn layer_norm_modulate(x: &Tensor, scale: &Tensor, shift: &Tensor, eps: f32) -> anyhow::Result<LayerNormOut> {
+    let (b, t, d) = item_dims(x.shape(), scale.shape(), shift.shape())?;
+    let gpu = x.gpu();
+    let y = Tensor::uninit(gpu, x.shape())?;
+    let stats = Tensor::uninit(gpu, &[b * t, 2])?;
+    let p = Params { eps, affine: PER_ITEM_MODULATION, ..item_params(b, t, d) };
+    gpu.launch(&LAYER_NORM, &p, &[x.buffer(), scale.buffer(), shift.buffer()], &[y.buffer(), stats.buffer()], gpu.groups_1d(b * t, GROUP));
+    Ok(LayerNormOut { y, stats })
+}
+
+/// Gradients (dx, dscale, dshift) of [`layer_norm_modulate`].
+pub fn layer_norm_modulate_backward(x: &Tensor, stats: &Tensor, scale: &Tensor, dy: &Tensor) -> anyhow::Result<(Tensor, Tensor, Tensor)> {
+    let (b, t, d) = item_dims(x.shape(), scale.shape(), scale.shape())?;
+    ensure!(dy.shape() == x.shape(), "layer norm modulate backward: dy {:?} vs x {:?}", dy.shape(), x.shape());
+    let gpu = x.gpu();
+    let p = Params { affine: PER_ITEM_MODULATION, ..item_params(b, t, d) };
+    let dx = Tensor::uninit(gpu, x.shape())?;
+    gpu.launch(&LAYER_NORM_BACKWARD, &p, &[x.buffer(), stats.buffer(), scale.buffer(), dy.buffer()], &[dx.buffer()], gpu.groups_1d(b * t, GROUP));
+    let (dscale, dshift) = (Tensor::uninit(gpu, &[b, d])?, Tensor::uninit(gpu, &[b, d])?);
+    gpu.launch(&LAYER_NORM_MODULATE_PARAM_GRADS, &p, &[x.buffer(), stats.buffer(), dy.buffer()], &[dscale.buffer(), dshift.buffer()], gpu.groups_1d(b * d, GROUP));
+    Ok((dx, dscale, dshift))
 }
 
 /// dx of [`layer_norm`] (gamma given when it was affine).
@@ -92,7 +123,7 @@ pub fn layer_norm_backward(x: &Tensor, stats: &Tensor, gamma: Option<&Tensor>, d
     ensure!(dy.shape() == x.shape(), "layer norm backward: dy {:?} vs x {:?}", dy.shape(), x.shape());
     let gpu = x.gpu();
     let dx = Tensor::uninit(gpu, x.shape())?;
-    let p = Params { affine: gamma.is_some() as u32, ..params(rows, dim) };
+    let p = Params { affine: if gamma.is_some() { PER_FEATURE } else { PLAIN }, ..params(rows, dim) };
     let g = gamma.map(Tensor::buffer).unwrap_or(x.buffer());
     gpu.launch(&LAYER_NORM_BACKWARD, &p, &[x.buffer(), stats.buffer(), g, dy.buffer()], &[dx.buffer()], gpu.groups_1d(rows, GROUP));
     Ok(dx)
@@ -109,63 +140,39 @@ pub fn layer_norm_param_grads(x: &Tensor, stats: &Tensor, dy: &Tensor) -> anyhow
     Ok((dgamma, dbeta))
 }
 
-/// (batch, tokens, dim) of a modulate call, checked.
-fn modulate_dims(x: &[usize], scale: &[usize], shift: &[usize]) -> anyhow::Result<(usize, usize, usize)> {
-    ensure!(x.len() == 3, "modulate expects x as [batch, tokens, dim], got {x:?}");
-    let (b, t, d) = (x[0], x[1], x[2]);
-    ensure!(scale == [b, d] && shift == [b, d], "modulate: scale {scale:?} and shift {shift:?} must be [{b}, {d}] for x {x:?}");
-    Ok((b, t, d))
+/// (batch, tokens, dim) of x `[B, T, D]` with two per-item vectors `[B, D]`, checked.
+fn item_dims(x: &[usize], a: &[usize], b: &[usize]) -> anyhow::Result<(usize, usize, usize)> {
+    ensure!(x.len() == 3, "expected [batch, tokens, dim], got {x:?}");
+    let (n, t, d) = (x[0], x[1], x[2]);
+    ensure!(a == [n, d] && b == [n, d], "per-item vectors {a:?} and {b:?} must be [{n}, {d}] for {x:?}");
+    Ok((n, t, d))
 }
 
-/// adaLN modulation `x·(1 + scale) + shift`; x `[B, T, D]`, scale and shift `[B, D]`.
-pub fn modulate(x: &Tensor, scale: &Tensor, shift: &Tensor) -> anyhow::Result<Tensor> {
-    let (b, t, d) = modulate_dims(x.shape(), scale.shape(), shift.shape())?;
-    per_element(&MODULATE, item_params(b, t, d, 0.0), &[x, scale, shift], x.shape())
-}
-
-/// Gradients (dx, dscale, dshift) of [`modulate`].
-pub fn modulate_backward(x: &Tensor, scale: &Tensor, dy: &Tensor) -> anyhow::Result<(Tensor, Tensor, Tensor)> {
-    let (b, t, d) = modulate_dims(x.shape(), scale.shape(), scale.shape())?;
-    ensure!(dy.shape() == x.shape(), "modulate backward: dy {:?} vs x {:?}", dy.shape(), x.shape());
-    let dx = per_element(&MODULATE_BACKWARD, item_params(b, t, d, 1.0), &[x, scale, dy], x.shape())?;
-    let (dscale, dshift) = item_sums(x, dy, b, t, d)?;
-    Ok((dx, dscale, dshift))
+fn item_params(b: usize, t: usize, d: usize) -> Params {
+    Params { tokens: t as u32, ..params(b * t, d) }
 }
 
 /// The DiT's gated residual `base + v·gate`; base and v `[B, T, D]`, gate `[B, D]`.
 pub fn gated_residual(base: &Tensor, v: &Tensor, gate: &Tensor) -> anyhow::Result<Tensor> {
-    let (b, t, d) = modulate_dims(v.shape(), gate.shape(), gate.shape())?;
+    let (b, t, d) = item_dims(v.shape(), gate.shape(), gate.shape())?;
     ensure!(base.shape() == v.shape(), "gated residual: base {:?} and v {:?} differ", base.shape(), v.shape());
-    per_element(&GATED_RESIDUAL, item_params(b, t, d, 0.0), &[base, v, gate], v.shape())
+    let gpu = v.gpu();
+    let y = Tensor::uninit(gpu, v.shape())?;
+    gpu.launch(&GATED_RESIDUAL, &item_params(b, t, d), &[base.buffer(), v.buffer(), gate.buffer()], &[y.buffer()], gpu.groups_1d(v.numel().div_ceil(4), GROUP));
+    Ok(y)
 }
 
 /// Gradients (dv, dgate) of [`gated_residual`] (dbase is dy itself).
 pub fn gated_residual_backward(v: &Tensor, gate: &Tensor, dy: &Tensor) -> anyhow::Result<(Tensor, Tensor)> {
-    let (b, t, d) = modulate_dims(v.shape(), gate.shape(), gate.shape())?;
+    let (b, t, d) = item_dims(v.shape(), gate.shape(), gate.shape())?;
     ensure!(dy.shape() == v.shape(), "gated residual backward: dy {:?} vs v {:?}", dy.shape(), v.shape());
-    let dv = per_element(&MODULATE_BACKWARD, item_params(b, t, d, 0.0), &[v, gate, dy], v.shape())?;
-    Ok((dv, item_sums(v, dy, b, t, d)?.0))
-}
-
-fn item_params(b: usize, t: usize, d: usize, offset: f32) -> Params {
-    Params { tokens: t as u32, offset, ..params(b * t, d) }
-}
-
-/// An element-wise kernel of `[B, T, D]` output (4 elements per invocation).
-fn per_element(kernel: &Kernel, p: Params, inputs: &[&Tensor], shape: &[usize]) -> anyhow::Result<Tensor> {
-    let gpu = inputs[0].gpu();
-    let y = Tensor::uninit(gpu, shape)?;
-    let buffers: Vec<&wgpu::Buffer> = inputs.iter().map(|x| x.buffer()).collect();
-    gpu.launch(kernel, &p, &buffers, &[y.buffer()], gpu.groups_1d(y.numel().div_ceil(4), GROUP));
-    Ok(y)
-}
-
-/// `(Σ_t dy·x, Σ_t dy)` per (batch item, feature), each `[B, D]`.
-fn item_sums(x: &Tensor, dy: &Tensor, b: usize, t: usize, d: usize) -> anyhow::Result<(Tensor, Tensor)> {
-    let gpu = x.gpu();
-    let (dx_sum, d_sum) = (Tensor::uninit(gpu, &[b, d])?, Tensor::uninit(gpu, &[b, d])?);
-    gpu.launch(&MODULATE_PARAM_GRADS, &item_params(b, t, d, 0.0), &[x.buffer(), dy.buffer()], &[dx_sum.buffer(), d_sum.buffer()], gpu.groups_1d(b * d, GROUP));
-    Ok((dx_sum, d_sum))
+    let gpu = v.gpu();
+    let p = item_params(b, t, d);
+    let dv = Tensor::uninit(gpu, v.shape())?;
+    gpu.launch(&GATED_RESIDUAL_BACKWARD, &p, &[gate.buffer(), dy.buffer()], &[dv.buffer()], gpu.groups_1d(v.numel().div_ceil(4), GROUP));
+    let dgate = Tensor::uninit(gpu, &[b, d])?;
+    gpu.launch(&GATE_GRAD, &p, &[v.buffer(), dy.buffer()], &[dgate.buffer()], gpu.groups_1d(b * d, GROUP));
+    Ok((dv, dgate))
 }
 
 /// CPU reference of [`softmax`].
@@ -203,7 +210,7 @@ pub fn layer_norm_cpu(x: &HostTensor, affine: Option<(&HostTensor, &HostTensor)>
 
 /// CPU reference of [`gated_residual`].
 pub fn gated_residual_cpu(base: &HostTensor, v: &HostTensor, gate: &HostTensor) -> anyhow::Result<HostTensor> {
-    let (_, t, d) = modulate_dims(&v.shape, &gate.shape, &gate.shape)?;
+    let (_, t, d) = item_dims(&v.shape, &gate.shape, &gate.shape)?;
     ensure!(base.shape == v.shape, "gated residual: base {:?} and v {:?} differ", base.shape, v.shape);
     let mut out = base.clone();
     for (i, y) in out.data.iter_mut().enumerate() {
@@ -212,9 +219,9 @@ pub fn gated_residual_cpu(base: &HostTensor, v: &HostTensor, gate: &HostTensor) 
     Ok(out)
 }
 
-/// CPU reference of [`modulate`].
+/// CPU reference of the modulation that [`layer_norm_modulate`] applies after the layer norm.
 pub fn modulate_cpu(x: &HostTensor, scale: &HostTensor, shift: &HostTensor) -> anyhow::Result<HostTensor> {
-    let (_, t, d) = modulate_dims(&x.shape, &scale.shape, &shift.shape)?;
+    let (_, t, d) = item_dims(&x.shape, &scale.shape, &shift.shape)?;
     let mut out = x.clone();
     for (i, v) in out.data.iter_mut().enumerate() {
         let c = (i / (t * d)) * d + i % d;
