@@ -59,23 +59,37 @@ fn clip_factor() {
     out0[1] = min(1.0, p.max_norm / (norm + 1e-6));
 }
 
-// AdamW step: g = in0 (times clip factor in1[1]), param = out0, m = out1, v = out2.
-@compute @workgroup_size(256)
-fn adamw(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let i = gid.x + gid.y * groups.x * 256u;
-    if i >= p.n {
-        return;
-    }
-    var g = in0[i];
-    if p.use_clip == 1u {
-        g *= in1[1];
-    }
+// AdamW step of element i: g = in0 (times the clip factor in1[1]), param = out0, m = out1,
+// v = out2.
+fn adamw_element(i: u32, clip: f32) {
+    let g = in0[i] * clip;
     let m = p.beta1 * out1[i] + (1.0 - p.beta1) * g;
     let v = p.beta2 * out2[i] + (1.0 - p.beta2) * g * g;
     out1[i] = m;
     out2[i] = v;
     let update = (m / p.bias_corr1) / (sqrt(v / p.bias_corr2) + p.eps);
     out0[i] = out0[i] * p.decay - p.lr * update;
+}
+
+// AdamW over 4 consecutive elements per invocation (straight-line code that llvmpipe runs
+// faster than one element per invocation).
+@compute @workgroup_size(256)
+fn adamw(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let first = 4u * (gid.x + gid.y * groups.x * 256u);
+    if first >= p.n {
+        return;
+    }
+    let clip = select(1.0, in1[1], p.use_clip == 1u);
+    if first + 3u < p.n {
+        adamw_element(first, clip);
+        adamw_element(first + 1u, clip);
+        adamw_element(first + 2u, clip);
+        adamw_element(first + 3u, clip);
+        return;
+    }
+    for (var i = first; i < p.n; i++) {
+        adamw_element(i, clip);
+    }
 }
 
 // EMA of weights: out0 = decay * out0 + (1 - decay) * in0.

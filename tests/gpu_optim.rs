@@ -24,28 +24,32 @@ fn first_adamw_step_matches_the_hand_computed_value() {
     assert_eq!(opt.steps(), 1);
 }
 
+/// Shapes with a tail of 1-3 elements after the kernel's groups of 4, and one spanning several
+/// workgroups, with and without weight decay.
 #[test]
 fn adamw_steps_with_clipping_match_the_cpu_reference() {
     let g = gpu();
     let mut rng = Rng::new(20);
     let cfg = AdamWConfig { lr: 0.05, weight_decay: 0.1, ..AdamWConfig::default() };
-    let mut hp = [rng.host(&[3, 5]), rng.host(&[7])];
-    let mut hm = [HostTensor::zeros(&[3, 5]), HostTensor::zeros(&[7])];
+    let shapes: [&[usize]; 3] = [&[3, 5], &[7], &[2, 1029]];
+    let mut hp: Vec<HostTensor> = shapes.iter().map(|s| rng.host(s)).collect();
+    let mut hm: Vec<HostTensor> = shapes.iter().map(|s| HostTensor::zeros(s)).collect();
     let mut hv = hm.clone();
     let params: Vec<Tensor> = hp.iter().map(|h| h.to_gpu(g).unwrap()).collect();
-    let mut opt = AdamW::new(cfg, &[&params[0], &params[1]]).unwrap();
+    let refs: Vec<&Tensor> = params.iter().collect();
+    let mut opt = AdamW::new(cfg, &refs).unwrap();
     opt.exclude_from_weight_decay(1);
     for step in 1..=4 {
-        let grads = [rng.host(&[3, 5]).map(|v| v * 3.0), rng.host(&[7]).map(|v| v * 3.0)];
+        let grads: Vec<HostTensor> = shapes.iter().map(|s| rng.host(s).map(|v| v * 3.0)).collect();
         let gg: Vec<Tensor> = grads.iter().map(|h| h.to_gpu(g).unwrap()).collect();
-        let stats = opt.step(&[&params[0], &params[1]], &[&gg[0], &gg[1]], Some(1.0)).unwrap().unwrap().to_vec().unwrap();
-        let (norm, factor) = grad_norm_clip_cpu(&[&grads[0], &grads[1]], 1.0);
+        let stats = opt.step(&refs, &gg.iter().collect::<Vec<_>>(), Some(1.0)).unwrap().unwrap().to_vec().unwrap();
+        let (norm, factor) = grad_norm_clip_cpu(&grads.iter().collect::<Vec<_>>(), 1.0);
         assert!((stats[0] - norm).abs() < 1e-4 * norm && (stats[1] - factor).abs() < 1e-5, "{stats:?} vs {norm} {factor}");
-        for i in 0..2 {
-            adamw_step_cpu(&cfg, step, &mut hp[i], &grads[i], &mut hm[i], &mut hv[i], factor, i == 0);
+        for i in 0..shapes.len() {
+            adamw_step_cpu(&cfg, step, &mut hp[i], &grads[i], &mut hm[i], &mut hv[i], factor, i != 1);
         }
     }
-    for i in 0..2 {
+    for i in 0..shapes.len() {
         assert_close(&format!("param {i}"), &params[i].to_vec().unwrap(), &hp[i].data);
     }
 }

@@ -121,7 +121,7 @@ impl AdamW {
             };
             let clip_buf = clip.as_ref().map(Tensor::buffer).unwrap_or(g.buffer());
             let gpu = p.gpu();
-            gpu.launch(&ADAMW, &params, &[g.buffer(), clip_buf], &[p.buffer(), m.buffer(), v.buffer()], gpu.groups_1d(p.numel(), 256));
+            gpu.launch(&ADAMW, &params, &[g.buffer(), clip_buf], &[p.buffer(), m.buffer(), v.buffer()], gpu.groups_1d(p.numel().div_ceil(4), 256));
         }
         Ok(clip)
     }
