@@ -9,7 +9,7 @@ struct Params {
     eps: f32,
     affine: u32,  // layer norm: 0 plain, 1 gamma and beta per feature, 2 adaLN modulation per item
     tokens: u32,  // rows per batch item (the adaLN scale/shift and the gate are per item)
-    _pad0: u32,
+    with_base: u32,  // gated_residual: 1 to add in0
     _pad1: u32,
     _pad2: u32,
 }
@@ -145,30 +145,11 @@ fn layer_norm_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(n
     }
 }
 
-// One invocation per column j: out0[j] = dgamma = sum_rows dy * xhat, out1[j] = dbeta.
-// x = in0, stats = in1, dy = in2.
+// One invocation per (batch item, feature) c: out0[c] = sum_t dy * xhat, out1[c] = sum_t dy over
+// the item's tokens; x = in0, stats = in1, dy = in2. The adaLN modulation's dscale and dshift,
+// and (one item of all rows) the per-feature affine's dgamma and dbeta.
 @compute @workgroup_size(64)
 fn layer_norm_param_grads(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let j = index(gid, groups);
-    if j >= p.dim {
-        return;
-    }
-    var dg = 0.0;
-    var db = 0.0;
-    for (var r = 0u; r < p.rows; r++) {
-        let i = r * p.dim + j;
-        let xh = (in0[i] - in1[2u * r]) * in1[2u * r + 1u];
-        dg += in2[i] * xh;
-        db += in2[i];
-    }
-    out0[j] = dg;
-    out1[j] = db;
-}
-
-// One invocation per (batch item, feature) c of the adaLN-modulated layer norm:
-// out0[c] = dscale = sum_t dy * xhat, out1[c] = dshift = sum_t dy. x = in0, stats = in1, dy = in2.
-@compute @workgroup_size(64)
-fn layer_norm_modulate_param_grads(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let c = index(gid, groups);
     let batch = p.rows / p.tokens;
     if c >= batch * p.dim {
@@ -204,7 +185,8 @@ fn shares_row(first: u32) -> bool {
     return p.dim % 4u == 0u && first + 3u < p.rows * p.dim;
 }
 
-// out0 = base + v * gate[c]. base = in0, v = in1, gate = in2.
+// out0 = base + v * gate[c] (base = in0 when with_base, else 0), v = in1, gate = in2: the
+// gated residual, and with dy as v and no base its input gradient dv = dy * gate[c].
 @compute @workgroup_size(64)
 fn gated_residual(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let first = first_of_four(gid, groups);
@@ -214,32 +196,20 @@ fn gated_residual(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wo
     if shares_row(first) {
         let c = channel(first);
         for (var k = 0u; k < 4u; k++) {
-            out0[first + k] = in0[first + k] + in1[first + k] * in2[c + k];
+            out0[first + k] = base_of(first + k) + in1[first + k] * in2[c + k];
         }
         return;
     }
     for (var i = first; i < min(first + 4u, p.rows * p.dim); i++) {
-        out0[i] = in0[i] + in1[i] * in2[channel(i)];
+        out0[i] = base_of(i) + in1[i] * in2[channel(i)];
     }
 }
 
-// out0 = dv = dy * gate[c]. gate = in0, dy = in1.
-@compute @workgroup_size(64)
-fn gated_residual_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let first = first_of_four(gid, groups);
-    if first >= p.rows * p.dim {
-        return;
+fn base_of(i: u32) -> f32 {
+    if p.with_base == 1u {
+        return in0[i];
     }
-    if shares_row(first) {
-        let c = channel(first);
-        for (var k = 0u; k < 4u; k++) {
-            out0[first + k] = in1[first + k] * in0[c + k];
-        }
-        return;
-    }
-    for (var i = first; i < min(first + 4u, p.rows * p.dim); i++) {
-        out0[i] = in1[i] * in0[channel(i)];
-    }
+    return 0.0;
 }
 
 // One invocation per (batch item, feature) c: out0[c] = dgate = sum_t dy * v. v = in0, dy = in1.

@@ -17,7 +17,8 @@ struct Params {
     eps: f32,
     affine: u32,
     tokens: u32,
-    _pad: [u32; 3],
+    with_base: u32,
+    _pad: [u32; 2],
 }
 
 const SOFTMAX: Kernel = Kernel::new(&NORM, "softmax", 1, 1);
@@ -25,9 +26,7 @@ const SOFTMAX_BACKWARD: Kernel = Kernel::new(&NORM, "softmax_backward", 2, 1);
 const LAYER_NORM: Kernel = Kernel::new(&NORM, "layer_norm", 3, 2);
 const LAYER_NORM_BACKWARD: Kernel = Kernel::new(&NORM, "layer_norm_backward", 4, 1);
 const LAYER_NORM_PARAM_GRADS: Kernel = Kernel::new(&NORM, "layer_norm_param_grads", 3, 2);
-const LAYER_NORM_MODULATE_PARAM_GRADS: Kernel = Kernel::new(&NORM, "layer_norm_modulate_param_grads", 3, 2);
 const GATED_RESIDUAL: Kernel = Kernel::new(&NORM, "gated_residual", 3, 1);
-const GATED_RESIDUAL_BACKWARD: Kernel = Kernel::new(&NORM, "gated_residual_backward", 2, 1);
 const GATE_GRAD: Kernel = Kernel::new(&NORM, "gate_grad", 2, 1);
 
 /// `Params::affine` of the three layer-norm forms.
@@ -113,7 +112,7 @@ pub fn layer_norm_modulate_backward(x: &Tensor, stats: &Tensor, scale: &Tensor, 
     let dx = Tensor::uninit(gpu, x.shape())?;
     gpu.launch(&LAYER_NORM_BACKWARD, &p, &[x.buffer(), stats.buffer(), scale.buffer(), dy.buffer()], &[dx.buffer()], gpu.groups_1d(b * t, GROUP));
     let (dscale, dshift) = (Tensor::uninit(gpu, &[b, d])?, Tensor::uninit(gpu, &[b, d])?);
-    gpu.launch(&LAYER_NORM_MODULATE_PARAM_GRADS, &p, &[x.buffer(), stats.buffer(), dy.buffer()], &[dscale.buffer(), dshift.buffer()], gpu.groups_1d(b * d, GROUP));
+    gpu.launch(&LAYER_NORM_PARAM_GRADS, &p, &[x.buffer(), stats.buffer(), dy.buffer()], &[dscale.buffer(), dshift.buffer()], gpu.groups_1d(b * d, GROUP));
     Ok((dx, dscale, dshift))
 }
 
@@ -136,7 +135,8 @@ pub fn layer_norm_param_grads(x: &Tensor, stats: &Tensor, dy: &Tensor) -> anyhow
     let dgamma = Tensor::uninit(gpu, &[dim])?;
     let dbeta = Tensor::uninit(gpu, &[dim])?;
     let outs = [dgamma.buffer(), dbeta.buffer()];
-    gpu.launch(&LAYER_NORM_PARAM_GRADS, &params(rows, dim), &[x.buffer(), stats.buffer(), dy.buffer()], &outs, gpu.groups_1d(dim, GROUP));
+    // One batch item of all rows: the per-item sums are the per-feature ones.
+    gpu.launch(&LAYER_NORM_PARAM_GRADS, &item_params(1, rows, dim), &[x.buffer(), stats.buffer(), dy.buffer()], &outs, gpu.groups_1d(dim, GROUP));
     Ok((dgamma, dbeta))
 }
 
@@ -158,7 +158,8 @@ pub fn gated_residual(base: &Tensor, v: &Tensor, gate: &Tensor) -> anyhow::Resul
     ensure!(base.shape() == v.shape(), "gated residual: base {:?} and v {:?} differ", base.shape(), v.shape());
     let gpu = v.gpu();
     let y = Tensor::uninit(gpu, v.shape())?;
-    gpu.launch(&GATED_RESIDUAL, &item_params(b, t, d), &[base.buffer(), v.buffer(), gate.buffer()], &[y.buffer()], gpu.groups_1d(v.numel().div_ceil(4), GROUP));
+    let p = Params { with_base: 1, ..item_params(b, t, d) };
+    gpu.launch(&GATED_RESIDUAL, &p, &[base.buffer(), v.buffer(), gate.buffer()], &[y.buffer()], gpu.groups_1d(v.numel().div_ceil(4), GROUP));
     Ok(y)
 }
 
@@ -169,7 +170,7 @@ pub fn gated_residual_backward(v: &Tensor, gate: &Tensor, dy: &Tensor) -> anyhow
     let gpu = v.gpu();
     let p = item_params(b, t, d);
     let dv = Tensor::uninit(gpu, v.shape())?;
-    gpu.launch(&GATED_RESIDUAL_BACKWARD, &p, &[gate.buffer(), dy.buffer()], &[dv.buffer()], gpu.groups_1d(v.numel().div_ceil(4), GROUP));
+    gpu.launch(&GATED_RESIDUAL, &p, &[dy.buffer(), dy.buffer(), gate.buffer()], &[dv.buffer()], gpu.groups_1d(v.numel().div_ceil(4), GROUP));
     let dgate = Tensor::uninit(gpu, &[b, d])?;
     gpu.launch(&GATE_GRAD, &p, &[v.buffer(), dy.buffer()], &[dgate.buffer()], gpu.groups_1d(b * d, GROUP));
     Ok((dv, dgate))
