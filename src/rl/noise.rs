@@ -10,6 +10,11 @@
 //! every step's independent kick unsettles its balance; the same σ at α = 0.95 costs far less
 //! (30 steps). A new episode (and every environment reset) starts from a fresh stationary draw.
 //! With α = 0 the process is white and draws exactly what earlier versions drew.
+//!
+//! Measured (gait-2 data, 1.62M policy steps, otherwise the defaults): α = 0.95 lengthened the
+//! training episodes (41 against 32 steps over the last 400 iterations) but the tracker held
+//! fewer test frames under the evaluation rules (15.4 % against 18.7 % for white noise), so the
+//! default stays 0.
 
 use crate::rng::Rng;
 use anyhow::{ensure, Result};

@@ -31,7 +31,8 @@ pub struct PolicyConfig {
     /// no entropy bonus).
     pub learn_log_std: bool,
     /// Correlation α of successive exploration noise draws (`rl::noise`; 0 = white noise, the
-    /// default; configs written before it existed read 0).
+    /// default, which tracked more test frames than 0.95; configs written before it existed
+    /// read 0).
     #[serde(default)]
     pub noise_correlation: f32,
 }
