@@ -175,8 +175,8 @@ fn channel(i: u32) -> u32 {
     return (i / (p.tokens * p.dim)) * p.dim + i % p.dim;
 }
 
-// The gated residual's kernels over [B, tokens, dim] take 4 elements per invocation: when dim
-// is a multiple of 4 those share one row, so the index arithmetic runs once.
+// The gated residual kernel takes 4 elements of [B, tokens, dim] per invocation: when dim is a
+// multiple of 4 those share one row, so the index arithmetic runs once.
 fn first_of_four(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
     return 4u * index(gid, groups);
 }

@@ -1,15 +1,16 @@
 //! PPO training of the tracking policy (`hoi-gpu train tracker`).
 //!
 //! One iteration: `horizon` policy steps of every environment (one batched forward per step,
-//! Gaussian actions sampled on the CPU, white or correlated in time as `rl::noise` says), GAE, then `epochs` passes over the samples in shuffled
-//! minibatches (separate AdamW optimisers for actor and critic, each with global-norm clipping,
-//! the learning rate adapted to keep the approximate KL near its target, as rl_games/PHC do).
+//! Gaussian actions sampled on the CPU, white or correlated in time as `rl::noise` says), GAE,
+//! then `epochs` passes over the samples in shuffled minibatches (separate AdamW optimisers for
+//! actor and critic, each with global-norm clipping, the learning rate adapted to keep the
+//! approximate KL near its target, as rl_games/PHC do).
 //!
 //! Reproducibility and resume: the action noise of iteration k and the environments' random
 //! streams at each checkpoint boundary (every `checkpoint_every` iterations, where every
-//! environment is reseeded and reset, and its exploration noise restarts) derive from (seed, k). A checkpoint therefore holds the
-//! networks, normaliser, optimiser moments, learning rate and iteration; restoring it gives the
-//! same run as never stopping (same adapter, same thread count). Physics worlds need no
+//! environment is reseeded and reset, and its exploration noise restarts) derive from (seed, k).
+//! A checkpoint therefore holds the networks, normaliser, optimiser moments, learning rate and
+//! iteration; restoring it gives the same run as never stopping (same adapter, same thread count). Physics worlds need no
 //! serialising.
 
 use super::gae::gae;
@@ -298,10 +299,11 @@ impl Trainer {
             cut.extend(self.cut_episodes()?.into_iter().map(|(e, row)| (step * n + e, row)));
             // Lengths from the environments: an episode may have started in an earlier iteration.
             for (e, end) in self.env.last_episode_ends().into_iter().enumerate() {
-                if self.env.dones()[e] > 0.5 {
-                    self.noise.restart(e, rng);
+                if self.env.dones()[e] <= 0.5 {
+                    continue;
                 }
-                if let (true, Some(end)) = (self.env.dones()[e] > 0.5, end) {
+                self.noise.restart(e, rng);
+                if let Some(end) = end {
                     tally.ended += 1;
                     tally.length_sum += end.steps as u64;
                     tally.tracked += u64::from(end.termination.is_none());
