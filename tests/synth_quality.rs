@@ -32,7 +32,7 @@ fn one_sequence_of_every_pair_meets_the_quality_bar() {
     for index in 0..COMBOS.len() {
         let s = generate_sequence(&lib, 11, index).expect("sequence");
         let p = plan(index);
-        let q = measure(&s.frames, s.meta.fps, lib.rest_model(p.object).expect("model"), &s.meta.skeleton()).expect("measure");
+        let q = measure(&s.frames, s.meta.fps, lib.rest_model(p.object).expect("model"), &s.meta.skeleton(), None).expect("measure");
         println!("{index:2} {:>13} {:>14} len {:3} palm {:.3} ({}/{}) maxd {:.4} minz {:.5} v {:.2} (j{} f{}) obj {:.4} slide {:.2e} bone {:.1e} | {}",
             p.object, p.kind.name(), s.meta.len, q.palm_fraction(), q.palm_on_surface_frames, q.contact_frames, q.max_palm_distance_m,
             q.min_object_height_m, q.max_joint_speed_mps, q.fastest_joint, q.fastest_frame, q.max_object_jump_m, q.max_stance_slide_m, q.max_bone_error_m, s.meta.text);

@@ -4,7 +4,7 @@
 use anyhow::{ensure, Context, Result};
 use hoi_gpu::data::dataset::{Dataset, SequenceMeta, Split};
 use hoi_gpu::data::synth::generate::MAX_SEQUENCES;
-use hoi_gpu::eval::dataset_quality::{measure_dataset, DatasetQuality};
+use hoi_gpu::eval::dataset_quality::{measure_dataset, DatasetQuality, SequenceQuality, BODY_OVERLAP_TOLERANCE_M};
 use hoi_gpu::data::synth::{write_dataset, DEFAULT_SEQUENCES};
 use hoi_gpu::motion::skeleton::JOINT_NAMES;
 use serde_json::json;
@@ -158,6 +158,11 @@ fn info(a: InfoArgs) -> Result<()> {
     Ok(())
 }
 
+/// (body name, frames) of every body that was the deepest overlap in some frame.
+fn overlap_by_body(q: &SequenceQuality) -> BTreeMap<&'static str, usize> {
+    q.overlap_frames_by_body.iter().enumerate().filter(|(_, n)| **n > 0).map(|(j, n)| (JOINT_NAMES[j], *n)).collect()
+}
+
 fn check(a: CheckArgs) -> Result<()> {
     let ds = Dataset::open(&a.dir)?;
     let splits: Vec<&Split> = match a.split {
@@ -186,6 +191,11 @@ fn check(a: CheckArgs) -> Result<()> {
         "max_object_jump_m": total.max_object_jump_m,
         "max_stance_slide_m": total.max_stance_slide_m,
         "max_bone_error_m": total.max_bone_error_m,
+        "body_overlap_frames": total.body_overlap_frames,
+        "body_overlap_sequences": total.body_overlap_sequences,
+        "max_body_overlap_m": total.max_body_overlap_m,
+        "deepest_overlap_body": JOINT_NAMES[total.deepest_overlap_body],
+        "overlap_frames_by_body": overlap_by_body(&total),
         "objects": objects,
         "kinds": kinds,
     });
@@ -207,6 +217,17 @@ fn check(a: CheckArgs) -> Result<()> {
     println!("| max frame-to-frame object move (m) | {:.3} |", total.max_object_jump_m);
     println!("| max stance-foot slide per frame (mm) | {:.4} |", total.max_stance_slide_m * 1000.0);
     println!("| max bone length error (mm) | {:.4} |", total.max_bone_error_m * 1000.0);
+    println!(
+        "| bodies other than the hands > {:.0} mm inside the object (frames / sequences) | {} / {} |",
+        BODY_OVERLAP_TOLERANCE_M * 1000.0,
+        total.body_overlap_frames,
+        total.body_overlap_sequences
+    );
+    println!("| deepest such overlap (mm) | {:.1} ({}) |", total.max_body_overlap_m * 1000.0, JOINT_NAMES[total.deepest_overlap_body]);
+    let by_body: Vec<String> = overlap_by_body(&total).iter().map(|(name, n)| format!("{name} {n}")).collect();
+    if !by_body.is_empty() {
+        println!("overlap frames by deepest body: {}", by_body.join(", "));
+    }
     println!("objects ({}): {}", objects.len(), objects.join(", "));
     println!("kinds ({}): {}", kinds.len(), kinds.join(", "));
     Ok(())

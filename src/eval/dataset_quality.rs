@@ -1,12 +1,18 @@
 //! Per-sequence quality numbers of generated (or any) interaction data, measured on the stored
 //! frames: palms on the object's surface while in contact, the object's lowest point against the
-//! floor, joint speeds and jumps, stance-foot slide, and bone lengths against the skeleton.
+//! floor, joint speeds and jumps, stance-foot slide, bone lengths against the skeleton, and bodies
+//! other than the hands inside the object (in the simulator's collision shapes).
 
 use crate::data::synth::object::ObjectModel;
 use crate::data::dataset::{Dataset, Split};
 use super::metrics::{mean_of, physical_metrics, EvalObject, PhysicalMetrics};
 use crate::geometry::mesh::load_obj;
+use crate::geometry::objects::object as catalogue_object;
 use crate::motion::features::{Frame, FRAME_DIM};
+use crate::motion::kinematics::frames_to_states;
+use crate::sim::humanoid::HumanoidDesc;
+use crate::sim::overlap::OverlapProbe;
+use crate::sim::world::ObjectDesc;
 use crate::motion::skeleton::{Skeleton, ANKLES, NUM_JOINTS, PALMS, PARENTS, TOES};
 use anyhow::{Context, Result};
 use glam::Quat;
@@ -16,6 +22,8 @@ use std::collections::{BTreeMap, BTreeSet};
 
 /// A palm counts as on the surface within this distance (m), DATA.md.
 pub const PALM_SURFACE_TOLERANCE_M: f32 = 0.02;
+/// A body other than the hands counts as inside the object beyond this depth (m).
+pub const BODY_OVERLAP_TOLERANCE_M: f32 = 0.01;
 
 /// Quality numbers of one sequence (metres, m/s).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -41,13 +49,27 @@ pub struct SequenceQuality {
     pub max_stance_slide_m: f32,
     /// Largest deviation of a bone's length from the skeleton's.
     pub max_bone_error_m: f32,
+    /// Frames where a body other than the hands reaches more than [`BODY_OVERLAP_TOLERANCE_M`]
+    /// into the object's collision parts (0 when the object has no physics model).
+    pub body_overlap_frames: usize,
+    /// Sequences with at least one such frame.
+    pub body_overlap_sequences: usize,
+    /// Deepest such reach over all frames, and the body.
+    pub max_body_overlap_m: f32,
+    pub deepest_overlap_body: usize,
+    /// Per body: frames where it is the one reaching deepest beyond the tolerance.
+    pub overlap_frames_by_body: [usize; NUM_JOINTS],
 }
 
 /// Measures one sequence of 220-float frames (`frames.len()` a multiple of 220) whose object has
-/// the rest-pose geometry `object` (align identity: the frame vector's rotation is world from rest).
-pub fn measure(frames: &[f32], fps: f32, object: &ObjectModel, skel: &Skeleton) -> Result<SequenceQuality> {
+/// the rest-pose geometry `object` (align identity: the frame vector's rotation is world from rest);
+/// `overlap` (the subject's humanoid against the object's physics model) checks the other bodies.
+pub fn measure(frames: &[f32], fps: f32, object: &ObjectModel, skel: &Skeleton, overlap: Option<&OverlapProbe>) -> Result<SequenceQuality> {
     let decoded: Vec<Frame> = frames.chunks_exact(FRAME_DIM).map(Frame::from_vector).collect::<Result<_>>()?;
     let mut q = SequenceQuality { min_object_height_m: f32::MAX, ..Default::default() };
+    if let Some(probe) = overlap {
+        overlap_check(&decoded, fps, probe, &mut q);
+    }
     for (t, f) in decoded.iter().enumerate() {
         q.min_object_height_m = q.min_object_height_m.min(object.lowest_z(f.obj_rot, f.obj_pos));
         palm_check(f, object, &mut q);
@@ -96,6 +118,20 @@ fn palm_check(f: &Frame, object: &ObjectModel, q: &mut SequenceQuality) {
     }
 }
 
+fn overlap_check(frames: &[Frame], fps: f32, probe: &OverlapProbe, q: &mut SequenceQuality) {
+    for state in frames_to_states(frames, fps) {
+        let (depth, body) = probe.deepest_non_hand(&state);
+        if depth > BODY_OVERLAP_TOLERANCE_M {
+            q.body_overlap_frames += 1;
+            q.overlap_frames_by_body[body] += 1;
+        }
+        if depth > q.max_body_overlap_m {
+            (q.max_body_overlap_m, q.deepest_overlap_body) = (depth, body);
+        }
+    }
+    q.body_overlap_sequences = usize::from(q.body_overlap_frames > 0);
+}
+
 /// Quality over many sequences: sums of counts, extremes of the rest.
 pub fn combine(all: &[SequenceQuality]) -> SequenceQuality {
     let mut total = SequenceQuality { min_object_height_m: f32::MAX, ..Default::default() };
@@ -111,6 +147,14 @@ pub fn combine(all: &[SequenceQuality]) -> SequenceQuality {
         total.max_object_jump_m = total.max_object_jump_m.max(q.max_object_jump_m);
         total.max_stance_slide_m = total.max_stance_slide_m.max(q.max_stance_slide_m);
         total.max_bone_error_m = total.max_bone_error_m.max(q.max_bone_error_m);
+        total.body_overlap_frames += q.body_overlap_frames;
+        total.body_overlap_sequences += q.body_overlap_sequences;
+        for (t, n) in total.overlap_frames_by_body.iter_mut().zip(q.overlap_frames_by_body) {
+            *t += n;
+        }
+        if q.max_body_overlap_m > total.max_body_overlap_m {
+            (total.max_body_overlap_m, total.deepest_overlap_body) = (q.max_body_overlap_m, q.deepest_overlap_body);
+        }
     }
     total
 }
@@ -143,17 +187,20 @@ pub fn measure_dataset(ds: &Dataset, splits: &[&Split]) -> Result<DatasetQuality
         if !objects.contains_key(name) {
             let mesh = load_obj(&ds.object_path(name))?;
             let model = ObjectModel::new(name, &mesh.vertices, &mesh.triangles, Quat::IDENTITY)?;
-            objects.insert(name.clone(), (model, EvalObject::new(&mesh)));
+            // Only catalogue objects have collision parts that match their mesh.
+            let physics = catalogue_object(name).ok().map(|o| ObjectDesc::from(&o));
+            objects.insert(name.clone(), (model, EvalObject::new(&mesh), physics));
         }
     }
     let measured: Vec<(SequenceQuality, PhysicalMetrics)> = sequences
         .par_iter()
         .map(|(split, i)| {
             let m = &split.sequences[*i];
-            let (model, eval_object) = &objects[&m.object];
+            let (model, eval_object, physics) = &objects[&m.object];
             let raw = split.sequence_frames(*i);
             let skel = m.skeleton();
-            let q = measure(raw, m.fps, model, &skel).with_context(|| format!("measuring sequence {}", m.name))?;
+            let probe = physics.as_ref().map(|o| OverlapProbe::new(&HumanoidDesc::from_skeleton(&skel), o)).transpose()?;
+            let q = measure(raw, m.fps, model, &skel, probe.as_ref()).with_context(|| format!("measuring sequence {}", m.name))?;
             let frames: Vec<Frame> = raw.chunks_exact(FRAME_DIM).map(Frame::from_vector).collect::<Result<_>>()?;
             Ok((q, physical_metrics(&frames, eval_object, &skel)))
         })

@@ -5,6 +5,7 @@ pub mod config;
 pub mod humanoid;
 pub mod mjcf;
 pub mod obs;
+pub mod overlap;
 pub mod pd;
 pub mod reward;
 pub mod runs;

@@ -60,10 +60,11 @@ impl ObjectDesc {
         ObjectDesc { parts: vec![part], mass_kg }
     }
 
-    fn compound(&self) -> Result<SharedShape> {
+    /// Every part as a parry shape placed in the rest frame.
+    pub fn parts_shapes(&self) -> Result<Vec<(Pose, SharedShape)>> {
         ensure!(!self.parts.is_empty(), "object has no primitives to collide with");
         ensure!(self.mass_kg.is_finite() && self.mass_kg > 0.0, "object mass {} kg must be positive", self.mass_kg);
-        let shapes = self
+        Ok(self
             .parts
             .iter()
             .map(|p| {
@@ -76,8 +77,11 @@ impl ObjectDesc {
                 };
                 (Pose::from_parts(p.center, p.rotation * turn), shape)
             })
-            .collect();
-        Ok(SharedShape::compound(shapes))
+            .collect())
+    }
+
+    fn compound(&self) -> Result<SharedShape> {
+        Ok(SharedShape::compound(self.parts_shapes()?))
     }
 
     /// Bounding box of the collision parts in the rest frame: minimum and maximum corner (m).
