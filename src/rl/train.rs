@@ -81,6 +81,13 @@ pub struct TrainConfig {
     /// written before it existed: 0).
     #[serde(default)]
     pub critic_lr: f32,
+    /// Adapt the learning rate once per epoch from the epoch's mean KL (rl_games' "standard"
+    /// schedule) instead of after every minibatch ("legacy"). With two minibatches per epoch the
+    /// per-minibatch rule pins the rate: an update's first minibatch always measures KL 0 (the
+    /// policy has not moved yet) and raises it 1.5×, the next one lowers it again. Missing in
+    /// configs written before it existed: off.
+    #[serde(default)]
+    pub kl_adapt_per_epoch: bool,
 }
 
 /// PD-target offset of a full action (rad). Our choice: 0.5 rather than π. A uniform offset of
@@ -111,6 +118,7 @@ impl Default for TrainConfig {
             checkpoint_every: 10,
             normalize_value: true,
             critic_lr: 3e-4,
+            kl_adapt_per_epoch: false,
         }
     }
 }
@@ -372,8 +380,10 @@ impl Trainer {
         let mut count = 0.0;
         let mut order: Vec<usize> = (0..samples).collect();
         let kl_stop = 4.0 * c.kl_target as f64;
+        let per_epoch = c.kl_adapt_per_epoch;
         'epochs: for _ in 0..c.epochs {
             shuffle(&mut order, rng);
+            let mut epoch_kls = Vec::new();
             for chunk in order.chunks_exact(mb) {
                 let batch = HostBatch {
                     obs: HostTensor::new(&[mb, o], chunk.iter().flat_map(|&i| r.obs[i * o..(i + 1) * o].iter().copied()).collect())?,
@@ -387,8 +397,12 @@ impl Trainer {
                     *s += x;
                 }
                 count += 1.0;
-                self.adapt_lr(v.approx_kl);
-                if kl_stop > 0.0 && v.approx_kl > kl_stop {
+                epoch_kls.push(v.approx_kl);
+                let stop = kl_stop > 0.0 && v.approx_kl > kl_stop;
+                if let Some(kl) = kl_to_adapt_on(per_epoch, &epoch_kls, stop || epoch_kls.len() == samples / mb) {
+                    self.adapt_lr(kl);
+                }
+                if stop {
                     break 'epochs;
                 }
             }
@@ -425,15 +439,7 @@ impl Trainer {
     /// rl_games' adaptive schedule: shrink the step when the policy moved too far, grow it when
     /// it barely moved.
     fn adapt_lr(&mut self, kl: f64) {
-        let target = self.config.kl_target as f64;
-        if target <= 0.0 || !kl.is_finite() {
-            return;
-        }
-        if kl > 2.0 * target {
-            self.lr = (self.lr / 1.5).max(self.config.lr_min);
-        } else if kl < 0.5 * target {
-            self.lr = (self.lr * 1.5).min(self.config.lr_max);
-        }
+        self.lr = adapted_lr(self.lr, kl, &self.config);
     }
 
     /// Writes the run's checkpoint atomically; without `optimizer` only what inference needs.
@@ -646,11 +652,66 @@ fn mix(seed: u64, k: u64, purpose: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// The KL the learning rate adapts to after a minibatch whose epoch holds `epoch_kls` so far:
+/// that minibatch's own (per-minibatch rule), or the epoch's mean once it is `epoch_done` (the
+/// per-epoch rule; an early stop ends the epoch).
+fn kl_to_adapt_on(per_epoch: bool, epoch_kls: &[f64], epoch_done: bool) -> Option<f64> {
+    match (per_epoch, epoch_kls.last()) {
+        (false, Some(&kl)) => Some(kl),
+        (true, Some(_)) if epoch_done => Some(epoch_kls.iter().sum::<f64>() / epoch_kls.len() as f64),
+        _ => None,
+    }
+}
+
+/// `lr` ÷ 1.5 when `kl` is above twice the target, × 1.5 below half of it, within the bounds.
+fn adapted_lr(lr: f32, kl: f64, c: &TrainConfig) -> f32 {
+    let target = c.kl_target as f64;
+    if target <= 0.0 || !kl.is_finite() {
+        lr
+    } else if kl > 2.0 * target {
+        (lr / 1.5).max(c.lr_min)
+    } else if kl < 0.5 * target {
+        (lr * 1.5).min(c.lr_max)
+    } else {
+        lr
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::motion::skeleton::Skeleton;
     use crate::sim::runs::standing_reference;
+
+    /// The learning rate through one update of two epochs of two minibatches whose KLs are
+    /// `kls` (target 0.01), under either rule.
+    fn lr_through(per_epoch: bool, kls: [f64; 4]) -> f32 {
+        let c = TrainConfig { lr: 1e-4, kl_target: 0.01, ..TrainConfig::default() };
+        let mut lr = c.lr;
+        for epoch in kls.chunks(2) {
+            for k in 1..=epoch.len() {
+                if let Some(kl) = kl_to_adapt_on(per_epoch, &epoch[..k], k == epoch.len()) {
+                    lr = adapted_lr(lr, kl, &c);
+                }
+            }
+        }
+        lr
+    }
+
+    #[test]
+    fn per_minibatch_rule_is_pinned_by_the_first_minibatch_and_per_epoch_rule_follows_the_mean() {
+        // An update's first minibatch measures KL 0; the others move the policy ~3× the target.
+        let kls = [0.0, 0.03, 0.025, 0.035];
+        // Per minibatch: ×1.5, ÷1.5, ÷1.5, ÷1.5.
+        assert!((lr_through(false, kls) - 1e-4 / 1.5 / 1.5).abs() < 1e-10);
+        // Per epoch: means 0.015 (within [½, 2]× the target: kept) and 0.03 (÷1.5).
+        assert!((lr_through(true, kls) - 1e-4 / 1.5).abs() < 1e-10);
+        // Bounds hold and a zero target keeps the rate.
+        let c = TrainConfig { lr_max: 1.2e-4, ..TrainConfig::default() };
+        assert_eq!(adapted_lr(1e-4, 0.0, &c), 1.2e-4);
+        assert_eq!(adapted_lr(1e-4, 1.0, &TrainConfig { kl_target: 0.0, ..TrainConfig::default() }), 1e-4);
+        assert_eq!(kl_to_adapt_on(true, &[0.02], false), None);
+    }
 
     /// 4 environments on standing references whose episodes the 3-step cap or the end of the
     /// reference cuts, never a termination rule; the 4-frame reference ends its episodes after 1
