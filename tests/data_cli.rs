@@ -46,6 +46,12 @@ fn synth_then_info_and_check_report_the_dataset() {
     assert!(check["min_object_height_m"].as_f64().expect("height") >= 0.0);
     assert!(check["max_joint_speed_mps"].as_f64().expect("speed") < 4.0);
     assert_eq!(check["objects"].as_array().expect("objects").len(), 15, "17 consecutive sequences cover the 15 objects");
+    // Every object is a catalogue object, so every sequence's body-object overlap is measured;
+    // each overlapping frame is attributed to exactly one deepest body.
+    assert_eq!(check["overlap_measured_sequences"], 17);
+    let by_body: u64 = check["overlap_frames_by_body"].as_object().expect("by body").values().map(|v| v.as_u64().unwrap_or(0)).sum();
+    assert_eq!(check["body_overlap_frames"].as_u64(), Some(by_body));
+    assert!(check["body_overlap_sequences"].as_u64().expect("sequences") <= 17);
 
     let again = stderr(&hoi(&["data", "synth", "--out", p(&out), "--sequences", "2"]));
     assert!(again.contains("already holds a dataset") && again.contains("--force"), "{again}");

@@ -191,6 +191,7 @@ fn check(a: CheckArgs) -> Result<()> {
         "max_object_jump_m": total.max_object_jump_m,
         "max_stance_slide_m": total.max_stance_slide_m,
         "max_bone_error_m": total.max_bone_error_m,
+        "overlap_measured_sequences": total.overlap_measured_sequences,
         "body_overlap_frames": total.body_overlap_frames,
         "body_overlap_sequences": total.body_overlap_sequences,
         "max_body_overlap_m": total.max_body_overlap_m,
@@ -217,16 +218,21 @@ fn check(a: CheckArgs) -> Result<()> {
     println!("| max frame-to-frame object move (m) | {:.3} |", total.max_object_jump_m);
     println!("| max stance-foot slide per frame (mm) | {:.4} |", total.max_stance_slide_m * 1000.0);
     println!("| max bone length error (mm) | {:.4} |", total.max_bone_error_m * 1000.0);
-    println!(
-        "| bodies other than the hands > {:.0} mm inside the object (frames / sequences) | {} / {} |",
-        BODY_OVERLAP_TOLERANCE_M * 1000.0,
-        total.body_overlap_frames,
-        total.body_overlap_sequences
-    );
-    println!("| deepest such overlap (mm) | {:.1} ({}) |", total.max_body_overlap_m * 1000.0, JOINT_NAMES[total.deepest_overlap_body]);
-    let by_body: Vec<String> = overlap_by_body(&total).iter().map(|(name, n)| format!("{name} {n}")).collect();
-    if !by_body.is_empty() {
-        println!("overlap frames by deepest body: {}", by_body.join(", "));
+    if total.overlap_measured_sequences == 0 {
+        println!("| bodies other than the hands inside the object | not measured (no catalogue object, so no collision model) |");
+    } else {
+        println!(
+            "| bodies other than the hands > {:.0} mm inside the object (frames / sequences, of {} with a collision model) | {} / {} |",
+            BODY_OVERLAP_TOLERANCE_M * 1000.0,
+            total.overlap_measured_sequences,
+            total.body_overlap_frames,
+            total.body_overlap_sequences
+        );
+        println!("| deepest such overlap (mm) | {:.1} ({}) |", total.max_body_overlap_m * 1000.0, JOINT_NAMES[total.deepest_overlap_body]);
+        let by_body: Vec<String> = overlap_by_body(&total).iter().map(|(name, n)| format!("{name} {n}")).collect();
+        if !by_body.is_empty() {
+            println!("overlap frames by deepest body: {}", by_body.join(", "));
+        }
     }
     println!("objects ({}): {}", objects.len(), objects.join(", "));
     println!("kinds ({}): {}", kinds.len(), kinds.join(", "));

@@ -49,8 +49,11 @@ pub struct SequenceQuality {
     pub max_stance_slide_m: f32,
     /// Largest deviation of a bone's length from the skeleton's.
     pub max_bone_error_m: f32,
+    /// Sequences whose object has a physics model (catalogue objects), so the overlap below was
+    /// measured.
+    pub overlap_measured_sequences: usize,
     /// Frames where a body other than the hands reaches more than [`BODY_OVERLAP_TOLERANCE_M`]
-    /// into the object's collision parts (0 when the object has no physics model).
+    /// into the object's collision parts.
     pub body_overlap_frames: usize,
     /// Sequences with at least one such frame.
     pub body_overlap_sequences: usize,
@@ -129,6 +132,7 @@ fn overlap_check(frames: &[Frame], fps: f32, probe: &OverlapProbe, q: &mut Seque
             (q.max_body_overlap_m, q.deepest_overlap_body) = (depth, body);
         }
     }
+    q.overlap_measured_sequences = 1;
     q.body_overlap_sequences = usize::from(q.body_overlap_frames > 0);
 }
 
@@ -147,6 +151,7 @@ pub fn combine(all: &[SequenceQuality]) -> SequenceQuality {
         total.max_object_jump_m = total.max_object_jump_m.max(q.max_object_jump_m);
         total.max_stance_slide_m = total.max_stance_slide_m.max(q.max_stance_slide_m);
         total.max_bone_error_m = total.max_bone_error_m.max(q.max_bone_error_m);
+        total.overlap_measured_sequences += q.overlap_measured_sequences;
         total.body_overlap_frames += q.body_overlap_frames;
         total.body_overlap_sequences += q.body_overlap_sequences;
         for (t, n) in total.overlap_frames_by_body.iter_mut().zip(q.overlap_frames_by_body) {
