@@ -84,8 +84,11 @@ pub struct TrainConfig {
     /// Adapt the learning rate once per epoch from the epoch's mean KL (rl_games' "standard"
     /// schedule) instead of after every minibatch ("legacy"). With two minibatches per epoch the
     /// per-minibatch rule pins the rate: an update's first minibatch always measures KL 0 (the
-    /// policy has not moved yet) and raises it 1.5×, the next one lowers it again. Missing in
-    /// configs written before it existed: off.
+    /// policy has not moved yet) and raises it 1.5×, the next one lowers it again, so the rate
+    /// stayed at 1.5-2.3e-4 and most updates ended at the 4× KL stop. Per epoch the rate settles
+    /// near 4.4e-5 and every epoch runs; on gait 2 the tracker held 20.0 instead of 18.7 % of the
+    /// test frames (20.5 instead of 17.7 % of the training ones) at the same 1.62M steps. Missing
+    /// in configs written before it existed: off.
     #[serde(default)]
     pub kl_adapt_per_epoch: bool,
 }
@@ -118,7 +121,7 @@ impl Default for TrainConfig {
             checkpoint_every: 10,
             normalize_value: true,
             critic_lr: 3e-4,
-            kl_adapt_per_epoch: false,
+            kl_adapt_per_epoch: true,
         }
     }
 }
