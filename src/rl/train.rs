@@ -10,8 +10,8 @@
 //! streams at each checkpoint boundary (every `checkpoint_every` iterations, where every
 //! environment is reseeded and reset, and its exploration noise restarts) derive from (seed, k).
 //! A checkpoint therefore holds the networks, normaliser, optimiser moments, learning rate and
-//! iteration; restoring it gives the same run as never stopping (same adapter, same thread count). Physics worlds need no
-//! serialising.
+//! iteration; restoring it gives the same run as never stopping (same adapter, same thread
+//! count). Physics worlds need no serialising.
 
 use super::gae::gae;
 use super::loss::{loss_gradients, ppo_loss, HostBatch, LossCoefs, LossValues};
