@@ -1,6 +1,6 @@
 //! PPO pieces against independent references: GAE against the direct discounted sum of TD errors,
 //! the PPO loss against its f64 CPU reference and its gradients against finite differences;
-//! training: resume equals an uninterrupted run, and a tiny policy improves its return.
+//! training: resume equals an uninterrupted run (also with failure-weighted starts), and a tiny policy improves its return.
 
 use hoi_gpu::gpu::{Gpu, HostTensor};
 use hoi_gpu::motion::skeleton::Skeleton;
@@ -11,6 +11,7 @@ use hoi_gpu::rl::policy::{gaussian_log_prob, ActorCritic, PolicyConfig};
 use hoi_gpu::rl::train::{TrainConfig, Trainer};
 use hoi_gpu::rng::Rng;
 use hoi_gpu::sim::runs::standing_reference;
+use hoi_gpu::sim::start_sampler::HardStartConfig;
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
@@ -166,6 +167,21 @@ fn params(t: &Trainer) -> Vec<Vec<f32>> {
 #[test]
 fn resume_from_a_checkpoint_equals_an_uninterrupted_run() {
     let (config, refs) = tiny_config();
+    resume_equals_uninterrupted(config, refs);
+}
+
+#[test]
+fn resume_with_failure_weighted_starts_equals_an_uninterrupted_run() {
+    let (mut config, refs) = tiny_config();
+    config.hard_starts = Some(HardStartConfig { bin_frames: 10, fail_steps: 8, floor: 0.1, decay: 0.9 });
+    let straight = resume_equals_uninterrupted(config, refs);
+    let counts = straight.start_sampler().expect("hard starts are on").counts();
+    assert!(counts.iter().any(|&c| c > 0.0), "episodes were counted: {counts:?}");
+}
+
+/// Trains 4 iterations straight and 2 + save + resume + 2, and checks both end the same; returns
+/// the uninterrupted trainer.
+fn resume_equals_uninterrupted(config: TrainConfig, refs: Vec<Arc<hoi_gpu::sim::vec_env::Reference>>) -> Trainer {
     let mut straight = Trainer::new(gpu(), config.clone(), refs.clone()).unwrap();
     for _ in 0..4 {
         straight.iterate().unwrap();
@@ -194,8 +210,10 @@ fn resume_from_a_checkpoint_equals_an_uninterrupted_run() {
     let (a, b) = (params(&straight), params(&resumed));
     assert!(a.iter().flatten().zip(b.iter().flatten()).all(|(x, y)| x.to_bits() == y.to_bits()), "resumed parameters differ from the uninterrupted run");
     assert_eq!(straight.norm.to_state(), resumed.norm.to_state());
-    assert_eq!(straight.value_norm.unwrap().to_exact(), resumed.value_norm.unwrap().to_exact());
+    assert_eq!(straight.value_norm.as_ref().unwrap().to_exact(), resumed.value_norm.as_ref().unwrap().to_exact());
     assert_eq!(straight.history.last().unwrap().mean_reward, resumed.history.last().unwrap().mean_reward);
+    assert_eq!(straight.start_sampler().map(|s| s.counts()), resumed.start_sampler().map(|s| s.counts()));
+    straight
 }
 
 #[test]

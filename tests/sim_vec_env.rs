@@ -1,5 +1,5 @@
 //! Parallel environments: determinism across thread counts (with a falling object too), tracking
-//! a standing reference, resets.
+//! a standing reference, resets, failure-weighted starts.
 
 use glam::{Mat3, Quat, Vec3};
 use hoi_gpu::geometry::objects::object;
@@ -10,6 +10,7 @@ use hoi_gpu::motion::skeleton::{joint, Skeleton, NUM_ROT_JOINTS};
 use hoi_gpu::sim::config::TaskConfig;
 use hoi_gpu::sim::humanoid::HumanoidDesc;
 use hoi_gpu::sim::pd::PdMode;
+use hoi_gpu::sim::start_sampler::HardStartConfig;
 use hoi_gpu::sim::termination::Mode;
 use hoi_gpu::sim::vec_env::{Reference, VecEnv, VecEnvConfig, ACTION_DIM, PHYSICS_STEPS_PER_POLICY_STEP};
 use hoi_gpu::sim::world::{ObjectDesc, World};
@@ -195,4 +196,38 @@ fn pd_targets_lead_the_reference_by_the_configured_frames_clamped_at_its_end() {
         assert_bit_identical(&positions(&step_env(lead, frame)), &positions(&by_hand(target, frame)));
     }
     assert_ne!(positions(&step_env(4, 5)), positions(&step_env(0, 5)), "a lead of 4 frames changes the step");
+}
+
+#[test]
+fn hard_starts_record_where_each_episode_began_and_stay_thread_independent() {
+    let refs = vec![arm_raise(25, None), arm_raise(12, None)];
+    let lengths = [25, 12];
+    let run = |threads: usize| {
+        let mut env = VecEnv::new(config(4, threads), refs.clone()).expect("env");
+        env.use_hard_starts(HardStartConfig { bin_frames: 5, fail_steps: 3, floor: 0.1, decay: 1.0 }).expect("sampler");
+        env.reset_all().expect("reset");
+        let (mut observed, mut ended) = (Vec::new(), 0usize);
+        for step in 0..40 {
+            env.step(&actions(4, step)).expect("step");
+            observed.extend_from_slice(env.observations());
+            for (end, &done) in env.last_episode_ends().iter().zip(env.dones()) {
+                if done < 0.5 {
+                    continue;
+                }
+                let end = end.expect("a done environment has an episode end");
+                assert!(end.termination.is_none(), "the slow arm raise is tracked: {end:?}");
+                assert_eq!(end.start_frame + end.steps, lengths[end.reference] - 1, "an unterminated episode runs from its start to its reference's last frame: {end:?}");
+                ended += 1;
+            }
+        }
+        (observed, env.start_sampler().expect("set above").counts(), ended)
+    };
+    let (one, counts_one, ended) = run(1);
+    let (two, counts_two, _) = run(2);
+    assert_bit_identical(&one, &two);
+    assert_eq!(counts_one, counts_two);
+    let (failures, episodes) = counts_one.split_at(counts_one.len() / 2);
+    assert!(ended >= 8, "only {ended} episodes ended");
+    assert_eq!(episodes.iter().sum::<f32>() as usize, ended, "every ended episode is counted once");
+    assert!(failures.iter().all(|&f| f == 0.0), "no episode was terminated: {failures:?}");
 }

@@ -23,6 +23,7 @@ use crate::rng::Rng;
 use crate::sim::config::TaskConfig;
 use crate::sim::obs::{ExactNormState, NormState, ObsLayout, RunningNorm, NORM_EPSILON};
 use crate::sim::pd::PdMode;
+use crate::sim::start_sampler::{HardStartConfig, StartSampler};
 use crate::sim::termination::Mode;
 use crate::sim::vec_env::{Reference, VecEnv, VecEnvConfig, ACTION_DIM};
 use anyhow::{bail, ensure, Context, Result};
@@ -37,6 +38,8 @@ pub const CHECKPOINT_FILE: &str = "tracker.safetensors";
 /// Name of the inference-only copy (networks and normaliser, no optimiser state) in a run folder:
 /// what `hoi-gpu track` loads and what ships in `assets/models/tracker/`.
 pub const POLICY_FILE: &str = "policy.safetensors";
+/// Checkpoint tensor of the failure-weighted start sampler's counts (with `hard_starts`).
+const START_COUNTS: &str = "start_sampler.counts";
 /// Format tag stored in every tracker checkpoint.
 pub const CHECKPOINT_FORMAT: &str = "hoi-gpu tracker 1";
 
@@ -91,6 +94,10 @@ pub struct TrainConfig {
     /// in configs written before it existed: off.
     #[serde(default)]
     pub kl_adapt_per_epoch: bool,
+    /// Failure-weighted episode starts (`sim::start_sampler`); None: uniform reference state
+    /// initialisation (and in configs written before it existed).
+    #[serde(default)]
+    pub hard_starts: Option<HardStartConfig>,
 }
 
 /// PD-target offset of a full action (rad). Our choice: 0.5 rather than π. A uniform offset of
@@ -122,6 +129,7 @@ impl Default for TrainConfig {
             normalize_value: true,
             critic_lr: 3e-4,
             kl_adapt_per_epoch: true,
+            hard_starts: None,
         }
     }
 }
@@ -135,6 +143,9 @@ impl TrainConfig {
         ensure!(self.lr > 0.0 && self.lr_min > 0.0 && self.lr_min <= self.lr_max, "learning rates must be positive with lr_min <= lr_max");
         ensure!(self.max_grad_norm > 0.0, "max_grad_norm must be positive");
         ensure!(self.critic_lr.is_finite() && self.critic_lr >= 0.0, "critic_lr {} must be >= 0 (0 = the actor's adapted rate)", self.critic_lr);
+        if let Some(h) = &self.hard_starts {
+            h.validate()?;
+        }
         Ok(())
     }
 
@@ -212,7 +223,10 @@ impl Trainer {
     pub fn new(gpu: &Gpu, config: TrainConfig, references: Vec<Arc<Reference>>) -> Result<Trainer> {
         config.validate()?;
         let env_cfg = VecEnvConfig { num_envs: config.envs, threads: config.threads, seed: config.seed, pd: PdMode::SoftLock, task: config.task.clone(), mode: Mode::Training };
-        let env = VecEnv::new(env_cfg, references).context("building the training environments")?;
+        let mut env = VecEnv::new(env_cfg, references).context("building the training environments")?;
+        if let Some(h) = &config.hard_starts {
+            env.use_hard_starts(h.clone())?;
+        }
         let model = ActorCritic::new(gpu, &config.policy, input_width(env.obs_dim()), ACTION_DIM, config.seed ^ 0x5EED)?;
         let opt = |ids: &[ParamId]| -> Result<AdamW> {
             let tensors: Vec<&Tensor> = ids.iter().map(|&id| model.store.get(id)).collect();
@@ -241,6 +255,9 @@ impl Trainer {
         if self.iteration.is_multiple_of(c.checkpoint_every) {
             self.env.reseed_and_reset(mix(c.seed, self.iteration, 1)).context("resetting the environments")?;
             self.noise.restart_all(&mut Rng::new(mix(c.seed, self.iteration, 3)));
+        }
+        if let Some(s) = self.env.start_sampler_mut() {
+            s.decay();
         }
         let mut rng = Rng::new(mix(c.seed, self.iteration, 2));
         let mut tally = EpisodeTally::default();
@@ -445,6 +462,11 @@ impl Trainer {
         self.lr = adapted_lr(self.lr, kl, &self.config);
     }
 
+    /// The failure-weighted start sampler, with `hard_starts`.
+    pub fn start_sampler(&self) -> Option<&StartSampler> {
+        self.env.start_sampler()
+    }
+
     /// Writes the run's checkpoint atomically; without `optimizer` only what inference needs.
     pub fn save(&self, path: &Path, optimizer: bool) -> Result<()> {
         let mut named: Vec<(String, &Tensor)> = self.model.store.named().map(|(n, t)| (n.to_string(), t)).collect();
@@ -460,6 +482,10 @@ impl Trainer {
         let state = self.norm.to_state();
         ck.tensors.insert("norm.mean".into(), HostTensor::new(&[state.mean.len()], state.mean)?);
         ck.tensors.insert("norm.var".into(), HostTensor::new(&[state.var.len()], state.var)?);
+        if let (true, Some(s)) = (optimizer, self.env.start_sampler()) {
+            let counts = s.counts();
+            ck.tensors.insert(START_COUNTS.into(), HostTensor::new(&[counts.len()], counts)?);
+        }
         ck.save(path)
     }
 
@@ -500,6 +526,10 @@ impl Trainer {
         }
         t.norm = read_norm(&ck, t.env.obs_dim(), t.config.task.obs.clip)?;
         t.value_norm = read_value_norm(&ck, &t.config)?;
+        if let Some(s) = t.env.start_sampler_mut() {
+            let n = 2 * s.bins();
+            s.set_counts(&ck.get(START_COUNTS, &[n])?.data).with_context(|| format!("checkpoint {}", path.display()))?;
+        }
         t.iteration = meta_parse(&ck, "iteration")?;
         t.policy_steps = meta_parse(&ck, "policy_steps")?;
         t.seconds = meta_parse(&ck, "seconds")?;

@@ -9,6 +9,7 @@ pub mod overlap;
 pub mod pd;
 pub mod reward;
 pub mod runs;
+pub mod start_sampler;
 pub mod termination;
 pub mod vec_env;
 pub mod world;

@@ -4,10 +4,11 @@
 //! One policy step (30 Hz) = PD targets from the action, 4 physics steps (120 Hz), then reward,
 //! termination and the next observation (`sim::obs`, `sim::reward`, `sim::termination`). An ended
 //! episode resets at once (reference state initialisation at a random frame of a random
-//! reference), so the observation row is already the new episode's first one; the observation of
-//! the state the episode ended in is kept in `final_observations` (PPO bootstraps the value of an
-//! episode cut by the time limit from it). With auto-reset off (`hoi-gpu track`) an ended
-//! environment stays where it ended until `reset_to` starts it again.
+//! reference, or failure-weighted with `sim::start_sampler`), so the observation row is already
+//! the new episode's first one; the observation of the state the episode ended in is kept in
+//! `final_observations` (PPO bootstraps the value of an episode cut by the time limit from it).
+//! With auto-reset off (`hoi-gpu track`) an ended environment stays where it ended until
+//! `reset_to` starts it again.
 //!
 //! Determinism: every environment owns its world and a random stream seeded from (seed, index),
 //! and environments never share state, so the buffers are bit-identical for any thread count.
@@ -17,6 +18,7 @@ use super::humanoid::HumanoidDesc;
 use super::obs::{write_obs, Contacts, ObsInput, ObsLayout};
 use super::pd::PdMode;
 use super::reward::reward;
+use super::start_sampler::{HardStartConfig, StartSampler};
 use super::termination::{box_corners, Mode, Termination, TerminationState};
 use super::world::{ObjectDesc, StepOutcome, World};
 use crate::motion::kinematics::SimState;
@@ -67,6 +69,9 @@ pub struct VecEnvConfig {
 /// Why the last episode of an environment ended and how long it ran.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EpisodeEnd {
+    /// The reference (index into the environments' references) and frame it started at.
+    pub reference: usize,
+    pub start_frame: usize,
     pub steps: usize,
     /// None: it reached the end of its reference or the episode cap.
     pub termination: Option<Termination>,
@@ -75,6 +80,9 @@ pub struct EpisodeEnd {
 struct Env {
     world: Option<World>,
     reference: Arc<Reference>,
+    /// Index of `reference` among the environments' references, and the frame its episode began.
+    reference_index: usize,
+    start_frame: usize,
     /// Index of the reference frame the simulation is at.
     t: usize,
     steps: usize,
@@ -92,6 +100,8 @@ pub struct VecEnv {
     cfg: VecEnvConfig,
     layout: ObsLayout,
     references: Vec<Arc<Reference>>,
+    /// Failure-weighted starts; None: uniform.
+    start_sampler: Option<StartSampler>,
     envs: Vec<Env>,
     pool: rayon::ThreadPool,
     obs: Vec<f32>,
@@ -127,6 +137,8 @@ impl VecEnv {
             .map(|i| Env {
                 world: None,
                 reference: references[0].clone(),
+                reference_index: 0,
+                start_frame: 0,
                 t: 0,
                 steps: 0,
                 rules: TerminationState::new(),
@@ -146,6 +158,7 @@ impl VecEnv {
             terminated: vec![0.0; n],
             layout,
             references,
+            start_sampler: None,
             envs,
             pool,
             cfg,
@@ -183,6 +196,22 @@ impl VecEnv {
     pub fn terminated(&self) -> &[f32] {
         &self.terminated
     }
+    /// From the next reset on, episodes start where a failure-weighted sampler over these
+    /// references draws, and every ended episode is counted in it.
+    pub fn use_hard_starts(&mut self, config: HardStartConfig) -> Result<()> {
+        let frames: Vec<usize> = self.references.iter().map(|r| r.states.len()).collect();
+        self.start_sampler = Some(StartSampler::new(config, &frames)?);
+        Ok(())
+    }
+
+    pub fn start_sampler(&self) -> Option<&StartSampler> {
+        self.start_sampler.as_ref()
+    }
+
+    pub fn start_sampler_mut(&mut self) -> Option<&mut StartSampler> {
+        self.start_sampler.as_mut()
+    }
+
     /// How each environment's last finished episode ended.
     pub fn last_episode_ends(&self) -> Vec<Option<EpisodeEnd>> {
         self.envs.iter().map(|e| e.last_end).collect()
@@ -226,7 +255,7 @@ impl VecEnv {
         ensure!(frame + 1 < r.states.len(), "reference {} has {} frames: cannot start at frame {frame}", r.name, r.states.len());
         let dim = self.layout.dim;
         let env = &mut self.envs[i];
-        env.start(&self.cfg, r, frame)?;
+        env.start(&self.cfg, r, reference, frame)?;
         env.observe(&self.cfg, &self.layout, &mut self.obs[i * dim..(i + 1) * dim])
     }
 
@@ -243,12 +272,12 @@ impl VecEnv {
 
     /// Resets every environment into a new random episode and writes its observation.
     pub fn reset_all(&mut self) -> Result<()> {
-        let (cfg, layout, refs) = (&self.cfg, &self.layout, &self.references);
+        let (cfg, layout, refs, sampler) = (&self.cfg, &self.layout, &self.references, self.start_sampler.as_ref());
         let envs = &mut self.envs;
         let obs = &mut self.obs;
         self.pool.install(|| {
             envs.par_iter_mut().zip(obs.par_chunks_mut(layout.dim)).try_for_each(|(env, out)| {
-                env.reset(cfg, refs)?;
+                env.reset(cfg, refs, sampler)?;
                 env.observe(cfg, layout, out)
             })
         })
@@ -259,7 +288,7 @@ impl VecEnv {
     /// reference frame's local rotation, scaled by `task.action_scale_rad`.
     pub fn step(&mut self, actions: &[f32]) -> Result<()> {
         ensure!(actions.len() == self.cfg.num_envs * ACTION_DIM, "got {} action floats, expected {} envs × {ACTION_DIM}", actions.len(), self.cfg.num_envs);
-        let (cfg, layout, refs, auto_reset) = (&self.cfg, &self.layout, &self.references, self.auto_reset);
+        let (cfg, layout, refs, auto_reset, sampler) = (&self.cfg, &self.layout, &self.references, self.auto_reset, self.start_sampler.as_ref());
         let envs = &mut self.envs;
         let obs_rows = self.obs.par_chunks_mut(layout.dim).zip(self.final_obs.par_chunks_mut(layout.dim));
         let rows = obs_rows.zip(self.rewards.par_iter_mut()).zip(self.dones.par_iter_mut()).zip(self.terminated.par_iter_mut());
@@ -281,10 +310,24 @@ impl VecEnv {
                     out.copy_from_slice(final_out);
                     return Ok(());
                 }
-                env.reset(cfg, refs)?;
+                env.reset(cfg, refs, sampler)?;
                 env.observe(cfg, layout, out)
             })
-        })
+        })?;
+        self.count_ended_episodes();
+        Ok(())
+    }
+
+    /// Counts the episodes the last step ended in the start sampler, in environment order (the
+    /// resets of this step drew from the counts as they were before it). Only with auto-reset,
+    /// where `done` means "ended in this step" (a finished environment reports done every step).
+    fn count_ended_episodes(&mut self) {
+        let Some(sampler) = self.start_sampler.as_mut().filter(|_| self.auto_reset) else { return };
+        for (env, &done) in self.envs.iter().zip(&self.dones) {
+            if let (true, Some(end)) = (done > 0.5, env.last_end) {
+                sampler.record(end.reference, end.start_frame, end.steps, end.termination.is_some());
+            }
+        }
     }
 }
 
@@ -293,15 +336,21 @@ impl Env {
         self.world.as_ref().expect("an environment has a world once reset")
     }
 
-    /// Reference state initialisation: a random frame (not the last) of a random reference.
-    fn reset(&mut self, cfg: &VecEnvConfig, refs: &[Arc<Reference>]) -> Result<()> {
-        let reference = refs[self.rng.below(refs.len())].clone();
-        let frame = self.rng.below(reference.states.len() - 1);
-        self.start(cfg, reference, frame)
+    /// Reference state initialisation: a random frame (not the last) of a random reference, or a
+    /// start drawn by `sampler`.
+    fn reset(&mut self, cfg: &VecEnvConfig, refs: &[Arc<Reference>], sampler: Option<&StartSampler>) -> Result<()> {
+        let (index, frame) = match sampler {
+            Some(s) => s.draw(&mut self.rng),
+            None => {
+                let index = self.rng.below(refs.len());
+                (index, self.rng.below(refs[index].states.len() - 1))
+            }
+        };
+        self.start(cfg, refs[index].clone(), index, frame)
     }
 
     /// Places the humanoid and the object in `reference`'s state at `frame` (not the last).
-    fn start(&mut self, cfg: &VecEnvConfig, reference: Arc<Reference>, frame: usize) -> Result<()> {
+    fn start(&mut self, cfg: &VecEnvConfig, reference: Arc<Reference>, reference_index: usize, frame: usize) -> Result<()> {
         let same_models = self.world.is_some()
             && Arc::ptr_eq(&reference.humanoid, &self.reference.humanoid)
             && opt_ptr_eq(&reference.object, &self.reference.object);
@@ -316,6 +365,8 @@ impl Env {
             };
         }
         self.t = frame;
+        self.start_frame = frame;
+        self.reference_index = reference_index;
         let start = &reference.states[self.t];
         self.world.as_mut().expect("world was just built").reset(start).with_context(|| format!("reset into {} frame {}", reference.name, self.t))?;
         self.reference = reference;
@@ -365,7 +416,7 @@ impl Env {
             self.rules.check(&cfg.task, cfg.mode, &sim, &self.contacts, reference, &self.keypoints)
         };
         let out_of_time = self.t + 1 >= self.reference.states.len() || self.steps >= cfg.task.max_episode_steps;
-        let end = (termination.is_some() || out_of_time).then_some(EpisodeEnd { steps: self.steps, termination });
+        let end = (termination.is_some() || out_of_time).then_some(EpisodeEnd { reference: self.reference_index, start_frame: self.start_frame, steps: self.steps, termination });
         Ok((r, end))
     }
 
