@@ -69,8 +69,11 @@ fn train_then_track_writes_a_dataset_that_eval_track_scores() {
     let (data, run, sim, open) = (tmp.path().join("data"), tmp.path().join("run"), tmp.path().join("sim"), tmp.path().join("open"));
     dataset(&data);
     let cfg = tiny_config(tmp.path(), s(&data));
-    // --refs adds a prediction folder's test split (here the same folder's) to the references.
-    ok(&["train", "tracker", "--data", s(&data), "--out", s(&run), "--iterations", "1", "--envs", "2", "--config", &cfg, "--refs", s(&data)]);
+    let printed: serde_json::Value = serde_json::from_str(&ok(&["train", "tracker", "--data", s(&data), "--out", "unused", "--hard-starts", "--print-config"])).unwrap();
+    assert_eq!(printed["hard_starts"]["bin_frames"], 30, "{printed}");
+    // --refs adds a prediction folder's test split (here the same folder's) to the references;
+    // with --hard-starts the resume below also restores the start sampler's counts.
+    ok(&["train", "tracker", "--data", s(&data), "--out", s(&run), "--iterations", "1", "--envs", "2", "--config", &cfg, "--refs", s(&data), "--hard-starts"]);
     let err = fails(&["train", "tracker", "--data", s(&data), "--out", s(&tmp.path().join("r2")), "--iterations", "1", "--refs", s(&tmp.path().join("nowhere"))]);
     assert!(err.contains("--refs"), "{err}");
     for f in ["tracker.safetensors", "policy.safetensors", "curves.json", "curves.mcap", "curves.png"] {
@@ -78,7 +81,9 @@ fn train_then_track_writes_a_dataset_that_eval_track_scores() {
     }
     let again = fails(&["train", "tracker", "--data", s(&data), "--out", s(&run), "--iterations", "2", "--envs", "2", "--config", &cfg]);
     assert!(again.contains("--resume"), "{again}");
-    ok(&["train", "tracker", "--data", s(&data), "--out", s(&run), "--iterations", "2", "--resume"]);
+    let other_refs = fails(&["train", "tracker", "--data", s(&data), "--out", s(&run), "--iterations", "2", "--resume"]);
+    assert!(other_refs.contains("the same --data and --refs"), "the start sampler's counts fit only the run's references: {other_refs}");
+    ok(&["train", "tracker", "--data", s(&data), "--out", s(&run), "--iterations", "2", "--resume", "--refs", s(&data)]);
     let curves: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(run.join("curves.json")).unwrap()).unwrap();
     assert_eq!(curves.len(), 2, "the resumed run continued to iteration 2");
 

@@ -57,6 +57,11 @@ pub struct TrainTrackerArgs {
     /// PHC's network size [1024, 512] instead of the default [256, 128].
     #[arg(long)]
     phc_network: bool,
+    /// Failure-weighted episode starts with their default settings (`hard_starts` in the
+    /// config JSON sets them): 1 s bins of each reference drawn more often the more often the
+    /// policy's episodes from them end within 1 s.
+    #[arg(long)]
+    hard_starts: bool,
 }
 
 #[derive(Args)]
@@ -117,6 +122,9 @@ fn train_config(a: &TrainTrackerArgs) -> Result<TrainConfig> {
     }
     if a.phc_network {
         c.policy = hoi_gpu::rl::policy::PolicyConfig::phc();
+    }
+    if a.hard_starts && c.hard_starts.is_none() {
+        c.hard_starts = Some(hoi_gpu::sim::start_sampler::HardStartConfig::default());
     }
     if let Some(n) = a.envs {
         c.envs = n;

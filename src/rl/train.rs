@@ -527,8 +527,8 @@ impl Trainer {
         t.norm = read_norm(&ck, t.env.obs_dim(), t.config.task.obs.clip)?;
         t.value_norm = read_value_norm(&ck, &t.config)?;
         if let Some(s) = t.env.start_sampler_mut() {
-            let n = 2 * s.bins();
-            s.set_counts(&ck.get(START_COUNTS, &[n])?.data).with_context(|| format!("checkpoint {}", path.display()))?;
+            let counts = ck.tensors.get(START_COUNTS).with_context(|| format!("checkpoint {} has no {START_COUNTS} although its config has hard_starts", path.display()))?;
+            s.set_counts(&counts.data).with_context(|| format!("checkpoint {}: resume with the references the run trained on (the same --data and --refs)", path.display()))?;
         }
         t.iteration = meta_parse(&ck, "iteration")?;
         t.policy_steps = meta_parse(&ck, "policy_steps")?;
