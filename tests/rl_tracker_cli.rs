@@ -70,7 +70,7 @@ fn train_then_track_writes_a_dataset_that_eval_track_scores() {
     dataset(&data);
     let cfg = tiny_config(tmp.path(), s(&data));
     let printed: serde_json::Value = serde_json::from_str(&ok(&["train", "tracker", "--data", s(&data), "--out", "unused", "--hard-starts", "--print-config"])).unwrap();
-    assert_eq!(printed["hard_starts"]["bin_frames"], 30, "{printed}");
+    assert_eq!(printed["hard_starts"]["bin_frames"], 60, "{printed}");
     // --refs adds a prediction folder's test split (here the same folder's) to the references;
     // with --hard-starts the resume below also restores the start sampler's counts.
     ok(&["train", "tracker", "--data", s(&data), "--out", s(&run), "--iterations", "1", "--envs", "2", "--config", &cfg, "--refs", s(&data), "--hard-starts"]);

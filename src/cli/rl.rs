@@ -58,7 +58,7 @@ pub struct TrainTrackerArgs {
     #[arg(long)]
     phc_network: bool,
     /// Failure-weighted episode starts with their default settings (`hard_starts` in the
-    /// config JSON sets them): 1 s bins of each reference drawn more often the more often the
+    /// config JSON sets them): 2 s bins of each reference drawn more often the more often the
     /// policy's episodes from them end within 1 s.
     #[arg(long)]
     hard_starts: bool,

@@ -31,9 +31,14 @@ pub struct HardStartConfig {
     pub decay: f32,
 }
 
+/// Defaults sized for the default data and run: 360 train references of ~420 frames make ~2,600
+/// bins of 2 s, and 64 environments end ~60 episodes per iteration (2,048 policy steps at ~35
+/// per episode), so a decay of 0.995 per iteration keeps ~4-5 episodes per bin in the counts.
+/// With 1 s bins and 0.98 there were ~0.5, so the Beta prior decided every weight and the draw
+/// stayed almost uniform.
 impl Default for HardStartConfig {
     fn default() -> Self {
-        HardStartConfig { bin_frames: 30, fail_steps: 30, floor: 0.1, decay: 0.98 }
+        HardStartConfig { bin_frames: 60, fail_steps: 30, floor: 0.1, decay: 0.995 }
     }
 }
 
