@@ -231,3 +231,19 @@ fn hard_starts_record_where_each_episode_began_and_stay_thread_independent() {
     assert_eq!(episodes.iter().sum::<f32>() as usize, ended, "every ended episode is counted once");
     assert!(failures.iter().all(|&f| f == 0.0), "no episode was terminated: {failures:?}");
 }
+
+#[test]
+fn first_frame_starts_take_their_share_of_the_resets() {
+    let refs = vec![arm_raise(30, None), arm_raise(20, None)];
+    let mut env = VecEnv::new(config(64, 2), refs).expect("env");
+    let at_zero = |env: &VecEnv| (0..64).filter(|&i| env.frame(i) == 0).count();
+    // Uniform starts put ~1/24 of the episodes at frame 0.
+    assert!(at_zero(&env) < 12, "{} of 64 at frame 0", at_zero(&env));
+    env.use_first_frame_starts(1.0).expect("share");
+    env.reset_all().expect("reset");
+    assert_eq!(at_zero(&env), 64);
+    env.use_first_frame_starts(0.5).expect("share");
+    env.reset_all().expect("reset");
+    assert!((20..=44).contains(&at_zero(&env)), "{} of 64 at frame 0", at_zero(&env));
+    assert!(env.use_first_frame_starts(1.5).is_err());
+}

@@ -98,6 +98,14 @@ pub struct TrainConfig {
     /// initialisation (and in configs written before it existed).
     #[serde(default)]
     pub hard_starts: Option<HardStartConfig>,
+    /// Share of the episodes that start at frame 0 of a random reference, as every evaluation
+    /// episode does (the rest as above). Uniform starts begin only ~6 % of the episodes more than
+    /// 1 s before the first hand contact (most frames carry or stand after the release), while
+    /// 17 of the 48 test episodes of the tracker shipped before ended before that contact, most
+    /// after the body had drifted off its walk (0.35 m in 45 frames in one). Missing in configs
+    /// written before it existed: 0.
+    #[serde(default)]
+    pub first_frame_share: f32,
 }
 
 /// PD-target offset of a full action (rad). Our choice: 0.5 rather than π. A uniform offset of
@@ -130,6 +138,7 @@ impl Default for TrainConfig {
             critic_lr: 3e-4,
             kl_adapt_per_epoch: true,
             hard_starts: None,
+            first_frame_share: 0.0,
         }
     }
 }
@@ -146,6 +155,7 @@ impl TrainConfig {
         if let Some(h) = &self.hard_starts {
             h.validate()?;
         }
+        ensure!((0.0..=1.0).contains(&self.first_frame_share), "first_frame_share {} must lie in [0, 1]", self.first_frame_share);
         Ok(())
     }
 
@@ -227,6 +237,7 @@ impl Trainer {
         if let Some(h) = &config.hard_starts {
             env.use_hard_starts(h.clone())?;
         }
+        env.use_first_frame_starts(config.first_frame_share)?;
         let model = ActorCritic::new(gpu, &config.policy, input_width(env.obs_dim()), ACTION_DIM, config.seed ^ 0x5EED)?;
         let opt = |ids: &[ParamId]| -> Result<AdamW> {
             let tensors: Vec<&Tensor> = ids.iter().map(|&id| model.store.get(id)).collect();

@@ -77,6 +77,15 @@ pub struct EpisodeEnd {
     pub termination: Option<Termination>,
 }
 
+/// How auto-reset episodes pick their start (`Env::reset`).
+#[derive(Default)]
+struct Starts {
+    /// Failure-weighted starts; None: uniform over each reference's frames.
+    sampler: Option<StartSampler>,
+    /// Share of the resets at frame 0 of a random reference.
+    first_frame_share: f32,
+}
+
 struct Env {
     world: Option<World>,
     reference: Arc<Reference>,
@@ -100,8 +109,7 @@ pub struct VecEnv {
     cfg: VecEnvConfig,
     layout: ObsLayout,
     references: Vec<Arc<Reference>>,
-    /// Failure-weighted starts; None: uniform.
-    start_sampler: Option<StartSampler>,
+    starts: Starts,
     envs: Vec<Env>,
     pool: rayon::ThreadPool,
     obs: Vec<f32>,
@@ -158,7 +166,7 @@ impl VecEnv {
             terminated: vec![0.0; n],
             layout,
             references,
-            start_sampler: None,
+            starts: Starts::default(),
             envs,
             pool,
             cfg,
@@ -200,16 +208,24 @@ impl VecEnv {
     /// references draws, and every ended episode is counted in it.
     pub fn use_hard_starts(&mut self, config: HardStartConfig) -> Result<()> {
         let frames: Vec<usize> = self.references.iter().map(|r| r.states.len()).collect();
-        self.start_sampler = Some(StartSampler::new(config, &frames)?);
+        self.starts.sampler = Some(StartSampler::new(config, &frames)?);
+        Ok(())
+    }
+
+    /// From the next reset on, a share `share` of the episodes starts at frame 0 of a random
+    /// reference, where evaluation starts every reference.
+    pub fn use_first_frame_starts(&mut self, share: f32) -> Result<()> {
+        ensure!((0.0..=1.0).contains(&share), "first-frame share {share} must lie in [0, 1]");
+        self.starts.first_frame_share = share;
         Ok(())
     }
 
     pub fn start_sampler(&self) -> Option<&StartSampler> {
-        self.start_sampler.as_ref()
+        self.starts.sampler.as_ref()
     }
 
     pub fn start_sampler_mut(&mut self) -> Option<&mut StartSampler> {
-        self.start_sampler.as_mut()
+        self.starts.sampler.as_mut()
     }
 
     /// How each environment's last finished episode ended.
@@ -272,12 +288,12 @@ impl VecEnv {
 
     /// Resets every environment into a new random episode and writes its observation.
     pub fn reset_all(&mut self) -> Result<()> {
-        let (cfg, layout, refs, sampler) = (&self.cfg, &self.layout, &self.references, self.start_sampler.as_ref());
+        let (cfg, layout, refs, starts) = (&self.cfg, &self.layout, &self.references, &self.starts);
         let envs = &mut self.envs;
         let obs = &mut self.obs;
         self.pool.install(|| {
             envs.par_iter_mut().zip(obs.par_chunks_mut(layout.dim)).try_for_each(|(env, out)| {
-                env.reset(cfg, refs, sampler)?;
+                env.reset(cfg, refs, starts)?;
                 env.observe(cfg, layout, out)
             })
         })
@@ -288,7 +304,7 @@ impl VecEnv {
     /// reference frame's local rotation, scaled by `task.action_scale_rad`.
     pub fn step(&mut self, actions: &[f32]) -> Result<()> {
         ensure!(actions.len() == self.cfg.num_envs * ACTION_DIM, "got {} action floats, expected {} envs × {ACTION_DIM}", actions.len(), self.cfg.num_envs);
-        let (cfg, layout, refs, auto_reset, sampler) = (&self.cfg, &self.layout, &self.references, self.auto_reset, self.start_sampler.as_ref());
+        let (cfg, layout, refs, auto_reset, starts) = (&self.cfg, &self.layout, &self.references, self.auto_reset, &self.starts);
         let envs = &mut self.envs;
         let obs_rows = self.obs.par_chunks_mut(layout.dim).zip(self.final_obs.par_chunks_mut(layout.dim));
         let rows = obs_rows.zip(self.rewards.par_iter_mut()).zip(self.dones.par_iter_mut()).zip(self.terminated.par_iter_mut());
@@ -310,7 +326,7 @@ impl VecEnv {
                     out.copy_from_slice(final_out);
                     return Ok(());
                 }
-                env.reset(cfg, refs, sampler)?;
+                env.reset(cfg, refs, starts)?;
                 env.observe(cfg, layout, out)
             })
         })?;
@@ -322,7 +338,7 @@ impl VecEnv {
     /// resets of this step drew from the counts as they were before it). Only with auto-reset,
     /// where `done` means "ended in this step" (a finished environment reports done every step).
     fn count_ended_episodes(&mut self) {
-        let Some(sampler) = self.start_sampler.as_mut().filter(|_| self.auto_reset) else { return };
+        let Some(sampler) = self.starts.sampler.as_mut().filter(|_| self.auto_reset) else { return };
         for (env, &done) in self.envs.iter().zip(&self.dones) {
             if let (true, Some(end)) = (done > 0.5, env.last_end) {
                 sampler.record(end.reference, end.start_frame, end.steps, end.termination.is_some());
@@ -336,12 +352,14 @@ impl Env {
         self.world.as_ref().expect("an environment has a world once reset")
     }
 
-    /// Reference state initialisation: a random frame (not the last) of a random reference, or a
-    /// start drawn by `sampler`.
-    fn reset(&mut self, cfg: &VecEnvConfig, refs: &[Arc<Reference>], sampler: Option<&StartSampler>) -> Result<()> {
-        let (index, frame) = match sampler {
-            Some(s) => s.draw(&mut self.rng),
-            None => {
+    /// Reference state initialisation: a random frame (not the last) of a random reference, a
+    /// start drawn by the failure-weighted sampler, or (with `first_frame_share`) frame 0.
+    fn reset(&mut self, cfg: &VecEnvConfig, refs: &[Arc<Reference>], starts: &Starts) -> Result<()> {
+        let at_first_frame = starts.first_frame_share > 0.0 && self.rng.unit() < starts.first_frame_share;
+        let (index, frame) = match (&starts.sampler, at_first_frame) {
+            (_, true) => (self.rng.below(refs.len()), 0),
+            (Some(s), false) => s.draw(&mut self.rng),
+            (None, false) => {
                 let index = self.rng.below(refs.len());
                 (index, self.rng.below(refs[index].states.len() - 1))
             }
