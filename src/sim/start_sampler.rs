@@ -55,10 +55,10 @@ impl HardStartConfig {
 #[derive(Clone, Debug)]
 pub struct StartSampler {
     config: HardStartConfig,
-    /// Startable frames of each reference (all but the last).
-    startable: Vec<usize>,
     /// Index of each reference's first bin in the flat arrays.
     first_bin: Vec<usize>,
+    /// Startable frames in each flat bin.
+    bin_len: Vec<usize>,
     /// Decayed number of failed episodes per bin.
     failures: Vec<f32>,
     /// Decayed number of episodes per bin.
@@ -70,14 +70,16 @@ impl StartSampler {
     pub fn new(config: HardStartConfig, frames: &[usize]) -> Result<StartSampler> {
         config.validate()?;
         ensure!(!frames.is_empty() && frames.iter().all(|&f| f >= 2), "every reference needs at least 2 frames to start from");
-        let startable: Vec<usize> = frames.iter().map(|f| f - 1).collect();
+        // Every frame but the last can start an episode.
+        let startable = frames.iter().map(|f| f - 1);
         let mut first_bin = Vec::with_capacity(frames.len());
-        let mut bins = 0;
-        for &s in &startable {
-            first_bin.push(bins);
-            bins += s.div_ceil(config.bin_frames);
+        let mut bin_len = Vec::new();
+        for s in startable {
+            first_bin.push(bin_len.len());
+            bin_len.extend((0..s).step_by(config.bin_frames).map(|start| config.bin_frames.min(s - start)));
         }
-        Ok(StartSampler { config, startable, first_bin, failures: vec![0.0; bins], episodes: vec![0.0; bins] })
+        let bins = bin_len.len();
+        Ok(StartSampler { config, first_bin, bin_len, failures: vec![0.0; bins], episodes: vec![0.0; bins] })
     }
 
     pub fn config(&self) -> &HardStartConfig {
@@ -100,13 +102,11 @@ impl StartSampler {
     /// (reference, frame of it, frames in it) of flat bin `b`.
     fn bin_span(&self, b: usize) -> (usize, usize, usize) {
         let r = self.first_bin.partition_point(|&f| f <= b) - 1;
-        let start = (b - self.first_bin[r]) * self.config.bin_frames;
-        (r, start, self.config.bin_frames.min(self.startable[r] - start))
+        (r, (b - self.first_bin[r]) * self.config.bin_frames, self.bin_len[b])
     }
 
     fn weight(&self, b: usize) -> f64 {
-        let (_, _, len) = self.bin_span(b);
-        len as f64 * (self.config.floor + self.failure_rate(b)) as f64
+        self.bin_len[b] as f64 * (self.config.floor + self.failure_rate(b)) as f64
     }
 
     /// A start (reference, frame): a bin by weight, then a frame of it uniformly.
