@@ -1,7 +1,8 @@
-// Writes a row-major matrix into an rgba32float texture for matmul_texture.wgsl when a plain
-// copy cannot (rows not a whole number of 256-byte texture rows, or zero rows to add): texel
-// (cq, r) holds x[r, 4 cq .. 4 cq + 3], zero past the matrix's `cols` columns and `rows` rows
-// (the texture has `tex_rows` >= rows), so the matmul needs no bounds checks along K.
+// Writes a row-major matrix into an rgba32float texture for matmul_texture.wgsl when copies
+// cannot (rows that end in a partial texel, or zero rows to add) or would cost more (rows of
+// fewer than 64 floats): texel (cq, r) holds x[r, 4 cq .. 4 cq + 3], zero past the matrix's
+// `cols` columns and `rows` rows (the texture has `tex_rows` >= rows), so the matmul needs no
+// bounds checks along K.
 
 struct Params {
     rows: u32,

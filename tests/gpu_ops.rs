@@ -45,7 +45,9 @@ fn texture_matmul_at_every_transpose_and_ragged_shape() {
     // Operands whose rows are multiples of 64 floats are copied into their textures instead of
     // packed, into textures one texel wider and taller than that (no power-of-two sides):
     // (64, 128, 64) copies every operand at every transpose; with (128, 64, 70) the operands
-    // stored with K as their row axis still need the packing kernel for their zero rows.
+    // stored with K as their row axis still need the packing kernel for their zero rows. Rows of
+    // whole texels that are not whole 256-byte texture rows (516 and 300 floats) go in a copy per
+    // row.
     let g = gpu();
     let mut rng = Rng::new(11);
     for (m, n, k) in [(70, 261, 221), (33, 5, 3), (1, 1, 1), (64, 300, 516), (64, 128, 64), (128, 64, 70)] {

@@ -113,6 +113,23 @@ impl Recorder {
         );
     }
 
+    /// Records the copy of `rows` rows of `row_bytes` bytes (a multiple of 16), one after
+    /// another in `buffer`, into the first `rows` texel rows of `texture`: a copy per row, since
+    /// wgpu takes a buffer's row stride only in multiples of 256 bytes (a single row needs none).
+    pub(crate) fn copy_rows_to_texture(&mut self, device: &wgpu::Device, buffer: &wgpu::Buffer, row_bytes: u32, rows: u32, texture: &wgpu::Texture) {
+        let encoder = self.encoder(device);
+        let size = wgpu::Extent3d { width: row_bytes / 16, height: 1, depth_or_array_layers: 1 };
+        for r in 0..rows {
+            let layout = wgpu::TexelCopyBufferLayout { offset: r as u64 * row_bytes as u64, bytes_per_row: None, rows_per_image: None };
+            let origin = wgpu::Origin3d { x: 0, y: r, z: 0 };
+            encoder.copy_buffer_to_texture(
+                wgpu::TexelCopyBufferInfo { buffer, layout },
+                wgpu::TexelCopyTextureInfo { texture, mip_level: 0, origin, aspect: wgpu::TextureAspect::All },
+                size,
+            );
+        }
+    }
+
     /// Records zeroing of the first `bytes` (a multiple of 4) of `buffer`.
     pub(crate) fn clear(&mut self, device: &wgpu::Device, buffer: &wgpu::Buffer, bytes: u64) {
         self.operand_textures.written(buffer);

@@ -16,9 +16,12 @@ use super::tensor::Tensor;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, Weak};
 
-/// Writes a row-major matrix into a zero-padded texture (`matmul_pack.wgsl`), for rows a plain
-/// copy cannot take.
+/// Writes a row-major matrix into a zero-padded texture (`matmul_pack.wgsl`), for rows copies
+/// cannot take (a partial last texel, zero rows to add) or narrow ones.
 const PACK: Kernel = Kernel { shader: &MATMUL_PACK, entry: "matmul_pack", reads: 1, writes: 1, constants: &[], io: Io::TexturesOut };
+
+/// Narrowest rows (floats) copied into a texture rather than packed by a kernel.
+const MIN_COPIED_COLS: usize = 64;
 
 /// Idle textures kept per size; more are released.
 const MAX_IDLE_PER_SIZE: usize = 8;
@@ -71,18 +74,22 @@ impl ScratchTexture {
     }
 
     /// Records the copy of `buffer`, whose rows of 4 · width floats are exactly the texture's
-    /// rows, into the texture's `width` x `height` texels: a memcpy, where a packing kernel
-    /// moves ~1 GB/s on lavapipe. wgpu needs rows of a multiple of 256 bytes (width a multiple
-    /// of 16 texels).
+    /// rows, into the texture's `width` x `height` texels: memcpys, where a packing kernel
+    /// moves 0.1-1 GB/s on lavapipe. Rows of a multiple of 256 bytes (width a multiple of 16
+    /// texels) go in one copy; others, which wgpu cannot stride over, in a copy per row.
     pub(crate) fn copy_from(&self, gpu: &Gpu, buffer: &wgpu::Buffer) {
         let (width, height) = self.size;
-        debug_assert!(width % 16 == 0 && buffer.size() >= self.bytes(), "copy_from needs 256-byte rows and a large enough buffer");
+        debug_assert!(buffer.size() >= self.bytes(), "copy_from needs a large enough buffer");
         let texture = &self.texture.as_ref().expect("a scratch texture holds its texture until dropped").0;
         let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
         let device = &gpu.inner.device;
         let cost = Cost { flops: None, bytes: 2 * self.bytes() };
         gpu.record_work("copy_to_texture", bytemuck::cast_slice(&[width, height]), [0; 3], cost, |r| {
-            r.copy_to_texture(device, buffer, 16 * width, texture, size)
+            if width % 16 == 0 {
+                r.copy_to_texture(device, buffer, 16 * width, texture, size)
+            } else {
+                r.copy_rows_to_texture(device, buffer, 16 * width, height, texture)
+            }
         });
     }
 
@@ -183,8 +190,9 @@ pub(crate) fn stored_texture(gpu: &Gpu, x: &Tensor, (rows, cols): (usize, usize)
     }
     let tex_cols4 = cols.div_ceil(4);
     let texture = Arc::new(ScratchTexture::new(gpu, tex_cols4 as u32, tex_rows as u32));
-    // Rows that are whole 256-byte texture rows, and no padding rows: the tensor is the texture.
-    if cols % 64 == 0 && tex_rows == rows {
+    // Whole texels per row and no padding rows: the tensor is the texture. Rows of fewer than
+    // 64 floats are packed, where a copy per row would cost more than the kernel.
+    if cols % 4 == 0 && cols >= MIN_COPIED_COLS && tex_rows == rows {
         texture.copy_from(gpu, x.buffer());
     } else {
         let params = PackParams { rows: rows as u32, cols: cols as u32, tex_rows: tex_rows as u32, tex_cols4: tex_cols4 as u32 };
