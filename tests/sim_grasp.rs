@@ -1,4 +1,5 @@
 //! A box squeezed between the two palms is held against gravity; with the arms open it falls.
+//! The measured hand forces obey Coulomb friction: holding takes a squeeze.
 
 use glam::{Quat, Vec3};
 use hoi_gpu::geometry::objects::{Primitive, Shape};
@@ -6,6 +7,8 @@ use hoi_gpu::motion::fk::{forward, rotation_joint};
 use hoi_gpu::motion::kinematics::{BodyState, SimState};
 use hoi_gpu::motion::skeleton::{joint, Skeleton, NUM_JOINTS, NUM_ROT_JOINTS};
 use hoi_gpu::sim::humanoid::HumanoidDesc;
+use hoi_gpu::sim::mjcf::FRICTION;
+use hoi_gpu::sim::obs::Contacts;
 use hoi_gpu::sim::pd::PdMode;
 use hoi_gpu::sim::world::{ObjectDesc, StepOutcome, World};
 use std::f32::consts::FRAC_PI_2;
@@ -27,16 +30,18 @@ fn posed(skel: &Skeleton, local: &[Quat; NUM_ROT_JOINTS]) -> [BodyState; NUM_JOI
     std::array::from_fn(|j| BodyState { pos: pose.positions[j], rot: pose.rotations[rotation_joint(j)], ..BodyState::REST })
 }
 
-/// Box drop (m) after 2 s, and whether both hands touch it then, with the shoulders' targets turned `squeeze_rad` further inward than the
-/// pose that just touches the box.
-fn box_drop_after_2s(squeeze_rad: f32) -> (f32, bool) {
+const BOX_KG: f32 = 1.0;
+
+/// Box drop (m) after 2 s and the contacts measured then, with the shoulders' targets turned
+/// `squeeze_rad` further inward than the pose that just touches the box.
+fn box_drop_after_2s(squeeze_rad: f32) -> (f32, Contacts) {
     let skel = Skeleton::neutral();
     let touch = 0.16;
     let bodies = posed(&skel, &arms_forward(touch));
     let (l, r) = (bodies[joint::LEFT_PALM].pos, bodies[joint::RIGHT_PALM].pos);
     let centre = (l + r) * 0.5;
     let half = Vec3::new(0.08, (l.y - r.y) * 0.5 - 0.002, 0.08);
-    let object = ObjectDesc { parts: vec![Primitive { shape: Shape::Cuboid { half_extents: half }, center: Vec3::ZERO, rotation: Quat::IDENTITY }], mass_kg: 1.0 };
+    let object = ObjectDesc { parts: vec![Primitive { shape: Shape::Cuboid { half_extents: half }, center: Vec3::ZERO, rotation: Quat::IDENTITY }], mass_kg: BOX_KG };
     let mut w = World::new(Arc::new(HumanoidDesc::from_skeleton(&skel)), Some(Arc::new(object)), PdMode::SoftLock).expect("world");
     let state = SimState { bodies, object: BodyState { pos: centre, ..BodyState::REST }, contact: [1.0, 1.0, 1.0, 1.0] };
     w.reset(&state).expect("reset");
@@ -48,15 +53,22 @@ fn box_drop_after_2s(squeeze_rad: f32) -> (f32, bool) {
     }
     let end = w.state();
     assert!((end.bodies[0].pos.z - skel.pelvis_rest_height()).abs() < 0.1, "the humanoid keeps standing");
-    let c = w.contacts();
-    (centre.z - end.object.pos.z, c.label(0) && c.label(1))
+    (centre.z - end.object.pos.z, w.contacts())
 }
 
 #[test]
 fn box_between_pressed_palms_is_held_for_two_seconds() {
-    let (held, touching) = box_drop_after_2s(0.25);
+    let (held, c) = box_drop_after_2s(0.25);
     assert!(held < 0.05, "squeezed box dropped {held} m");
-    assert!(touching, "both hands touch the held box");
-    let (open, _) = box_drop_after_2s(-0.4);
+    assert!(c.label(0) && c.label(1), "both hands touch the held box");
+    // Friction of at most μ·F per hand carries the weight, so each hand presses with at least
+    // m·g / (2μ) (a unit error, such as an impulse divided by the step twice, would give
+    // hundreds of kilonewtons; this squeeze gives ~550 N).
+    let least = BOX_KG * 9.81 / (2.0 * FRICTION);
+    for (hand, f) in c.hand_force_n.iter().enumerate() {
+        assert!(*f >= 0.95 * least && *f < 2000.0, "hand {hand} presses {f} N; holding takes at least {least} N");
+    }
+    let (open, c) = box_drop_after_2s(-0.4);
     assert!(open > 0.3, "with the arms opened the box should fall, dropped only {open} m");
+    assert_eq!(c.hand_force_n, [0.0; 2], "open hands press on nothing");
 }

@@ -49,6 +49,7 @@ fn matching_contacts(s: &SimState) -> Contacts {
         object: bit(s.contact[0], joint::LEFT_PALM) | bit(s.contact[1], joint::RIGHT_PALM),
         floor: bit(s.contact[2], joint::LEFT_FOOT) | bit(s.contact[3], joint::RIGHT_FOOT),
         object_floor: false,
+        hand_force_n: [0.0; 2],
     }
 }
 
@@ -76,9 +77,35 @@ mod reward_terms {
         assert!(close(r.total, 1.1, 1e-6), "{}", r.total);
         assert!(close(r.human, 1.2, 1e-6) && close(r.object, 1.0, 1e-6));
         let named = r.named();
-        let terms: f32 = named[..9].iter().map(|(_, v)| v).sum();
+        let terms: f32 = named[..10].iter().map(|(_, v)| v).sum();
         assert!(close(terms, r.human + r.object, 1e-6));
-        assert_eq!(named[11], ("total", r.total));
+        assert_eq!(named[12], ("total", r.total));
+        assert_eq!(r.grip, 0.0, "the grip term is off by default");
+    }
+
+    #[test]
+    fn grip_term_pays_for_the_force_of_the_hands_the_reference_holds_with() {
+        // Reference: both hands on the object. Left presses 15 N, right 60 N: with 30 N for the
+        // whole term, (0.5 + 1) / 2 of w_grip = 0.4 goes to r_g.
+        let mut cfg = TaskConfig::default();
+        cfg.reward.grip = 0.4;
+        let s = scene(5);
+        let pressing = Contacts { hand_force_n: [15.0, 60.0], ..matching_contacts(&s) };
+        let r = reward(&cfg, &s, &pressing, &s);
+        assert!(close(r.grip, 0.3, 1e-6), "{}", r.grip);
+        let plain = reward(&TaskConfig::default(), &s, &pressing, &s);
+        assert!(close(r.human, plain.human + 0.3, 1e-6) && close(r.total, plain.total + 0.5 * 0.3, 1e-6));
+        // Only the hands the reference holds with count; none held, none guided: nothing.
+        let mut one_hand = s.clone();
+        one_hand.contact[0] = 0.0;
+        assert!(close(reward(&cfg, &s, &pressing, &one_hand).grip, 0.4, 1e-6));
+        let mut no_hands = one_hand.clone();
+        no_hands.contact[1] = 0.0;
+        assert_eq!(reward(&cfg, &s, &pressing, &no_hands).grip, 0.0);
+        let unguided = TaskConfig { guided_contacts: vec![], ..cfg.clone() };
+        assert_eq!(reward(&unguided, &s, &pressing, &s).grip, 0.0);
+        cfg.reward.grip_force_n = 0.0;
+        assert!(cfg.validate().unwrap_err().to_string().contains("grip_force_n"));
     }
 
     #[test]

@@ -47,6 +47,11 @@ pub struct RewardConfig {
     pub human_k: TermCoefficients,
     /// w_jc of the contact term (ĉ XNOR c). Our choice: 0.2.
     pub contact: f32,
+    /// Weight of the grip term (ours, not the method's; 0 = off): for each guided hand the
+    /// reference has on the object, its normal force on the object over `grip_force_n`, at most 1.
+    pub grip: f32,
+    /// Hand normal force (N) that earns the whole grip term.
+    pub grip_force_n: f32,
     /// w_op, w_or, w_ov, w_oω. Our choice: PHC's split 0.5, 0.3, 0.1, 0.1.
     pub object: TermWeights,
     /// k of the object terms (PHYSICS.md: 100, 10, 5, 5).
@@ -60,6 +65,8 @@ impl Default for RewardConfig {
             human: TermWeights { pos: 0.5, rot: 0.3, vel: 0.1, ang_vel: 0.1 },
             human_k: TermCoefficients { pos: 100.0, rot: 10.0, vel: 0.1, ang_vel: 0.1 },
             contact: 0.2,
+            grip: 0.0,
+            grip_force_n: 30.0,
             object: TermWeights { pos: 0.5, rot: 0.3, vel: 0.1, ang_vel: 0.1 },
             object_k: TermCoefficients { pos: 100.0, rot: 10.0, vel: 5.0, ang_vel: 5.0 },
         }
@@ -184,6 +191,7 @@ impl TaskConfig {
         ensure!((0.0..=1.0).contains(&r.alpha), "reward.alpha = {} must lie in [0, 1]", r.alpha);
         for (name, v) in [
             ("reward.contact", r.contact),
+            ("reward.grip", r.grip),
             ("reward.human.pos", r.human.pos), ("reward.human.rot", r.human.rot),
             ("reward.human.vel", r.human.vel), ("reward.human.ang_vel", r.human.ang_vel),
             ("reward.object.pos", r.object.pos), ("reward.object.rot", r.object.rot),
@@ -195,6 +203,7 @@ impl TaskConfig {
         ] {
             ensure!(v.is_finite() && v >= 0.0, "{name} = {v} must be a finite number >= 0");
         }
+        ensure!(r.grip_force_n.is_finite() && r.grip_force_n > 0.0, "reward.grip_force_n = {} must be a finite number > 0", r.grip_force_n);
         let t = &self.termination;
         for (name, v) in [
             ("termination.train_body_dist_m", t.train_body_dist_m),

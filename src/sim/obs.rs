@@ -47,17 +47,19 @@ pub const CONTACT_LABEL_BODIES: [[usize; 2]; 4] = [
 ];
 
 /// What the simulator measured this step: which bodies touch the object, which touch the floor
-/// (bit j = body j), and whether the object touches the floor.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// (bit j = body j), whether the object touches the floor, and how hard the hands press on it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Contacts {
     pub object: u32,
     pub floor: u32,
     pub object_floor: bool,
+    /// Normal force (N) with which each hand label's bodies (labels 0 and 1) press on the object.
+    pub hand_force_n: [f32; 2],
 }
 
 impl Contacts {
     /// No body touches anything.
-    pub const NONE: Contacts = Contacts { object: 0, floor: 0, object_floor: false };
+    pub const NONE: Contacts = Contacts { object: 0, floor: 0, object_floor: false, hand_force_n: [0.0; 2] };
 
     /// Whether body `b` touches the object.
     pub fn touches_object(&self, b: usize) -> bool {

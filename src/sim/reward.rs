@@ -9,7 +9,9 @@
 //! body (e_op = ‖p̂_o − p_o‖² / 3). With k = 100 a uniform 5 cm body error gives exp(−0.083) ≈ 0.92
 //! per term weight; the norm instead would give exp(−5). x is the fraction of guided contact labels
 //! where the measured contact equals the reference's (ĉ XNOR c); with no guided labels the contact
-//! term is 0.
+//! term is 0. The optional grip term (ours) adds w_grip·g to r_g, g the mean over the guided hand
+//! labels the reference has in contact of min(1, F / grip_force_n), F the hand's normal force on
+//! the object (0 when the reference has no hand on it): holding a box up takes a squeeze.
 //!
 //! Inputs are the state reached after the policy step (t+1), the contacts measured there, and the
 //! reference frame t+1. A non-finite simulated state (an explosion, which also terminates the
@@ -29,11 +31,12 @@ pub struct RewardTerms {
     pub body_vel: f32,
     pub body_ang_vel: f32,
     pub contact: f32,
+    pub grip: f32,
     pub obj_pos: f32,
     pub obj_rot: f32,
     pub obj_vel: f32,
     pub obj_ang_vel: f32,
-    /// r_g: the five humanoid terms.
+    /// r_g: the six humanoid terms.
     pub human: f32,
     /// r_obj: the four object terms.
     pub object: f32,
@@ -43,13 +46,14 @@ pub struct RewardTerms {
 
 impl RewardTerms {
     /// Every field with a snake_case name, terms first then sums (for logs and curves).
-    pub fn named(&self) -> [(&'static str, f32); 12] {
+    pub fn named(&self) -> [(&'static str, f32); 13] {
         [
             ("body_pos", self.body_pos),
             ("body_rot", self.body_rot),
             ("body_vel", self.body_vel),
             ("body_ang_vel", self.body_ang_vel),
             ("contact", self.contact),
+            ("grip", self.grip),
             ("obj_pos", self.obj_pos),
             ("obj_rot", self.obj_rot),
             ("obj_vel", self.obj_vel),
@@ -105,6 +109,17 @@ pub fn contact_agreement(cfg: &TaskConfig, contacts: &Contacts, reference: &SimS
     matching as f32 / cfg.guided_contacts.len() as f32
 }
 
+/// Mean over the guided hand labels the reference has on the object of min(1, F / grip_force_n)
+/// (0 if it has none there).
+pub fn grip_fraction(cfg: &TaskConfig, contacts: &Contacts, reference: &SimState) -> f32 {
+    let held: Vec<usize> = cfg.guided_contacts.iter().copied().filter(|&l| l < 2 && expects_contact(reference, l)).collect();
+    if held.is_empty() {
+        return 0.0;
+    }
+    let pressed: f32 = held.iter().map(|&l| (contacts.hand_force_n[l] / cfg.reward.grip_force_n).min(1.0)).sum();
+    pressed / held.len() as f32
+}
+
 /// The reward of the simulated state `sim` (with measured `contacts`) against `reference`.
 pub fn reward(cfg: &TaskConfig, sim: &SimState, contacts: &Contacts, reference: &SimState) -> RewardTerms {
     if !state_is_finite(sim) {
@@ -114,9 +129,10 @@ pub fn reward(cfg: &TaskConfig, sim: &SimState, contacts: &Contacts, reference: 
     let body = TrackingErrors::of(cfg.key_joints.iter().map(|&j| (&sim.bodies[j], &reference.bodies[j])));
     let [body_pos, body_rot, body_vel, body_ang_vel] = body.weighted(&r.human, &r.human_k);
     let contact = r.contact * contact_agreement(cfg, contacts, reference);
+    let grip = if r.grip > 0.0 { r.grip * grip_fraction(cfg, contacts, reference) } else { 0.0 };
     let object = TrackingErrors::of(std::iter::once((&sim.object, &reference.object)));
     let [obj_pos, obj_rot, obj_vel, obj_ang_vel] = object.weighted(&r.object, &r.object_k);
-    let human = body_pos + body_rot + body_vel + body_ang_vel + contact;
+    let human = body_pos + body_rot + body_vel + body_ang_vel + contact + grip;
     let object = obj_pos + obj_rot + obj_vel + obj_ang_vel;
     RewardTerms {
         body_pos,
@@ -124,6 +140,7 @@ pub fn reward(cfg: &TaskConfig, sim: &SimState, contacts: &Contacts, reference: 
         body_vel,
         body_ang_vel,
         contact,
+        grip,
         obj_pos,
         obj_rot,
         obj_vel,

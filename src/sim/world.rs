@@ -8,7 +8,7 @@
 
 use super::humanoid::{BodyDesc, Geom, HumanoidDesc};
 use super::mjcf::{FRICTION, TIMESTEP_S};
-use super::obs::Contacts;
+use super::obs::{Contacts, CONTACT_LABEL_BODIES};
 use super::pd::{self, PdMode};
 use super::termination::state_is_finite;
 use crate::geometry::mesh::TriMesh;
@@ -217,12 +217,28 @@ impl World {
         self.physics.bodies[self.bodies[0]].translation().z
     }
 
-    /// Which bodies touch the object and the floor, and whether the object touches the floor,
-    /// from the narrow phase's active contact pairs of the last step.
+    /// Which bodies touch the object and the floor, whether the object touches the floor, and
+    /// the hands' normal forces on the object, from the narrow phase's active contact pairs of
+    /// the last step.
     pub fn contacts(&self) -> Contacts {
         let (floor, object_floor) = self.touching(self.floor_collider);
         let object = self.object_collider.map_or(0, |o| self.touching(o).0);
-        Contacts { object, floor, object_floor }
+        let hand_force_n = self.object_collider.map_or([0.0; 2], |o| self.hand_forces(o));
+        Contacts { object, floor, object_floor, hand_force_n }
+    }
+
+    /// Normal force (N) of each hand label's bodies on collider `object` in the last sub-step:
+    /// the contact impulses rapier solved there over the sub-step's length.
+    fn hand_forces(&self, object: ColliderHandle) -> [f32; 2] {
+        let mut force = [0.0; 2];
+        for pair in self.physics.narrow_phase.contact_pairs_with(object) {
+            let other = if pair.collider1 == object { pair.collider2 } else { pair.collider1 };
+            let Some(body) = self.physics.colliders.get(other).map(|c| c.user_data as usize) else { continue };
+            if let Some(hand) = CONTACT_LABEL_BODIES[..2].iter().position(|bodies| bodies.contains(&body)) {
+                force[hand] += pair.total_impulse_magnitude() / self.physics.integration_parameters.dt;
+            }
+        }
+        force
     }
 
     /// Bitmask of the humanoid bodies in active contact with collider `with`, and whether the
