@@ -411,7 +411,7 @@ impl Env {
         let mut targets = self.reference.local_targets(led);
         for j in 1..NUM_JOINTS {
             let a = Vec3::from_slice(&action[(j - 1) * 3..j * 3]).clamp(Vec3::splat(-1.0), Vec3::splat(1.0));
-            targets[j] = targets[j] * Quat::from_scaled_axis(a * cfg.task.action_scale_rad);
+            targets[j] *= Quat::from_scaled_axis(a * cfg.task.action_scale_rad);
         }
         let world = self.world.as_mut().expect("an environment has a world once reset");
         world.set_pd_targets(&targets);
