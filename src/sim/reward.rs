@@ -112,12 +112,13 @@ pub fn contact_agreement(cfg: &TaskConfig, contacts: &Contacts, reference: &SimS
 /// Mean over the guided hand labels the reference has on the object of min(1, F / grip_force_n)
 /// (0 if it has none there).
 pub fn grip_fraction(cfg: &TaskConfig, contacts: &Contacts, reference: &SimState) -> f32 {
-    let held: Vec<usize> = cfg.guided_contacts.iter().copied().filter(|&l| l < 2 && expects_contact(reference, l)).collect();
-    if held.is_empty() {
-        return 0.0;
+    let held = cfg.guided_contacts.iter().copied().filter(|&l| l < 2 && expects_contact(reference, l));
+    let (count, pressed) = held.fold((0, 0.0), |(n, sum), l| (n + 1, sum + (contacts.hand_force_n[l] / cfg.reward.grip_force_n).min(1.0)));
+    if count == 0 {
+        0.0
+    } else {
+        pressed / count as f32
     }
-    let pressed: f32 = held.iter().map(|&l| (contacts.hand_force_n[l] / cfg.reward.grip_force_n).min(1.0)).sum();
-    pressed / held.len() as f32
 }
 
 /// The reward of the simulated state `sim` (with measured `contacts`) against `reference`.
@@ -129,7 +130,7 @@ pub fn reward(cfg: &TaskConfig, sim: &SimState, contacts: &Contacts, reference: 
     let body = TrackingErrors::of(cfg.key_joints.iter().map(|&j| (&sim.bodies[j], &reference.bodies[j])));
     let [body_pos, body_rot, body_vel, body_ang_vel] = body.weighted(&r.human, &r.human_k);
     let contact = r.contact * contact_agreement(cfg, contacts, reference);
-    let grip = if r.grip > 0.0 { r.grip * grip_fraction(cfg, contacts, reference) } else { 0.0 };
+    let grip = r.grip * grip_fraction(cfg, contacts, reference);
     let object = TrackingErrors::of(std::iter::once((&sim.object, &reference.object)));
     let [obj_pos, obj_rot, obj_vel, obj_ang_vel] = object.weighted(&r.object, &r.object_k);
     let human = body_pos + body_rot + body_vel + body_ang_vel + contact + grip;

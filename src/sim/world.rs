@@ -218,45 +218,36 @@ impl World {
     }
 
     /// Which bodies touch the object and the floor, whether the object touches the floor, and
-    /// the hands' normal forces on the object, from the narrow phase's active contact pairs of
-    /// the last step.
+    /// the hands' normal forces on the object, from the narrow phase's contact pairs of the last
+    /// step.
     pub fn contacts(&self) -> Contacts {
-        let (floor, object_floor) = self.touching(self.floor_collider);
-        let object = self.object_collider.map_or(0, |o| self.touching(o).0);
-        let hand_force_n = self.object_collider.map_or([0.0; 2], |o| self.hand_forces(o));
-        Contacts { object, floor, object_floor, hand_force_n }
+        let floor = self.touching(self.floor_collider);
+        let object = self.object_collider.map_or(Touching::default(), |o| self.touching(o));
+        Contacts { object: object.bodies, floor: floor.bodies, object_floor: floor.other_prop, hand_force_n: object.hand_force_n }
     }
 
-    /// Normal force (N) of each hand label's bodies on collider `object` in the last sub-step:
-    /// the contact impulses rapier solved there over the sub-step's length.
-    fn hand_forces(&self, object: ColliderHandle) -> [f32; 2] {
-        let mut force = [0.0; 2];
-        for pair in self.physics.narrow_phase.contact_pairs_with(object) {
-            let other = if pair.collider1 == object { pair.collider2 } else { pair.collider1 };
-            let Some(body) = self.physics.colliders.get(other).map(|c| c.user_data as usize) else { continue };
-            if let Some(hand) = CONTACT_LABEL_BODIES[..2].iter().position(|bodies| bodies.contains(&body)) {
-                force[hand] += pair.total_impulse_magnitude() / self.physics.integration_parameters.dt;
-            }
-        }
-        force
-    }
-
-    /// Bitmask of the humanoid bodies in active contact with collider `with`, and whether the
-    /// object or the floor (whichever `with` is not) touches it.
-    fn touching(&self, with: ColliderHandle) -> (u32, bool) {
-        let (mut mask, mut other_prop) = (0u32, false);
+    /// One pass over collider `with`'s contact pairs: the humanoid bodies in active contact with
+    /// it, whether the object or the floor (whichever `with` is not) touches it, and the normal
+    /// force (N) of each hand label's bodies on it in the last sub-step (the contact impulses
+    /// rapier solved there over the sub-step's length).
+    fn touching(&self, with: ColliderHandle) -> Touching {
+        let mut t = Touching::default();
         for pair in self.physics.narrow_phase.contact_pairs_with(with) {
+            let other = if pair.collider1 == with { pair.collider2 } else { pair.collider1 };
+            let tag = self.physics.colliders.get(other).map(|c| c.user_data);
+            if let Some(hand) = tag.and_then(|j| CONTACT_LABEL_BODIES[..2].iter().position(|bodies| bodies.iter().any(|&b| b as u128 == j))) {
+                t.hand_force_n[hand] += pair.total_impulse_magnitude() / self.physics.integration_parameters.dt;
+            }
             if !pair.has_any_active_contact() {
                 continue;
             }
-            let other = if pair.collider1 == with { pair.collider2 } else { pair.collider1 };
-            match self.physics.colliders.get(other).map(|c| c.user_data) {
-                Some(j) if j < NUM_JOINTS as u128 => mask |= 1 << j,
-                Some(FLOOR_TAG | OBJECT_TAG) => other_prop = true,
+            match tag {
+                Some(j) if j < NUM_JOINTS as u128 => t.bodies |= 1 << j,
+                Some(FLOOR_TAG | OBJECT_TAG) => t.other_prop = true,
                 _ => {}
             }
         }
-        (mask, other_prop)
+        t
     }
 
     fn build(&mut self) -> Result<()> {
@@ -337,6 +328,14 @@ impl World {
         };
         self.bodies.iter().chain(self.object_body.iter()).any(|h| bad(&self.physics.bodies[*h]))
     }
+}
+
+/// What one collider's contact pairs show (see `World::touching`).
+#[derive(Default)]
+struct Touching {
+    bodies: u32,
+    other_prop: bool,
+    hand_force_n: [f32; 2],
 }
 
 /// A body's inertia tensor about its centre of mass with its joint's armature added (kg·m²).
