@@ -154,6 +154,12 @@ pub struct TaskConfig {
     /// learning. Configs written before this field read as 0 (no lead), whatever the default.
     #[serde(default)]
     pub pd_target_lead_frames: usize,
+    /// Grip reflex (ours, not the method's; 0 = off): while the reference holds the object with
+    /// a hand, that hand's finger half (the palm joint) gets this much extra flexion toward the
+    /// palm in its PD target, on top of the policy's offset. A flat hand block cannot lift a pole
+    /// or a handle by friction on one face; curled, its two halves close around it.
+    #[serde(default)]
+    pub grip_curl_rad: f32,
 }
 
 impl Default for TaskConfig {
@@ -167,6 +173,7 @@ impl Default for TaskConfig {
             action_scale_rad: std::f32::consts::PI,
             max_episode_steps: 300,
             pd_target_lead_frames: 0,
+            grip_curl_rad: 0.0,
         }
     }
 }
@@ -215,6 +222,11 @@ impl TaskConfig {
         ] {
             ensure!(v.is_finite() && v > 0.0, "{name} = {v} must be a finite number > 0");
         }
+        ensure!(
+            self.grip_curl_rad.is_finite() && (0.0..=std::f32::consts::FRAC_PI_2).contains(&self.grip_curl_rad),
+            "grip_curl_rad = {} must lie in [0, π/2]",
+            self.grip_curl_rad
+        );
         ensure!(self.obs.future_object_frames >= 1, "obs.future_object_frames must be at least 1 (q̂_{{t+1}} is always observed)");
         ensure!(self.max_episode_steps >= 1, "max_episode_steps must be at least 1");
         Ok(())
@@ -267,5 +279,9 @@ mod tests {
         let mut c = TaskConfig::default();
         c.reward.alpha = 1.5;
         assert!(format!("{}", c.validate().expect_err("alpha")).contains("alpha"));
+        for curl in [-0.1, 2.0, f32::NAN] {
+            let c = TaskConfig { grip_curl_rad: curl, ..TaskConfig::default() };
+            assert!(format!("{}", c.validate().expect_err("curl")).contains("grip_curl_rad"), "{curl}");
+        }
     }
 }

@@ -22,7 +22,7 @@ use super::start_sampler::{HardStartConfig, StartSampler};
 use super::termination::{box_corners, Mode, Termination, TerminationState};
 use super::world::{ObjectDesc, StepOutcome, World};
 use crate::motion::kinematics::SimState;
-use crate::motion::skeleton::{BodyShape, NUM_JOINTS};
+use crate::motion::skeleton::{joint, BodyShape, NUM_JOINTS};
 use crate::rng::Rng;
 use anyhow::{ensure, Context, Result};
 use glam::{Quat, Vec3};
@@ -413,6 +413,7 @@ impl Env {
             let a = Vec3::from_slice(&action[(j - 1) * 3..j * 3]).clamp(Vec3::splat(-1.0), Vec3::splat(1.0));
             targets[j] *= Quat::from_scaled_axis(a * cfg.task.action_scale_rad);
         }
+        curl_holding_hands(&mut targets, &self.reference.states[led].contact, cfg.task.grip_curl_rad);
         let world = self.world.as_mut().expect("an environment has a world once reset");
         world.set_pd_targets(&targets);
         let mut exploded = false;
@@ -452,6 +453,20 @@ impl Env {
     }
 }
 
+/// Adds `curl_rad` of flexion to the palm joint of each hand whose reference contact label is on
+/// (`TaskConfig::grip_curl_rad`). In a palm body's frame the fingers point along +y (left) or −y
+/// (right) and the palm faces −z, so flexion is a rotation about −x (left) or +x (right).
+fn curl_holding_hands(targets: &mut [Quat], reference_contact: &[f32; 4], curl_rad: f32) {
+    if curl_rad == 0.0 {
+        return;
+    }
+    for (hand, (palm, sign)) in [(joint::LEFT_PALM, -1.0), (joint::RIGHT_PALM, 1.0)].into_iter().enumerate() {
+        if reference_contact[hand] >= 0.5 {
+            targets[palm] *= Quat::from_rotation_x(sign * curl_rad);
+        }
+    }
+}
+
 /// The random stream of environment `i` under `seed`.
 fn env_rng(seed: u64, i: usize) -> Rng {
     Rng::new(seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
@@ -465,3 +480,48 @@ fn opt_ptr_eq<T>(a: &Option<Arc<T>>, b: &Option<Arc<T>>) -> bool {
     }
 }
 
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::motion::skeleton::Skeleton;
+    use crate::sim::humanoid::Geom;
+
+    /// The finger half's box centre in its palm body's frame.
+    fn finger_centre(h: &HumanoidDesc, palm: usize) -> Vec3 {
+        match h.bodies[palm].geoms[0] {
+            Geom::Box { center, .. } => center,
+            _ => panic!("the finger half is a box"),
+        }
+    }
+
+    #[test]
+    fn grip_curl_turns_the_fingers_of_held_hands_toward_the_palm() {
+        let h = HumanoidDesc::from_skeleton(&Skeleton::neutral());
+        let curl = 0.8;
+        let mut targets = vec![Quat::IDENTITY; NUM_JOINTS];
+        curl_holding_hands(&mut targets, &[1.0, 1.0, 0.0, 0.0], curl);
+        for palm in [joint::LEFT_PALM, joint::RIGHT_PALM] {
+            let c = finger_centre(&h, palm);
+            let moved = targets[palm] * c;
+            // Flexion keeps the distance to the palm joint and moves the fingers toward −z (the
+            // palm side) by the curl angle about the hand's lateral axis.
+            assert!((moved.length() - c.length()).abs() < 1e-6);
+            let along = Vec3::new(0.0, c.y, c.z);
+            let angle = along.angle_between(Vec3::new(0.0, moved.y, moved.z));
+            assert!((angle - curl).abs() < 1e-4, "palm {palm}: turned {angle} rad");
+            assert!(moved.z < c.z - 0.5 * along.length() * curl.sin(), "palm {palm}: fingers went from {c} to {moved}, not toward −z");
+        }
+        for j in (0..NUM_JOINTS).filter(|&j| j != joint::LEFT_PALM && j != joint::RIGHT_PALM) {
+            assert_eq!(targets[j], Quat::IDENTITY, "body {j} is not a finger half");
+        }
+        // Only hands the reference holds with, and nothing at curl 0.
+        let mut only_right = vec![Quat::IDENTITY; NUM_JOINTS];
+        curl_holding_hands(&mut only_right, &[0.0, 1.0, 1.0, 1.0], curl);
+        assert_eq!(only_right[joint::LEFT_PALM], Quat::IDENTITY);
+        assert_ne!(only_right[joint::RIGHT_PALM], Quat::IDENTITY);
+        let mut off = vec![Quat::IDENTITY; NUM_JOINTS];
+        curl_holding_hands(&mut off, &[1.0; 4], 0.0);
+        assert!(off.iter().all(|q| *q == Quat::IDENTITY));
+    }
+}
