@@ -5,7 +5,8 @@ use hoi_gpu::motion::skeleton::Skeleton;
 use hoi_gpu::sim::humanoid::HumanoidDesc;
 use hoi_gpu::sim::mjcf;
 use hoi_gpu::sim::pd::PdMode;
-use hoi_gpu::sim::world::{StepOutcome, World};
+use hoi_gpu::geometry::objects;
+use hoi_gpu::sim::world::{ObjectDesc, StepOutcome, World};
 use glam::{Quat, Vec3};
 use std::sync::Arc;
 
@@ -125,4 +126,37 @@ fn dropped_catalogue_object_rests_on_the_floor() {
     let c = w.contacts();
     assert_eq!(c.object, 0, "nobody touches the box");
     assert!(c.object_floor, "the box touches the floor");
+}
+
+#[test]
+fn bystanders_in_the_same_world_leave_the_humanoid_and_its_contacts_alone() {
+    let object = Some(Arc::new(ObjectDesc::from(&objects::object("smallbox").expect("catalogue"))));
+    let mut alone = World::new(humanoid(), object.clone(), PdMode::SoftLock).expect("world");
+    let mut crowded = World::with_bystanders(humanoid(), object, PdMode::SoftLock, 7).expect("world");
+    // Standing under PD. Solved together, rapier batches the joints of all eight humanoids into
+    // 4-lane groups in another order than the one-humanoid world, so the two differ by more than
+    // rounding (a bending, rocking humanoid drifts apart by centimetres within a second: chaos,
+    // as a 1 µm shift of its root does too), but standing they agree to millimetres (2.5 mm over
+    // these 2 s when written).
+    let mut worst = 0.0f32;
+    for t in 0..240 {
+        assert_eq!((alone.step(), crowded.step()), (StepOutcome::Ok, StepOutcome::Ok));
+        let (a, c) = (alone.state(), crowded.state());
+        assert_eq!(a.contact, c.contact, "step {t}: contact labels");
+        for (x, y) in a.bodies.iter().zip(&c.bodies).chain([(&a.object, &c.object)]) {
+            worst = worst.max(x.pos.distance(y.pos));
+        }
+    }
+    assert!(worst < 1e-2, "own humanoid or object moved {worst} m away from the one-humanoid world");
+    // Lifted into the air, the own humanoid touches nothing, while its bystanders stand on the
+    // same floor: their contacts must not show up in its labels.
+    let mut lifted = crowded.state();
+    for b in lifted.bodies.iter_mut() {
+        b.pos.z += 0.5;
+    }
+    crowded.reset(&lifted).expect("reset");
+    for t in 0..5 {
+        assert_eq!(crowded.step(), StepOutcome::Ok);
+        assert_eq!(crowded.contacts().floor, 0, "step {t} in the air: floor contacts of bystanders leaked into the labels");
+    }
 }

@@ -229,6 +229,43 @@ pub fn bench_physics(envs: usize, policy_steps: usize, threads: usize, object: O
     })
 }
 
+/// One `bench physics --humanoids-per-world` measurement: one world on one thread.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct SharedWorldRow {
+    pub humanoids_per_world: usize,
+    pub object: bool,
+    pub physics_steps: usize,
+    /// Wall time per physics step and humanoid (µs).
+    pub us_per_humanoid_step: f64,
+    /// Process CPU time per physics step and humanoid (µs; Linux only).
+    pub cpu_us_per_humanoid_step: Option<f64>,
+    /// Whether the world's own humanoid still stands at the end (root within `FALL_DROP_M`).
+    pub stood: bool,
+}
+
+/// Steps one world holding `humanoids` standing humanoids (the world's own and bystanders, see
+/// `World::with_bystanders`) `physics_steps` times under PD on this thread. Only rapier's work and
+/// the explosion check: no observation, reward or termination.
+pub fn bench_shared_world(humanoids: usize, physics_steps: usize, object: Option<&CatalogueObject>) -> Result<SharedWorldRow> {
+    ensure!(humanoids >= 1 && physics_steps >= 1, "a shared-world measurement needs at least one humanoid and one step");
+    let humanoid = Arc::new(HumanoidDesc::from_skeleton(&Skeleton::neutral()));
+    let mut w = World::with_bystanders(humanoid, object.map(|o| Arc::new(ObjectDesc::from(o))), PdMode::SoftLock, humanoids - 1)?;
+    let rest = w.root_height();
+    let (start, cpu_start) = (Instant::now(), process_cpu_seconds());
+    for _ in 0..physics_steps {
+        ensure!(w.step() == StepOutcome::Ok, "a standing world exploded");
+    }
+    let per_step = (physics_steps * humanoids) as f64;
+    Ok(SharedWorldRow {
+        humanoids_per_world: humanoids,
+        object: object.is_some(),
+        physics_steps,
+        us_per_humanoid_step: start.elapsed().as_secs_f64() * 1e6 / per_step,
+        cpu_us_per_humanoid_step: cpu_since(cpu_start).map(|c| c * 1e6 / per_step),
+        stood: w.root_height() > rest - FALL_DROP_M,
+    })
+}
+
 /// CPU time of this process so far, all threads, user + system (s), from `/proc/self/stat`
 /// (Linux reports it in 1/100 s ticks); None where that file does not exist.
 pub fn process_cpu_seconds() -> Option<f64> {

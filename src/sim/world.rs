@@ -33,6 +33,10 @@ pub const MAX_DISTANCE_M: f32 = 1000.0;
 /// Collider tags (`user_data`); humanoid colliders carry their body index 0..24.
 const FLOOR_TAG: u128 = 100;
 const OBJECT_TAG: u128 = 101;
+/// Colliders of the bystander humanoids of [`World::with_bystanders`]: no contact label.
+const BYSTANDER_TAG: u128 = 102;
+/// How far apart (m, along y) a world's bystanders stand from its humanoid and from each other.
+const BYSTANDER_SPACING_M: f32 = 5.0;
 const HUMAN: Group = Group::GROUP_1;
 const FLOOR: Group = Group::GROUP_2;
 const OBJECT: Group = Group::GROUP_3;
@@ -113,12 +117,23 @@ pub struct World {
     object_collider: Option<ColliderHandle>,
     /// Local PD target of body j relative to its parent (index 0 unused).
     targets: Vec<Quat>,
+    /// Extra humanoids standing in the same rapier world (see [`World::with_bystanders`]).
+    bystanders: usize,
 }
 
 impl World {
     /// A world with the humanoid standing in its rest pose and the object (if any) resting on the
     /// floor 1 m in front of it.
     pub fn new(humanoid: Arc<HumanoidDesc>, object: Option<Arc<ObjectDesc>>, pd: PdMode) -> Result<World> {
+        World::with_bystanders(humanoid, object, pd, 0)
+    }
+
+    /// [`World::new`] plus `bystanders` more copies of the humanoid in the same rapier world,
+    /// standing under PD in their rest pose 5 m apart, touching only the floor. They measure what
+    /// one world solving several humanoids together costs per humanoid (`bench physics
+    /// --humanoids-per-world`): rapier's solver gives its 4-lane joint path only to joint colours
+    /// of at least 64 joints, which one humanoid's 46 never fill.
+    pub fn with_bystanders(humanoid: Arc<HumanoidDesc>, object: Option<Arc<ObjectDesc>>, pd: PdMode, bystanders: usize) -> Result<World> {
         ensure!(humanoid.bodies.len() == NUM_JOINTS, "humanoid has {} bodies, expected {NUM_JOINTS}", humanoid.bodies.len());
         let mut w = World {
             targets: vec![Quat::IDENTITY; NUM_JOINTS],
@@ -131,6 +146,7 @@ impl World {
             object_body: None,
             floor_collider: ColliderHandle::invalid(),
             object_collider: None,
+            bystanders,
         };
         let rest = w.rest_state()?;
         w.reset(&rest)?;
@@ -262,23 +278,14 @@ impl World {
                 .user_data(FLOOR_TAG),
             Some(floor),
         );
-        let mut bodies = Vec::with_capacity(NUM_JOINTS);
-        let mut joints = Vec::with_capacity(NUM_JOINTS);
-        for (j, b) in self.humanoid.bodies.iter().enumerate() {
-            let mass = MassProperties::with_inertia_matrix(b.inertial.com, b.inertial.mass_kg, body_inertia(b));
-            let handle = physics.insert_body(RigidBodyBuilder::dynamic().additional_mass_properties(mass).can_sleep(false));
-            for g in &b.geoms {
-                physics.insert_collider(human_collider(g, j), Some(handle));
+        let (bodies, joints) = insert_humanoid(&mut physics, &self.humanoid, self.pd, false);
+        let rest = self.humanoid.rest_positions();
+        for k in 1..=self.bystanders {
+            let (bystander, _) = insert_humanoid(&mut physics, &self.humanoid, self.pd, true);
+            let offset = Vec3::new(0.0, BYSTANDER_SPACING_M * k as f32, 0.0);
+            for (h, p) in bystander.iter().zip(&rest) {
+                physics.bodies[*h].set_translation(*p + offset, false);
             }
-            let joint = match (b.parent, &b.joint) {
-                (Some(p), Some(gains)) => {
-                    let inertia = pd::reduced_inertia(body_inertia(&self.humanoid.bodies[p]), body_inertia(b));
-                    pd::joints(self.pd, b.offset, gains, inertia, physics.integration_parameters.dt, physics.integration_parameters.num_solver_iterations).into_iter().map(|jt| physics.insert_impulse_joint(bodies[p], handle, jt)).last()
-                }
-                _ => None,
-            };
-            bodies.push(handle);
-            joints.push(joint);
         }
         let (object_body, object_collider) = match &self.object {
             Some(o) => {
@@ -301,7 +308,19 @@ impl World {
             let colliders = &physics.colliders;
             physics.bodies[*h].recompute_mass_properties_from_colliders(colliders);
         }
-        *self = World { physics, bodies, joints, object_body, floor_collider, object_collider, humanoid: self.humanoid.clone(), object: self.object.clone(), pd: self.pd, targets: std::mem::take(&mut self.targets) };
+        *self = World {
+            physics,
+            bodies,
+            joints,
+            object_body,
+            floor_collider,
+            object_collider,
+            humanoid: self.humanoid.clone(),
+            object: self.object.clone(),
+            pd: self.pd,
+            targets: std::mem::take(&mut self.targets),
+            bystanders: self.bystanders,
+        };
         Ok(())
     }
 
@@ -336,6 +355,34 @@ struct Touching {
     bodies: u32,
     other_prop: bool,
     hand_force_n: [f32; 2],
+}
+
+/// Inserts the humanoid's bodies (at the origin), their colliders and the PD joints; returns the
+/// body handles and each body's joint that carries its PD target (None for the root). A
+/// bystander's colliders touch only the floor and carry no contact label.
+fn insert_humanoid(physics: &mut PhysicsWorld, humanoid: &HumanoidDesc, pd: PdMode, bystander: bool) -> (Vec<RigidBodyHandle>, Vec<Option<ImpulseJointHandle>>) {
+    let mut bodies = Vec::with_capacity(NUM_JOINTS);
+    let mut joints = Vec::with_capacity(NUM_JOINTS);
+    for (j, b) in humanoid.bodies.iter().enumerate() {
+        let mass = MassProperties::with_inertia_matrix(b.inertial.com, b.inertial.mass_kg, body_inertia(b));
+        let handle = physics.insert_body(RigidBodyBuilder::dynamic().additional_mass_properties(mass).can_sleep(false));
+        for g in &b.geoms {
+            let collider = human_collider(g, j);
+            let collider = if bystander { collider.user_data(BYSTANDER_TAG).collision_groups(InteractionGroups::new(HUMAN, FLOOR, InteractionTestMode::And)) } else { collider };
+            physics.insert_collider(collider, Some(handle));
+        }
+        let joint = match (b.parent, &b.joint) {
+            (Some(p), Some(gains)) => {
+                let inertia = pd::reduced_inertia(body_inertia(&humanoid.bodies[p]), body_inertia(b));
+                let (dt, iterations) = (physics.integration_parameters.dt, physics.integration_parameters.num_solver_iterations);
+                pd::joints(pd, b.offset, gains, inertia, dt, iterations).into_iter().map(|jt| physics.insert_impulse_joint(bodies[p], handle, jt)).last()
+            }
+            _ => None,
+        };
+        bodies.push(handle);
+        joints.push(joint);
+    }
+    (bodies, joints)
 }
 
 /// A body's inertia tensor about its centre of mass with its joint's armature added (kg·m²).
