@@ -27,7 +27,7 @@ fn policy_steps(c: &mut Criterion) {
     let smallbox = objects::object("smallbox").expect("catalogue object");
     let reference = Arc::new(standing_reference(&Skeleton::neutral(), Some(&smallbox), task.max_episode_steps + 1, &task));
     for threads in [1, 2] {
-        let cfg = VecEnvConfig { num_envs: 16, threads, seed: 1, pd: PdMode::SoftLock, task: task.clone(), mode: Mode::Training };
+        let cfg = VecEnvConfig { num_envs: 16, threads, seed: 1, pd: PdMode::SoftLock, task: task.clone(), mode: Mode::Training, envs_per_world: 1 };
         let mut env = VecEnv::new(cfg, vec![reference.clone()]).expect("env");
         let actions = vec![0.0; 16 * ACTION_DIM];
         c.bench_function(&format!("policy_step/16_envs_{threads}_threads"), |b| b.iter(|| env.step(&actions).expect("step")));

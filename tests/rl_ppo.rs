@@ -179,6 +179,13 @@ fn resume_with_failure_weighted_starts_equals_an_uninterrupted_run() {
     assert!(counts.iter().any(|&c| c > 0.0), "episodes were counted: {counts:?}");
 }
 
+#[test]
+fn resume_with_shared_worlds_equals_an_uninterrupted_run() {
+    let (mut config, refs) = tiny_config();
+    config.envs_per_world = 3;
+    resume_equals_uninterrupted(config, refs);
+}
+
 /// Trains 4 iterations straight and 2 + save + resume + 2, and checks both end the same; returns
 /// the uninterrupted trainer.
 fn resume_equals_uninterrupted(config: TrainConfig, refs: Vec<Arc<hoi_gpu::sim::vec_env::Reference>>) -> Trainer {

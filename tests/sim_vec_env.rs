@@ -48,7 +48,7 @@ fn arm_raise(frames: usize, object_name: Option<&str>) -> Arc<Reference> {
 }
 
 fn config(num_envs: usize, threads: usize) -> VecEnvConfig {
-    VecEnvConfig { num_envs, threads, seed: 7, pd: PdMode::SoftLock, task: TaskConfig::default(), mode: Mode::Training }
+    VecEnvConfig { num_envs, threads, seed: 7, pd: PdMode::SoftLock, task: TaskConfig::default(), mode: Mode::Training, envs_per_world: 1 }
 }
 
 /// Small deterministic actions that differ per env and step.
@@ -58,10 +58,15 @@ fn actions(n: usize, step: usize) -> Vec<f32> {
 
 /// Observations, rewards and dones of 4 envs over 45 steps (episodes end and auto-reset).
 fn rollout(reference: &Arc<Reference>, threads: usize) -> Vec<f32> {
-    let mut env = VecEnv::new(config(4, threads), vec![reference.clone()]).expect("env");
+    rollout_with(config(4, threads), reference)
+}
+
+fn rollout_with(cfg: VecEnvConfig, reference: &Arc<Reference>) -> Vec<f32> {
+    let n = cfg.num_envs;
+    let mut env = VecEnv::new(cfg, vec![reference.clone()]).expect("env");
     let mut log = env.observations().to_vec();
     for step in 0..45 {
-        env.step(&actions(4, step)).expect("step");
+        env.step(&actions(n, step)).expect("step");
         log.extend_from_slice(env.observations());
         log.extend_from_slice(env.rewards());
         log.extend_from_slice(env.dones());
@@ -73,7 +78,7 @@ fn assert_bit_identical(one: &[f32], two: &[f32]) {
     assert!(one.iter().all(|v| v.is_finite()));
     assert_eq!(one.len(), two.len());
     let differing = one.iter().zip(two).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
-    assert_eq!(differing, 0, "1 vs 2 threads differ in {differing} of {} floats", one.len());
+    assert_eq!(differing, 0, "the two runs differ in {differing} of {} floats", one.len());
 }
 
 #[test]
@@ -89,6 +94,44 @@ fn buffers_are_bit_identical_for_1_and_2_threads_with_a_falling_object() {
     assert_bit_identical(&one, &rollout(&reference, 2));
     // The object is simulated (it falls, so its reward terms drop): not a copy of the reference.
     assert_ne!(one, rollout(&arm_raise(40, None), 1), "the simulated object changes observations and rewards");
+}
+
+#[test]
+fn shared_worlds_are_bit_identical_for_1_and_2_threads() {
+    // 6 environments, 4 per world: a full world and one of 2, stepped on different threads.
+    let reference = arm_raise(40, Some("smallbox"));
+    let shared = |threads| rollout_with(VecEnvConfig { envs_per_world: 4, ..config(6, threads) }, &reference);
+    let one = shared(1);
+    assert_bit_identical(&one, &shared(2));
+    // rapier solves a shared world in another order than six own worlds (how far the motion
+    // drifts is chaotic with a falling box; tests/sim_world.rs bounds it for standing humanoids).
+    assert_ne!(one, rollout_with(config(6, 1), &reference));
+}
+
+#[test]
+fn reseeding_shared_worlds_gives_a_fresh_vec_env() {
+    let reference = arm_raise(40, Some("smallbox"));
+    let cfg = VecEnvConfig { envs_per_world: 3, ..config(6, 1) };
+    let mut used = VecEnv::new(cfg.clone(), vec![reference.clone()]).expect("env");
+    for step in 0..30 {
+        used.step(&actions(6, step)).expect("step");
+    }
+    used.reseed_and_reset(7).expect("reseed");
+    let mut fresh = VecEnv::new(cfg, vec![reference]).expect("env");
+    for step in 0..20 {
+        assert_bit_identical(used.observations(), fresh.observations());
+        used.step(&actions(6, step)).expect("step");
+        fresh.step(&actions(6, step)).expect("step");
+        assert_bit_identical(used.rewards(), fresh.rewards());
+    }
+}
+
+#[test]
+fn envs_per_world_out_of_range_is_a_clear_error() {
+    for k in [0, 16] {
+        let e = VecEnv::new(VecEnvConfig { envs_per_world: k, ..config(4, 1) }, vec![arm_raise(10, None)]).err().expect("rejected");
+        assert!(format!("{e:#}").contains("envs_per_world"), "{e:#}");
+    }
 }
 
 #[test]

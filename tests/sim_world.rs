@@ -129,34 +129,42 @@ fn dropped_catalogue_object_rests_on_the_floor() {
 }
 
 #[test]
-fn bystanders_in_the_same_world_leave_the_humanoid_and_its_contacts_alone() {
+fn environments_of_a_shared_world_keep_to_themselves() {
     let object = Some(Arc::new(ObjectDesc::from(&objects::object("smallbox").expect("catalogue"))));
     let mut alone = World::new(humanoid(), object.clone(), PdMode::SoftLock).expect("world");
-    let mut crowded = World::with_bystanders(humanoid(), object, PdMode::SoftLock, 7).expect("world");
+    let mut shared = World::shared(vec![(humanoid(), object); 8], PdMode::SoftLock).expect("world");
     // Standing under PD. Solved together, rapier batches the joints of all eight humanoids into
     // 4-lane groups in another order than the one-humanoid world, so the two differ by more than
     // rounding (a bending, rocking humanoid drifts apart by centimetres within a second: chaos,
     // as a 1 µm shift of its root does too), but standing they agree to millimetres (2.5 mm over
-    // these 2 s when written).
+    // these 2 s when written). Every slot reads its state relative to its own origin.
     let mut worst = 0.0f32;
     for t in 0..240 {
-        assert_eq!((alone.step(), crowded.step()), (StepOutcome::Ok, StepOutcome::Ok));
-        let (a, c) = (alone.state(), crowded.state());
-        assert_eq!(a.contact, c.contact, "step {t}: contact labels");
-        for (x, y) in a.bodies.iter().zip(&c.bodies).chain([(&a.object, &c.object)]) {
-            worst = worst.max(x.pos.distance(y.pos));
+        assert_eq!(alone.step(), StepOutcome::Ok);
+        shared.advance();
+        let a = alone.state();
+        for slot in 0..8 {
+            assert_eq!(shared.outcome(slot), StepOutcome::Ok);
+            let c = shared.slot_state(slot);
+            assert_eq!(a.contact, c.contact, "step {t}, slot {slot}: contact labels");
+            for (x, y) in a.bodies.iter().zip(&c.bodies).chain([(&a.object, &c.object)]) {
+                worst = worst.max(x.pos.distance(y.pos));
+            }
         }
     }
-    assert!(worst < 1e-2, "own humanoid or object moved {worst} m away from the one-humanoid world");
-    // Lifted into the air, the own humanoid touches nothing, while its bystanders stand on the
-    // same floor: their contacts must not show up in its labels.
-    let mut lifted = crowded.state();
+    assert!(worst < 1e-2, "a slot's humanoid or object moved {worst} m away from the one-humanoid world");
+    // Slot 3 lifted into the air touches nothing while the others stand on the same floor:
+    // their floor contacts must not show up in its labels, nor its absence in theirs.
+    let mut lifted = shared.slot_state(3);
     for b in lifted.bodies.iter_mut() {
         b.pos.z += 0.5;
     }
-    crowded.reset(&lifted).expect("reset");
+    shared.reset_slot(3, (humanoid(), None), &lifted).expect("reset");
     for t in 0..5 {
-        assert_eq!(crowded.step(), StepOutcome::Ok);
-        assert_eq!(crowded.contacts().floor, 0, "step {t} in the air: floor contacts of bystanders leaked into the labels");
+        shared.advance();
+        assert_eq!(shared.slot_contacts(3).floor, 0, "step {t}: slot 3 is in the air");
+        for slot in (0..8).filter(|&s| s != 3) {
+            assert_ne!(shared.slot_contacts(slot).floor, 0, "step {t}: slot {slot} stands on the floor");
+        }
     }
 }

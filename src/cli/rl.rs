@@ -54,6 +54,10 @@ pub struct TrainTrackerArgs {
     /// Physics worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// Environments per rapier world (default 1; 8 costs ~60 % of the physics per environment,
+    /// but an environment's motion then depends on the others of its world).
+    #[arg(long)]
+    envs_per_world: Option<usize>,
     /// PHC's network size [1024, 512] instead of the default [256, 128].
     #[arg(long)]
     phc_network: bool,
@@ -128,6 +132,9 @@ fn train_config(a: &TrainTrackerArgs) -> Result<TrainConfig> {
     }
     if let Some(n) = a.envs {
         c.envs = n;
+    }
+    if let Some(k) = a.envs_per_world {
+        c.envs_per_world = k;
     }
     c.seed = a.seed;
     c.threads = a.threads.unwrap_or_else(all_cores);

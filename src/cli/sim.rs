@@ -104,10 +104,9 @@ pub struct BenchPhysicsArgs {
     /// Threads of the "all threads" runs (default: every core).
     #[arg(long)]
     threads: Option<usize>,
-    /// Instead: one rapier world holding 1 and then K standing humanoids, one thread, µs per
-    /// physics step and humanoid (what solving several humanoids in one world would save).
-    #[arg(long, value_name = "K")]
-    humanoids_per_world: Option<usize>,
+    /// Environments per rapier world (`train tracker --envs-per-world`).
+    #[arg(long, default_value_t = 1)]
+    envs_per_world: usize,
     /// One JSON object per line.
     #[arg(long)]
     json: bool,
@@ -222,9 +221,6 @@ fn replay(a: ReplayArgs) -> Result<()> {
 
 pub fn bench_physics(a: BenchPhysicsArgs) -> Result<()> {
     anyhow::ensure!(a.envs > 0, "--envs must be positive");
-    if let Some(k) = a.humanoids_per_world {
-        return bench_shared_world(k, a.steps, a.json);
-    }
     let all = a.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let smallbox = objects::object("smallbox")?;
     let mut thread_counts = vec![1];
@@ -232,38 +228,16 @@ pub fn bench_physics(a: BenchPhysicsArgs) -> Result<()> {
         thread_counts.push(all);
     }
     if !a.json {
-        println!("| envs | threads | object | wall us per physics step x threads | CPU us per physics step | env steps/s | policy steps/s |\n|---|---|---|---|---|---|---|");
+        println!("| envs | envs per world | threads | object | wall us per physics step x threads | CPU us per physics step | env steps/s | policy steps/s |\n|---|---|---|---|---|---|---|---|");
     }
     for object in [None, Some(&smallbox)] {
         for &threads in &thread_counts {
-            let r = runs::bench_physics(a.envs, a.steps, threads, object)?;
+            let r = runs::bench_physics(a.envs, a.envs_per_world, a.steps, threads, object)?;
             if a.json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {
                 let cpu = r.cpu_us_per_physics_step.map_or("n/a".to_string(), |c| format!("{c:.1}"));
-                println!("| {} | {} | {} | {:.1} | {cpu} | {:.0} | {:.0} |", r.envs, r.threads, r.object, r.us_per_physics_step, r.env_steps_per_s, r.policy_steps_per_s);
-            }
-        }
-    }
-    Ok(())
-}
-
-/// `bench physics --humanoids-per-world K`: 1 and K humanoids per world, without and with the
-/// small box, `policy_steps` × 4 physics steps each.
-fn bench_shared_world(k: usize, policy_steps: usize, json: bool) -> Result<()> {
-    anyhow::ensure!(k >= 1, "--humanoids-per-world must be at least 1");
-    let smallbox = objects::object("smallbox")?;
-    if !json {
-        println!("| humanoids per world | object | wall us per physics step and humanoid | CPU us per physics step and humanoid | stood |\n|---|---|---|---|---|");
-    }
-    for object in [None, Some(&smallbox)] {
-        for n in if k > 1 { vec![1, k] } else { vec![1] } {
-            let r = runs::bench_shared_world(n, policy_steps * hoi_gpu::sim::vec_env::PHYSICS_STEPS_PER_POLICY_STEP, object)?;
-            if json {
-                println!("{}", serde_json::to_string(&r)?);
-            } else {
-                let cpu = r.cpu_us_per_humanoid_step.map_or("n/a".to_string(), |c| format!("{c:.1}"));
-                println!("| {} | {} | {:.1} | {cpu} | {} |", r.humanoids_per_world, r.object, r.us_per_humanoid_step, r.stood);
+                println!("| {} | {} | {} | {} | {:.1} | {cpu} | {:.0} | {:.0} |", r.envs, r.envs_per_world, r.threads, r.object, r.us_per_physics_step, r.env_steps_per_s, r.policy_steps_per_s);
             }
         }
     }

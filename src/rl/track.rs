@@ -70,7 +70,7 @@ pub fn track_references(controller: &Controller, references: &[Arc<Reference>], 
     let mut task = task.clone();
     task.max_episode_steps = references.iter().map(|r| r.states.len()).max().unwrap_or(1);
     let n = envs.clamp(1, references.len());
-    let cfg = VecEnvConfig { num_envs: n, threads, seed: 0, pd: PdMode::SoftLock, task, mode: Mode::Evaluation };
+    let cfg = VecEnvConfig { num_envs: n, threads, seed: 0, pd: PdMode::SoftLock, task, mode: Mode::Evaluation, envs_per_world: 1 };
     let mut env = VecEnv::new(cfg, references.to_vec())?;
     env.set_auto_reset(false);
     let mut slots: Vec<Option<Running>> = Vec::with_capacity(n);

@@ -108,6 +108,16 @@ pub struct TrainConfig {
     /// before it existed: 0.
     #[serde(default)]
     pub first_frame_share: f32,
+    /// Environments per rapier world (`VecEnvConfig::envs_per_world`): with 8, rapier solves 8
+    /// humanoids together at ~60 % of the physics cost per humanoid, but an environment's motion
+    /// then depends on the others of its world. Missing in configs written before it existed: 1
+    /// (every environment in its own world, as the shipped tracker was trained).
+    #[serde(default = "one")]
+    pub envs_per_world: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// PD-target offset of a full action (rad). Our choice: 0.5 rather than π. A uniform offset of
@@ -141,6 +151,7 @@ impl Default for TrainConfig {
             kl_adapt_per_epoch: true,
             hard_starts: None,
             first_frame_share: 0.5,
+            envs_per_world: 1,
         }
     }
 }
@@ -151,6 +162,12 @@ impl TrainConfig {
         self.task.validate().context("task config")?;
         ensure!(self.envs > 0 && self.threads > 0 && self.horizon > 0 && self.epochs > 0 && self.minibatch > 0, "envs, threads, horizon, epochs and minibatch must all be positive");
         ensure!(self.checkpoint_every > 0, "checkpoint_every must be positive");
+        ensure!(
+            (1..=crate::sim::world::MAX_SLOTS).contains(&self.envs_per_world),
+            "envs_per_world = {} must lie in 1..={}",
+            self.envs_per_world,
+            crate::sim::world::MAX_SLOTS
+        );
         ensure!(self.lr > 0.0 && self.lr_min > 0.0 && self.lr_min <= self.lr_max, "learning rates must be positive with lr_min <= lr_max");
         ensure!(self.max_grad_norm > 0.0, "max_grad_norm must be positive");
         ensure!(self.critic_lr.is_finite() && self.critic_lr >= 0.0, "critic_lr {} must be >= 0 (0 = the actor's adapted rate)", self.critic_lr);
@@ -234,7 +251,7 @@ impl Trainer {
     /// A fresh run on `references` (reference state initialisation at random frames of them).
     pub fn new(gpu: &Gpu, config: TrainConfig, references: Vec<Arc<Reference>>) -> Result<Trainer> {
         config.validate()?;
-        let env_cfg = VecEnvConfig { num_envs: config.envs, threads: config.threads, seed: config.seed, pd: PdMode::SoftLock, task: config.task.clone(), mode: Mode::Training };
+        let env_cfg = VecEnvConfig { num_envs: config.envs, threads: config.threads, seed: config.seed, pd: PdMode::SoftLock, task: config.task.clone(), mode: Mode::Training, envs_per_world: config.envs_per_world };
         let mut env = VecEnv::new(env_cfg, references).context("building the training environments")?;
         if let Some(h) = &config.hard_starts {
             env.use_hard_starts(h.clone())?;

@@ -185,6 +185,7 @@ pub fn standing_reference(skel: &Skeleton, object: Option<&CatalogueObject>, fra
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct BenchRow {
     pub envs: usize,
+    pub envs_per_world: usize,
     pub threads: usize,
     pub object: bool,
     pub policy_steps: usize,
@@ -202,11 +203,11 @@ pub struct BenchRow {
 
 /// Steps `envs` environments standing in place (zero actions, PD on, auto-reset) for
 /// `policy_steps` policy steps on `threads` threads.
-pub fn bench_physics(envs: usize, policy_steps: usize, threads: usize, object: Option<&CatalogueObject>) -> Result<BenchRow> {
+pub fn bench_physics(envs: usize, envs_per_world: usize, policy_steps: usize, threads: usize, object: Option<&CatalogueObject>) -> Result<BenchRow> {
     ensure!(policy_steps > 0, "--steps must be positive");
     let task = TaskConfig::default();
     let reference = Arc::new(standing_reference(&Skeleton::neutral(), object, task.max_episode_steps + 1, &task));
-    let cfg = VecEnvConfig { num_envs: envs, threads, seed: 1, pd: PdMode::SoftLock, task, mode: Mode::Training };
+    let cfg = VecEnvConfig { num_envs: envs, threads, seed: 1, pd: PdMode::SoftLock, task, mode: Mode::Training, envs_per_world };
     let mut env = VecEnv::new(cfg, vec![reference])?;
     let actions = vec![0.0; envs * ACTION_DIM];
     let (start, cpu_start) = (Instant::now(), process_cpu_seconds());
@@ -218,6 +219,7 @@ pub fn bench_physics(envs: usize, policy_steps: usize, threads: usize, object: O
     let physics_steps = (envs * policy_steps * PHYSICS_STEPS_PER_POLICY_STEP) as f64;
     Ok(BenchRow {
         envs,
+        envs_per_world,
         threads,
         object: object.is_some(),
         policy_steps,
@@ -226,43 +228,6 @@ pub fn bench_physics(envs: usize, policy_steps: usize, threads: usize, object: O
         env_steps_per_s: physics_steps / seconds,
         policy_steps_per_s: (envs * policy_steps) as f64 / seconds,
         cpu_us_per_physics_step: cpu.map(|c| c * 1e6 / physics_steps),
-    })
-}
-
-/// One `bench physics --humanoids-per-world` measurement: one world on one thread.
-#[derive(Clone, Debug, serde::Serialize)]
-pub struct SharedWorldRow {
-    pub humanoids_per_world: usize,
-    pub object: bool,
-    pub physics_steps: usize,
-    /// Wall time per physics step and humanoid (µs).
-    pub us_per_humanoid_step: f64,
-    /// Process CPU time per physics step and humanoid (µs; Linux only).
-    pub cpu_us_per_humanoid_step: Option<f64>,
-    /// Whether the world's own humanoid still stands at the end (root within `FALL_DROP_M`).
-    pub stood: bool,
-}
-
-/// Steps one world holding `humanoids` standing humanoids (the world's own and bystanders, see
-/// `World::with_bystanders`) `physics_steps` times under PD on this thread. Only rapier's work and
-/// the explosion check: no observation, reward or termination.
-pub fn bench_shared_world(humanoids: usize, physics_steps: usize, object: Option<&CatalogueObject>) -> Result<SharedWorldRow> {
-    ensure!(humanoids >= 1 && physics_steps >= 1, "a shared-world measurement needs at least one humanoid and one step");
-    let humanoid = Arc::new(HumanoidDesc::from_skeleton(&Skeleton::neutral()));
-    let mut w = World::with_bystanders(humanoid, object.map(|o| Arc::new(ObjectDesc::from(o))), PdMode::SoftLock, humanoids - 1)?;
-    let rest = w.root_height();
-    let (start, cpu_start) = (Instant::now(), process_cpu_seconds());
-    for _ in 0..physics_steps {
-        ensure!(w.step() == StepOutcome::Ok, "a standing world exploded");
-    }
-    let per_step = (physics_steps * humanoids) as f64;
-    Ok(SharedWorldRow {
-        humanoids_per_world: humanoids,
-        object: object.is_some(),
-        physics_steps,
-        us_per_humanoid_step: start.elapsed().as_secs_f64() * 1e6 / per_step,
-        cpu_us_per_humanoid_step: cpu_since(cpu_start).map(|c| c * 1e6 / per_step),
-        stood: w.root_height() > rest - FALL_DROP_M,
     })
 }
 

@@ -10,8 +10,12 @@
 //! With auto-reset off (`hoi-gpu track`) an ended environment stays where it ended until
 //! `reset_to` starts it again.
 //!
-//! Determinism: every environment owns its world and a random stream seeded from (seed, index),
-//! and environments never share state, so the buffers are bit-identical for any thread count.
+//! Determinism: every environment has a random stream seeded from (seed, index). With
+//! `envs_per_world` 1 (the default) every environment owns its world and environments never
+//! share state. With K > 1, consecutive groups of K environments share one rapier world
+//! (`World::shared`: ~60 % of the physics cost per humanoid, but an environment's motion then
+//! depends on its group). Groups are stepped in parallel, each on one thread, so either way the
+//! buffers are bit-identical for any thread count.
 
 use super::config::TaskConfig;
 use super::humanoid::HumanoidDesc;
@@ -20,7 +24,7 @@ use super::pd::PdMode;
 use super::reward::reward;
 use super::start_sampler::{HardStartConfig, StartSampler};
 use super::termination::{box_corners, Mode, Termination, TerminationState};
-use super::world::{ObjectDesc, StepOutcome, World};
+use super::world::{ObjectDesc, StepOutcome, World, MAX_SLOTS};
 use crate::motion::kinematics::SimState;
 use crate::motion::skeleton::{joint, BodyShape, NUM_JOINTS};
 use crate::rng::Rng;
@@ -64,6 +68,8 @@ pub struct VecEnvConfig {
     pub pd: PdMode,
     pub task: TaskConfig,
     pub mode: Mode,
+    /// Environments per rapier world (1 to `world::MAX_SLOTS`; see the module doc).
+    pub envs_per_world: usize,
 }
 
 /// Why the last episode of an environment ended and how long it ran.
@@ -87,7 +93,6 @@ struct Starts {
 }
 
 struct Env {
-    world: Option<World>,
     reference: Arc<Reference>,
     /// Index of `reference` among the environments' references, and the frame its episode began.
     reference_index: usize,
@@ -111,6 +116,9 @@ pub struct VecEnv {
     references: Vec<Arc<Reference>>,
     starts: Starts,
     envs: Vec<Env>,
+    /// World g holds environments g·K .. (g + 1)·K as its slots (K = `envs_per_world`); None
+    /// until the first reset.
+    worlds: Vec<Option<World>>,
     pool: rayon::ThreadPool,
     obs: Vec<f32>,
     /// Observation of the last state of the episode that ended in the last step (rows where done).
@@ -126,6 +134,11 @@ impl VecEnv {
     pub fn new(cfg: VecEnvConfig, references: Vec<Arc<Reference>>) -> Result<VecEnv> {
         ensure!(cfg.num_envs > 0, "need at least one environment");
         ensure!(cfg.threads > 0, "need at least one thread");
+        ensure!(
+            (1..=MAX_SLOTS).contains(&cfg.envs_per_world),
+            "envs_per_world = {} must lie in 1..={MAX_SLOTS}",
+            cfg.envs_per_world
+        );
         ensure!(!references.is_empty(), "need at least one reference motion");
         cfg.task.validate().context("task config")?;
         for r in &references {
@@ -143,7 +156,6 @@ impl VecEnv {
         let n = cfg.num_envs;
         let envs = (0..n)
             .map(|i| Env {
-                world: None,
                 reference: references[0].clone(),
                 reference_index: 0,
                 start_frame: 0,
@@ -168,6 +180,7 @@ impl VecEnv {
             references,
             starts: Starts::default(),
             envs,
+            worlds: (0..n.div_ceil(cfg.envs_per_world)).map(|_| None).collect(),
             pool,
             cfg,
         };
@@ -247,8 +260,8 @@ impl VecEnv {
     /// The simulated state of environment `i` as the rules see it, its contact labels filled in
     /// from the measured contacts.
     pub fn sim_state(&self, i: usize) -> SimState {
-        let env = &self.envs[i];
-        let mut s = env.sim_state();
+        let (env, k) = (&self.envs[i], self.cfg.envs_per_world);
+        let mut s = env.sim_state(self.worlds[i / k].as_ref().expect("every world is built by the first reset"), i % k);
         s.contact = env.contacts.labels();
         s
     }
@@ -269,10 +282,11 @@ impl VecEnv {
         ensure!(i < self.envs.len(), "environment {i} does not exist ({} environments)", self.envs.len());
         let r = self.references.get(reference).with_context(|| format!("reference {reference} does not exist ({} references)", self.references.len()))?.clone();
         ensure!(frame + 1 < r.states.len(), "reference {} has {} frames: cannot start at frame {frame}", r.name, r.states.len());
-        let dim = self.layout.dim;
+        let (dim, k) = (self.layout.dim, self.cfg.envs_per_world);
+        let world = self.worlds[i / k].as_mut().expect("every world is built by the first reset");
         let env = &mut self.envs[i];
-        env.start(&self.cfg, r, reference, frame)?;
-        env.observe(&self.cfg, &self.layout, &mut self.obs[i * dim..(i + 1) * dim])
+        env.start(world, i % k, r, reference, frame)?;
+        env.observe(&self.cfg, &self.layout, world, i % k, &mut self.obs[i * dim..(i + 1) * dim])
     }
 
     /// Reseeds every environment's random stream from (`seed`, index) and resets all of them:
@@ -286,15 +300,22 @@ impl VecEnv {
         self.reset_all()
     }
 
-    /// Resets every environment into a new random episode and writes its observation.
+    /// Resets every environment into a new random episode and writes its observation. Every
+    /// world is built anew, so the environments are then as a fresh `VecEnv` would have them.
     pub fn reset_all(&mut self) -> Result<()> {
         let (cfg, layout, refs, starts) = (&self.cfg, &self.layout, &self.references, &self.starts);
-        let envs = &mut self.envs;
-        let obs = &mut self.obs;
+        let k = cfg.envs_per_world;
+        let groups = self.worlds.par_iter_mut().zip(self.envs.par_chunks_mut(k)).zip(self.obs.par_chunks_mut(k * layout.dim));
         self.pool.install(|| {
-            envs.par_iter_mut().zip(obs.par_chunks_mut(layout.dim)).try_for_each(|(env, out)| {
-                env.reset(cfg, refs, starts)?;
-                env.observe(cfg, layout, out)
+            groups.try_for_each(|((world, envs), obs)| {
+                let starts: Vec<(usize, usize)> = envs.iter_mut().map(|env| env.draw_start(refs, starts)).collect();
+                let models = starts.iter().map(|&(r, _)| (refs[r].humanoid.clone(), refs[r].object.clone())).collect();
+                let world = world.insert(World::shared(models, cfg.pd)?);
+                for (slot, ((env, out), &(r, frame))) in envs.iter_mut().zip(obs.chunks_mut(layout.dim)).zip(&starts).enumerate() {
+                    env.start(world, slot, refs[r].clone(), r, frame)?;
+                    env.observe(cfg, layout, world, slot, out)?;
+                }
+                Ok::<(), anyhow::Error>(())
             })
         })
     }
@@ -305,29 +326,38 @@ impl VecEnv {
     pub fn step(&mut self, actions: &[f32]) -> Result<()> {
         ensure!(actions.len() == self.cfg.num_envs * ACTION_DIM, "got {} action floats, expected {} envs × {ACTION_DIM}", actions.len(), self.cfg.num_envs);
         let (cfg, layout, refs, auto_reset, starts) = (&self.cfg, &self.layout, &self.references, self.auto_reset, &self.starts);
-        let envs = &mut self.envs;
-        let obs_rows = self.obs.par_chunks_mut(layout.dim).zip(self.final_obs.par_chunks_mut(layout.dim));
-        let rows = obs_rows.zip(self.rewards.par_iter_mut()).zip(self.dones.par_iter_mut()).zip(self.terminated.par_iter_mut());
+        let (k, dim) = (cfg.envs_per_world, layout.dim);
+        let rows = self.obs.par_chunks_mut(k * dim).zip(self.final_obs.par_chunks_mut(k * dim)).zip(self.rewards.par_chunks_mut(k)).zip(self.dones.par_chunks_mut(k)).zip(self.terminated.par_chunks_mut(k));
+        let groups = self.worlds.par_iter_mut().zip(self.envs.par_chunks_mut(k)).zip(actions.par_chunks(k * ACTION_DIM)).zip(rows);
         self.pool.install(|| {
-            envs.par_iter_mut().zip(actions.par_chunks(ACTION_DIM)).zip(rows).try_for_each(|((env, action), ((((out, final_out), reward), done), terminated))| {
-                if env.finished {
-                    (*reward, *done) = (0.0, 1.0);
-                    return Ok(());
+            groups.try_for_each(|(((world, envs), actions), ((((obs, final_obs), rewards), dones), terminated))| {
+                let world = world.as_mut().expect("every world is built by the first reset");
+                let ends = step_group(cfg, world, envs, actions);
+                for (slot, (env, end)) in envs.iter_mut().zip(ends).enumerate() {
+                    let Some((r, end)) = end else {
+                        (rewards[slot], dones[slot]) = (0.0, 1.0);
+                        continue;
+                    };
+                    let (out, final_out) = (&mut obs[slot * dim..(slot + 1) * dim], &mut final_obs[slot * dim..(slot + 1) * dim]);
+                    rewards[slot] = r;
+                    dones[slot] = if end.is_some() { 1.0 } else { 0.0 };
+                    terminated[slot] = if end.is_some_and(|e| e.termination.is_some()) { 1.0 } else { 0.0 };
+                    let Some(end) = end else {
+                        env.observe(cfg, layout, world, slot, out)?;
+                        continue;
+                    };
+                    env.last_end = Some(end);
+                    env.observe(cfg, layout, world, slot, final_out)?;
+                    if !auto_reset {
+                        env.finished = true;
+                        out.copy_from_slice(final_out);
+                        continue;
+                    }
+                    let (r, frame) = env.draw_start(refs, starts);
+                    env.start(world, slot, refs[r].clone(), r, frame)?;
+                    env.observe(cfg, layout, world, slot, out)?;
                 }
-                let (r, end) = env.step(cfg, action)?;
-                *reward = r;
-                *done = if end.is_some() { 1.0 } else { 0.0 };
-                *terminated = if end.is_some_and(|e| e.termination.is_some()) { 1.0 } else { 0.0 };
-                let Some(end) = end else { return env.observe(cfg, layout, out) };
-                env.last_end = Some(end);
-                env.observe(cfg, layout, final_out)?;
-                if !auto_reset {
-                    env.finished = true;
-                    out.copy_from_slice(final_out);
-                    return Ok(());
-                }
-                env.reset(cfg, refs, starts)?;
-                env.observe(cfg, layout, out)
+                Ok::<(), anyhow::Error>(())
             })
         })?;
         self.count_ended_episodes();
@@ -348,45 +378,35 @@ impl VecEnv {
 }
 
 impl Env {
-    fn world(&self) -> &World {
-        self.world.as_ref().expect("an environment has a world once reset")
-    }
-
     /// Reference state initialisation: a random frame (not the last) of a random reference, a
     /// start drawn by the failure-weighted sampler, or (with `first_frame_share`) frame 0.
-    fn reset(&mut self, cfg: &VecEnvConfig, refs: &[Arc<Reference>], starts: &Starts) -> Result<()> {
+    fn draw_start(&mut self, refs: &[Arc<Reference>], starts: &Starts) -> (usize, usize) {
         let at_first_frame = starts.first_frame_share > 0.0 && self.rng.unit() < starts.first_frame_share;
-        let (index, frame) = match (&starts.sampler, at_first_frame) {
+        match (&starts.sampler, at_first_frame) {
             (_, true) => (self.rng.below(refs.len()), 0),
             (Some(s), false) => s.draw(&mut self.rng),
             (None, false) => {
                 let index = self.rng.below(refs.len());
                 (index, self.rng.below(refs[index].states.len() - 1))
             }
-        };
-        self.start(cfg, refs[index].clone(), index, frame)
+        }
     }
 
-    /// Places the humanoid and the object in `reference`'s state at `frame` (not the last).
-    fn start(&mut self, cfg: &VecEnvConfig, reference: Arc<Reference>, reference_index: usize, frame: usize) -> Result<()> {
-        let same_models = self.world.is_some()
-            && Arc::ptr_eq(&reference.humanoid, &self.reference.humanoid)
-            && opt_ptr_eq(&reference.object, &self.reference.object);
-        if !same_models {
-            self.world = Some(World::new(reference.humanoid.clone(), reference.object.clone(), cfg.pd)?);
-            self.keypoints = match &reference.object {
-                Some(o) => {
-                    let (lo, hi) = o.aabb()?;
-                    box_corners(lo, hi).to_vec()
-                }
-                None => Vec::new(),
-            };
-        }
+    /// Places the humanoid and the object of slot `slot` of `world` in `reference`'s state at
+    /// `frame` (not the last).
+    fn start(&mut self, world: &mut World, slot: usize, reference: Arc<Reference>, reference_index: usize, frame: usize) -> Result<()> {
+        self.keypoints = match &reference.object {
+            Some(o) => {
+                let (lo, hi) = o.aabb()?;
+                box_corners(lo, hi).to_vec()
+            }
+            None => Vec::new(),
+        };
         self.t = frame;
         self.start_frame = frame;
         self.reference_index = reference_index;
-        let start = &reference.states[self.t];
-        self.world.as_mut().expect("world was just built").reset(start).with_context(|| format!("reset into {} frame {}", reference.name, self.t))?;
+        let models = (reference.humanoid.clone(), reference.object.clone());
+        world.reset_slot(slot, models, &reference.states[frame]).with_context(|| format!("reset into {} frame {frame}", reference.name))?;
         self.reference = reference;
         self.steps = 0;
         self.rules = TerminationState::new();
@@ -397,36 +417,33 @@ impl Env {
 
     /// The simulated state as the rules see it; without an object the object terms see the
     /// reference's object (nothing to track).
-    fn sim_state(&self) -> SimState {
-        let mut s = self.world().state();
+    fn sim_state(&self, world: &World, slot: usize) -> SimState {
+        let mut s = world.slot_state(slot);
         if self.reference.object.is_none() {
             s.object = self.reference.states[self.t].object;
         }
         s
     }
 
-    fn step(&mut self, cfg: &VecEnvConfig, action: &[f32]) -> Result<(f32, Option<EpisodeEnd>)> {
-        let next = self.t + 1;
-        let led = (next + cfg.task.pd_target_lead_frames).min(self.reference.states.len() - 1);
+    /// PD targets of the next step: the reference frame (led by `pd_target_lead_frames`) offset
+    /// by the action, plus the grip reflex.
+    fn pd_targets(&self, cfg: &VecEnvConfig, action: &[f32]) -> Vec<Quat> {
+        let led = (self.t + 1 + cfg.task.pd_target_lead_frames).min(self.reference.states.len() - 1);
         let mut targets = self.reference.local_targets(led);
         for j in 1..NUM_JOINTS {
             let a = Vec3::from_slice(&action[(j - 1) * 3..j * 3]).clamp(Vec3::splat(-1.0), Vec3::splat(1.0));
             targets[j] *= Quat::from_scaled_axis(a * cfg.task.action_scale_rad);
         }
         curl_holding_hands(&mut targets, &self.reference.states[led].contact, cfg.task.grip_curl_rad);
-        let world = self.world.as_mut().expect("an environment has a world once reset");
-        world.set_pd_targets(&targets);
-        let mut exploded = false;
-        for _ in 0..PHYSICS_STEPS_PER_POLICY_STEP {
-            if world.step() == StepOutcome::Exploded {
-                exploded = true;
-                break;
-            }
-        }
-        self.t = next;
+        targets
+    }
+
+    /// After the physics of a policy step: the reward and, if the episode ended, how.
+    fn finish_step(&mut self, cfg: &VecEnvConfig, world: &World, slot: usize, exploded: bool) -> (f32, Option<EpisodeEnd>) {
+        self.t += 1;
         self.steps += 1;
-        self.contacts = self.world().contacts();
-        let sim = self.sim_state();
+        self.contacts = world.slot_contacts(slot);
+        let sim = self.sim_state(world, slot);
         let reference = &self.reference.states[self.t];
         let r = if exploded { 0.0 } else { reward(&cfg.task, &sim, &self.contacts, reference).total };
         let termination = if exploded {
@@ -436,11 +453,11 @@ impl Env {
         };
         let out_of_time = self.t + 1 >= self.reference.states.len() || self.steps >= cfg.task.max_episode_steps;
         let end = (termination.is_some() || out_of_time).then_some(EpisodeEnd { reference: self.reference_index, start_frame: self.start_frame, steps: self.steps, termination });
-        Ok((r, end))
+        (r, end)
     }
 
-    fn observe(&self, cfg: &VecEnvConfig, layout: &ObsLayout, out: &mut [f32]) -> Result<()> {
-        let sim = self.sim_state();
+    fn observe(&self, cfg: &VecEnvConfig, layout: &ObsLayout, world: &World, slot: usize, out: &mut [f32]) -> Result<()> {
+        let sim = self.sim_state(world, slot);
         let input = ObsInput {
             sim: &sim,
             contacts: &self.contacts,
@@ -451,6 +468,30 @@ impl Env {
         };
         write_obs(&cfg.task, layout, &input, out)
     }
+}
+
+/// One policy step of the environments of one world (its slots, in order): each unfinished one
+/// sets its PD targets from its action, the world advances 4 physics steps (fewer once every
+/// unfinished slot has exploded), then each takes its reward and termination. None for a
+/// finished environment (auto-reset off), which is not touched.
+fn step_group(cfg: &VecEnvConfig, world: &mut World, envs: &mut [Env], actions: &[f32]) -> Vec<Option<(f32, Option<EpisodeEnd>)>> {
+    for (slot, (env, action)) in envs.iter().zip(actions.chunks(ACTION_DIM)).enumerate() {
+        if !env.finished {
+            world.set_slot_pd_targets(slot, &env.pd_targets(cfg, action));
+        }
+    }
+    let mut exploded: Vec<bool> = envs.iter().map(|_| false).collect();
+    let live = |exploded: &[bool]| envs.iter().zip(exploded).any(|(env, &x)| !env.finished && !x);
+    for _ in 0..PHYSICS_STEPS_PER_POLICY_STEP {
+        if !live(&exploded) {
+            break;
+        }
+        world.advance();
+        for (slot, env) in envs.iter().enumerate() {
+            exploded[slot] |= !env.finished && world.outcome(slot) == StepOutcome::Exploded;
+        }
+    }
+    envs.iter_mut().enumerate().map(|(slot, env)| (!env.finished).then(|| env.finish_step(cfg, world, slot, exploded[slot]))).collect()
 }
 
 /// Adds `curl_rad` of flexion to the palm joint of each hand whose reference contact label is on
@@ -471,15 +512,6 @@ fn curl_holding_hands(targets: &mut [Quat], reference_contact: &[f32; 4], curl_r
 fn env_rng(seed: u64, i: usize) -> Rng {
     Rng::new(seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
 }
-
-fn opt_ptr_eq<T>(a: &Option<Arc<T>>, b: &Option<Arc<T>>) -> bool {
-    match (a, b) {
-        (Some(a), Some(b)) => Arc::ptr_eq(a, b),
-        (None, None) => true,
-        _ => false,
-    }
-}
-
 
 #[cfg(test)]
 mod tests {

@@ -1,10 +1,19 @@
-//! One environment: a floor, the PD humanoid and optionally one object, in a rapier world at 120 Hz.
+//! Environments in a rapier world at 120 Hz: a floor and, per environment ("slot"), the PD
+//! humanoid and optionally one object.
 //!
-//! Collision groups: humanoid (group 1) touches floor (2) and object (3) but never itself; the
-//! object touches floor and humanoid. Friction 1.0 everywhere. A reset rebuilds the rapier world
-//! from the description and places every body in the given state, so an episode never depends on
-//! the history of the world it runs in (contact caches, warm starts): that keeps seeded runs
-//! bit-identical whatever happened before.
+//! Collision groups: a slot's humanoid touches the floor and its own object but never itself or
+//! another slot; its object touches the floor and its humanoid. Friction 1.0 everywhere. Slots
+//! stand 20 m apart along y (so the broad phase never pairs them) and every state they read or
+//! take is relative to their own origin.
+//!
+//! A world of one environment is rebuilt whole at each reset, so an episode never depends on the
+//! history of the world it runs in (contact caches, warm starts): seeded runs stay bit-identical
+//! whatever happened before. A shared world (several slots, [`World::shared`]) replaces only the
+//! reset slot's bodies, and rapier solves all slots together: the joints of several humanoids
+//! fill its 4-lane joint solver, which one humanoid's 46 joints never do (its colours need at
+//! least 64), at ~60 % of the cost per humanoid. The price: a slot's motion then depends, beyond
+//! rounding, on its neighbours (the solver's order), so runs stay deterministic for a given set of
+//! environments but not independent of it.
 
 use super::humanoid::{BodyDesc, Geom, HumanoidDesc};
 use super::mjcf::{FRICTION, TIMESTEP_S};
@@ -30,16 +39,23 @@ pub const MAX_ANGULAR_SPEED_RAD_S: f32 = 1000.0;
 /// A body farther than this from the origin (m) means the simulation exploded.
 pub const MAX_DISTANCE_M: f32 = 1000.0;
 
-/// Collider tags (`user_data`); humanoid colliders carry their body index 0..24.
+/// Collider tags (`user_data`): the slot times `SLOT_TAG_STRIDE` plus the humanoid body index
+/// 0..24 or `OBJECT_TAG`; the floor (shared by every slot) is `FLOOR_TAG`.
 const FLOOR_TAG: u128 = 100;
 const OBJECT_TAG: u128 = 101;
-/// Colliders of the bystander humanoids of [`World::with_bystanders`]: no contact label.
-const BYSTANDER_TAG: u128 = 102;
-/// How far apart (m, along y) a world's bystanders stand from its humanoid and from each other.
-const BYSTANDER_SPACING_M: f32 = 5.0;
-const HUMAN: Group = Group::GROUP_1;
-const FLOOR: Group = Group::GROUP_2;
-const OBJECT: Group = Group::GROUP_3;
+const SLOT_TAG_STRIDE: u128 = 256;
+/// Most slots one world holds: each takes two of the 32 collision-group bits, the floor one.
+pub const MAX_SLOTS: usize = 15;
+/// Distance between neighbouring slots' origins (m, along y).
+const SLOT_SPACING_M: f32 = 20.0;
+/// Half extents of the floor box around one slot (m); it grows along y with the slots.
+const FLOOR_HALF_EXTENTS_M: Vec3 = Vec3::new(100.0, 100.0, 1.0);
+const FLOOR: Group = Group::GROUP_32;
+
+/// Collision-group membership of slot `slot`'s humanoid and of its object.
+fn slot_groups(slot: usize) -> (Group, Group) {
+    (Group::from_bits_retain(1 << (2 * slot)), Group::from_bits_retain(1 << (2 * slot + 1)))
+}
 
 /// A rigid object as the simulator sees it: a compound of primitives (in the object's rest frame,
 /// centred at its mesh's vertex centroid) and its total mass.
@@ -103,70 +119,86 @@ pub enum StepOutcome {
     Exploded,
 }
 
-/// One environment.
-pub struct World {
+/// The models of one slot: its humanoid and, optionally, its object.
+pub type SlotModels = (Arc<HumanoidDesc>, Option<Arc<ObjectDesc>>);
+
+/// One environment of a world: its models, where it stands, and its rapier handles.
+struct Slot {
     humanoid: Arc<HumanoidDesc>,
     object: Option<Arc<ObjectDesc>>,
-    pd: PdMode,
-    physics: PhysicsWorld,
+    /// The slot's origin in the rapier world.
+    origin: Vec3,
     bodies: Vec<RigidBodyHandle>,
     /// The joint of body j that carries its PD target (None for the root).
     joints: Vec<Option<ImpulseJointHandle>>,
     object_body: Option<RigidBodyHandle>,
-    floor_collider: ColliderHandle,
     object_collider: Option<ColliderHandle>,
     /// Local PD target of body j relative to its parent (index 0 unused).
     targets: Vec<Quat>,
-    /// Extra humanoids standing in the same rapier world (see [`World::with_bystanders`]).
-    bystanders: usize,
+}
+
+/// One rapier world holding one environment ([`World::new`]) or several ([`World::shared`]).
+/// The methods without a slot argument address slot 0.
+pub struct World {
+    pd: PdMode,
+    physics: PhysicsWorld,
+    floor_collider: ColliderHandle,
+    slots: Vec<Slot>,
 }
 
 impl World {
     /// A world with the humanoid standing in its rest pose and the object (if any) resting on the
     /// floor 1 m in front of it.
     pub fn new(humanoid: Arc<HumanoidDesc>, object: Option<Arc<ObjectDesc>>, pd: PdMode) -> Result<World> {
-        World::with_bystanders(humanoid, object, pd, 0)
+        World::shared(vec![(humanoid, object)], pd)
     }
 
-    /// [`World::new`] plus `bystanders` more copies of the humanoid in the same rapier world,
-    /// standing under PD in their rest pose 5 m apart, touching only the floor. They measure what
-    /// one world solving several humanoids together costs per humanoid (`bench physics
-    /// --humanoids-per-world`): rapier's solver gives its 4-lane joint path only to joint colours
-    /// of at least 64 joints, which one humanoid's 46 never fill.
-    pub fn with_bystanders(humanoid: Arc<HumanoidDesc>, object: Option<Arc<ObjectDesc>>, pd: PdMode, bystanders: usize) -> Result<World> {
-        ensure!(humanoid.bodies.len() == NUM_JOINTS, "humanoid has {} bodies, expected {NUM_JOINTS}", humanoid.bodies.len());
-        let mut w = World {
-            targets: vec![Quat::IDENTITY; NUM_JOINTS],
-            humanoid,
-            object,
-            pd,
-            physics: PhysicsWorld::new(),
-            bodies: Vec::new(),
-            joints: Vec::new(),
-            object_body: None,
-            floor_collider: ColliderHandle::invalid(),
-            object_collider: None,
-            bystanders,
-        };
-        let rest = w.rest_state()?;
-        w.reset(&rest)?;
+    /// A world of `models.len()` environments (at most [`MAX_SLOTS`]), each as [`World::new`]
+    /// sets it up, solved together (see the module doc).
+    pub fn shared(models: Vec<SlotModels>, pd: PdMode) -> Result<World> {
+        ensure!((1..=MAX_SLOTS).contains(&models.len()), "a world holds 1 to {MAX_SLOTS} environments, not {}", models.len());
+        let n = models.len();
+        let slots = models
+            .into_iter()
+            .enumerate()
+            .map(|(i, (humanoid, object))| {
+                ensure!(humanoid.bodies.len() == NUM_JOINTS, "humanoid has {} bodies, expected {NUM_JOINTS}", humanoid.bodies.len());
+                let origin = Vec3::new(0.0, SLOT_SPACING_M * (i as f32 - (n - 1) as f32 / 2.0), 0.0);
+                Ok(Slot { humanoid, object, origin, bodies: Vec::new(), joints: Vec::new(), object_body: None, object_collider: None, targets: vec![Quat::IDENTITY; NUM_JOINTS] })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let mut w = World { pd, physics: PhysicsWorld::new(), floor_collider: ColliderHandle::invalid(), slots };
+        w.build()?;
+        for slot in 0..n {
+            let rest = w.rest_state_of(slot)?;
+            w.place(slot, &rest)?;
+        }
         Ok(w)
     }
 
+    pub fn num_slots(&self) -> usize {
+        self.slots.len()
+    }
+
     pub fn humanoid(&self) -> &HumanoidDesc {
-        &self.humanoid
+        &self.slots[0].humanoid
     }
 
     pub fn has_object(&self) -> bool {
-        self.object.is_some()
+        self.slots[0].object.is_some()
     }
 
     /// The humanoid standing at rest (root above the origin) with zero velocities and the object
     /// resting on the floor at x = 1 m.
     pub fn rest_state(&self) -> Result<SimState> {
-        let p = self.humanoid.rest_positions();
+        self.rest_state_of(0)
+    }
+
+    fn rest_state_of(&self, slot: usize) -> Result<SimState> {
+        let s = &self.slots[slot];
+        let p = s.humanoid.rest_positions();
         let bodies = std::array::from_fn(|j| BodyState { pos: p[j], ..BodyState::REST });
-        let object_z = match &self.object {
+        let object_z = match &s.object {
             Some(o) => -o.aabb()?.0.z,
             None => 0.0,
         };
@@ -174,178 +206,253 @@ impl World {
         Ok(SimState { bodies, object, contact: [0.0; 4] })
     }
 
-    /// Rebuilds the rapier world and places every body in `state` (poses, velocities at the body
-    /// frame origins). PD targets are set to hold the state's pose.
+    /// Places every body of slot 0 in `state` (poses, velocities at the body frame origins) on a
+    /// freshly built world; see [`World::reset_slot`].
     pub fn reset(&mut self, state: &SimState) -> Result<()> {
-        ensure!(state_is_finite(state), "reference state holds non-finite numbers");
-        self.build()?;
-        for (j, b) in state.bodies.iter().enumerate() {
-            place(&mut self.physics.bodies[self.bodies[j]], b);
-        }
-        if let Some(h) = self.object_body {
-            place(&mut self.physics.bodies[h], &state.object);
-        }
-        let global: Vec<Quat> = state.bodies.iter().map(|b| b.rot).collect();
-        let local = self.humanoid.local_rotations(&global);
-        self.set_pd_targets(&local);
-        Ok(())
+        let s = &self.slots[0];
+        let models = (s.humanoid.clone(), s.object.clone());
+        self.reset_slot(0, models, state)
     }
 
-    /// Sets the PD target of every joint: `local[j]` is body j's rotation relative to its parent
-    /// (`local[0]` is ignored: the root is free).
+    /// Gives slot `slot` these models and places its bodies in `state` (poses, velocities at the
+    /// body frame origins, relative to the slot's origin); PD targets hold the state's pose. A
+    /// world of one slot is rebuilt whole; in a shared world only the slot's bodies are replaced.
+    pub fn reset_slot(&mut self, slot: usize, models: SlotModels, state: &SimState) -> Result<()> {
+        ensure!(state_is_finite(state), "reference state holds non-finite numbers");
+        ensure!(models.0.bodies.len() == NUM_JOINTS, "humanoid has {} bodies, expected {NUM_JOINTS}", models.0.bodies.len());
+        (self.slots[slot].humanoid, self.slots[slot].object) = models;
+        if self.slots.len() == 1 {
+            self.build()?;
+        } else {
+            self.remove_slot_bodies(slot);
+            self.insert_slot(slot)?;
+        }
+        self.place(slot, state)
+    }
+
+    /// Sets the PD target of every joint of slot 0; see [`World::set_slot_pd_targets`].
     pub fn set_pd_targets(&mut self, local: &[Quat]) {
+        self.set_slot_pd_targets(0, local);
+    }
+
+    /// Sets the PD target of every joint of slot `slot`: `local[j]` is body j's rotation relative
+    /// to its parent (`local[0]` is ignored: the root is free).
+    pub fn set_slot_pd_targets(&mut self, slot: usize, local: &[Quat]) {
         assert_eq!(local.len(), NUM_JOINTS, "one PD target per body");
+        let s = &mut self.slots[slot];
         for j in 1..NUM_JOINTS {
-            self.targets[j] = local[j].normalize();
-            if let (PdMode::SoftLock | PdMode::Motor, Some(h)) = (self.pd, self.joints[j]) {
-                let anchor = self.humanoid.bodies[j].offset;
+            s.targets[j] = local[j].normalize();
+            if let (PdMode::SoftLock | PdMode::Motor, Some(h)) = (self.pd, s.joints[j]) {
+                let anchor = s.humanoid.bodies[j].offset;
                 if let Some(joint) = self.physics.impulse_joints.get_mut(h, false) {
-                    joint.data.set_local_frame1(pd::target_frame(anchor, self.targets[j]));
+                    joint.data.set_local_frame1(pd::target_frame(anchor, s.targets[j]));
                 }
             }
         }
     }
 
-    /// Advances one 120 Hz physics step (several sub-steps for explicit PD).
+    /// Advances one 120 Hz physics step (several sub-steps for explicit PD) and tells whether
+    /// slot 0 exploded.
     pub fn step(&mut self) -> StepOutcome {
+        self.advance();
+        self.outcome(0)
+    }
+
+    /// Advances every slot by one 120 Hz physics step (several sub-steps for explicit PD).
+    pub fn advance(&mut self) {
         for _ in 0..self.pd.substeps() {
             if let PdMode::ExplicitTorque { .. } = self.pd {
-                self.apply_explicit_torques();
+                for slot in 0..self.slots.len() {
+                    self.apply_explicit_torques(slot);
+                }
             }
             self.physics.step();
         }
-        if self.exploded() {
+    }
+
+    /// Whether a body of slot `slot` is non-finite, too fast or too far from the slot's origin.
+    pub fn outcome(&self, slot: usize) -> StepOutcome {
+        let s = &self.slots[slot];
+        let bad = |b: &RigidBody| {
+            let p = b.translation();
+            !(p.is_finite() && b.rotation().is_finite() && b.linvel().is_finite() && b.angvel().is_finite())
+                || (p - s.origin).length() > MAX_DISTANCE_M
+                || b.linvel().length() > MAX_LINEAR_SPEED_M_S
+                || b.angvel().length() > MAX_ANGULAR_SPEED_RAD_S
+        };
+        if s.bodies.iter().chain(s.object_body.iter()).any(|h| bad(&self.physics.bodies[*h])) {
             StepOutcome::Exploded
         } else {
             StepOutcome::Ok
         }
     }
 
-    /// Current state of every body and the contact labels.
+    /// Current state of every body of slot 0 and the contact labels.
     pub fn state(&self) -> SimState {
-        let bodies = std::array::from_fn(|j| read_body(&self.physics.bodies[self.bodies[j]]));
-        let object = self.object_body.map_or(BodyState::REST, |h| read_body(&self.physics.bodies[h]));
-        SimState { bodies, object, contact: self.contacts().labels() }
+        self.slot_state(0)
     }
 
-    /// Root (pelvis) height above the floor (m).
+    /// Current state of every body of slot `slot` (relative to its origin) and its contact labels.
+    pub fn slot_state(&self, slot: usize) -> SimState {
+        let s = &self.slots[slot];
+        let bodies = std::array::from_fn(|j| read_body(&self.physics.bodies[s.bodies[j]], s.origin));
+        let object = s.object_body.map_or(BodyState::REST, |h| read_body(&self.physics.bodies[h], s.origin));
+        SimState { bodies, object, contact: self.slot_contacts(slot).labels() }
+    }
+
+    /// Root (pelvis) height above the floor (m) of slot 0.
     pub fn root_height(&self) -> f32 {
-        self.physics.bodies[self.bodies[0]].translation().z
+        self.physics.bodies[self.slots[0].bodies[0]].translation().z
     }
 
-    /// Which bodies touch the object and the floor, whether the object touches the floor, and
-    /// the hands' normal forces on the object, from the narrow phase's contact pairs of the last
-    /// step.
+    /// Contacts of slot 0; see [`World::slot_contacts`].
     pub fn contacts(&self) -> Contacts {
-        let floor = self.touching(self.floor_collider);
-        let object = self.object_collider.map_or(Touching::default(), |o| self.touching(o));
+        self.slot_contacts(0)
+    }
+
+    /// Which bodies of slot `slot` touch its object and the floor, whether its object touches the
+    /// floor, and the hands' normal forces on the object, from the narrow phase's contact pairs
+    /// of the last step.
+    pub fn slot_contacts(&self, slot: usize) -> Contacts {
+        let floor = self.touching(self.floor_collider, slot);
+        let object = self.slots[slot].object_collider.map_or(Touching::default(), |o| self.touching(o, slot));
         Contacts { object: object.bodies, floor: floor.bodies, object_floor: floor.other_prop, hand_force_n: object.hand_force_n }
     }
 
-    /// One pass over collider `with`'s contact pairs: the humanoid bodies in active contact with
-    /// it, whether the object or the floor (whichever `with` is not) touches it, and the normal
-    /// force (N) of each hand label's bodies on it in the last sub-step (the contact impulses
-    /// rapier solved there over the sub-step's length).
-    fn touching(&self, with: ColliderHandle) -> Touching {
+    /// One pass over collider `with`'s contact pairs with slot `slot`'s colliders: the humanoid
+    /// bodies in active contact with it, whether the object or the floor (whichever `with` is
+    /// not) touches it, and the normal force (N) of each hand label's bodies on it in the last
+    /// sub-step (the contact impulses rapier solved there over the sub-step's length).
+    fn touching(&self, with: ColliderHandle, slot: usize) -> Touching {
         let mut t = Touching::default();
         for pair in self.physics.narrow_phase.contact_pairs_with(with) {
             let other = if pair.collider1 == with { pair.collider2 } else { pair.collider1 };
-            let tag = self.physics.colliders.get(other).map(|c| c.user_data);
-            if let Some(hand) = tag.and_then(|j| CONTACT_LABEL_BODIES[..2].iter().position(|bodies| bodies.iter().any(|&b| b as u128 == j))) {
+            let Some(tag) = self.physics.colliders.get(other).map(|c| c.user_data) else { continue };
+            if tag == FLOOR_TAG {
+                t.other_prop |= pair.has_any_active_contact();
+                continue;
+            }
+            if tag / SLOT_TAG_STRIDE != slot as u128 {
+                continue;
+            }
+            let local = tag % SLOT_TAG_STRIDE;
+            if let Some(hand) = CONTACT_LABEL_BODIES[..2].iter().position(|bodies| bodies.iter().any(|&b| b as u128 == local)) {
                 t.hand_force_n[hand] += pair.total_impulse_magnitude() / self.physics.integration_parameters.dt;
             }
             if !pair.has_any_active_contact() {
                 continue;
             }
-            match tag {
-                Some(j) if j < NUM_JOINTS as u128 => t.bodies |= 1 << j,
-                Some(FLOOR_TAG | OBJECT_TAG) => t.other_prop = true,
+            match local {
+                j if j < NUM_JOINTS as u128 => t.bodies |= 1 << j,
+                OBJECT_TAG => t.other_prop = true,
                 _ => {}
             }
         }
         t
     }
 
+    /// A new rapier world: the floor, then every slot's bodies (not yet placed).
     fn build(&mut self) -> Result<()> {
         let mut physics = PhysicsWorld::new();
         physics.gravity = Vec3::new(0.0, 0.0, -GRAVITY_M_S2);
         physics.integration_parameters.dt = TIMESTEP_S / self.pd.substeps() as f32;
         let floor = physics.insert_body(RigidBodyBuilder::fixed().translation(Vec3::new(0.0, 0.0, -1.0)));
-        let floor_collider = physics.insert_collider(
-            ColliderBuilder::cuboid(100.0, 100.0, 1.0)
-                .friction(FRICTION)
-                .collision_groups(InteractionGroups::new(FLOOR, HUMAN | OBJECT, InteractionTestMode::And))
-                .user_data(FLOOR_TAG),
+        let half = FLOOR_HALF_EXTENTS_M + Vec3::Y * SLOT_SPACING_M * (self.slots.len() - 1) as f32 / 2.0;
+        self.floor_collider = physics.insert_collider(
+            ColliderBuilder::cuboid(half.x, half.y, half.z).friction(FRICTION).collision_groups(InteractionGroups::new(FLOOR, Group::ALL, InteractionTestMode::And)).user_data(FLOOR_TAG),
             Some(floor),
         );
-        let (bodies, joints) = insert_humanoid(&mut physics, &self.humanoid, self.pd, false);
-        let rest = self.humanoid.rest_positions();
-        for k in 1..=self.bystanders {
-            let (bystander, _) = insert_humanoid(&mut physics, &self.humanoid, self.pd, true);
-            let offset = Vec3::new(0.0, BYSTANDER_SPACING_M * k as f32, 0.0);
-            for (h, p) in bystander.iter().zip(&rest) {
-                physics.bodies[*h].set_translation(*p + offset, false);
-            }
+        self.physics = physics;
+        for slot in 0..self.slots.len() {
+            self.insert_slot(slot)?;
         }
-        let (object_body, object_collider) = match &self.object {
+        Ok(())
+    }
+
+    /// Inserts slot `slot`'s humanoid (bodies, colliders, PD joints) and object at the origin.
+    fn insert_slot(&mut self, slot: usize) -> Result<()> {
+        let (human, object_group) = slot_groups(slot);
+        let tag_base = slot as u128 * SLOT_TAG_STRIDE;
+        let physics = &mut self.physics;
+        let s = &mut self.slots[slot];
+        s.bodies.clear();
+        s.joints.clear();
+        for (j, b) in s.humanoid.bodies.iter().enumerate() {
+            let mass = MassProperties::with_inertia_matrix(b.inertial.com, b.inertial.mass_kg, body_inertia(b));
+            let handle = physics.insert_body(RigidBodyBuilder::dynamic().additional_mass_properties(mass).can_sleep(false));
+            for g in &b.geoms {
+                let groups = InteractionGroups::new(human, FLOOR | object_group, InteractionTestMode::And);
+                physics.insert_collider(human_collider(g).collision_groups(groups).user_data(tag_base + j as u128), Some(handle));
+            }
+            let joint = match (b.parent, &b.joint) {
+                (Some(p), Some(gains)) => {
+                    let inertia = pd::reduced_inertia(body_inertia(&s.humanoid.bodies[p]), body_inertia(b));
+                    let (dt, iterations) = (physics.integration_parameters.dt, physics.integration_parameters.num_solver_iterations);
+                    pd::joints(self.pd, b.offset, gains, inertia, dt, iterations).into_iter().map(|jt| physics.insert_impulse_joint(s.bodies[p], handle, jt)).last()
+                }
+                _ => None,
+            };
+            s.bodies.push(handle);
+            s.joints.push(joint);
+        }
+        (s.object_body, s.object_collider) = match &s.object {
             Some(o) => {
                 let h = physics.insert_body(RigidBodyBuilder::dynamic().can_sleep(false));
+                let groups = InteractionGroups::new(object_group, FLOOR | human, InteractionTestMode::And);
                 let c = physics.insert_collider(
-                    ColliderBuilder::new(o.compound()?)
-                        .mass(o.mass_kg)
-                        .friction(FRICTION)
-                        .collision_groups(InteractionGroups::new(OBJECT, HUMAN | FLOOR, InteractionTestMode::And))
-                        .user_data(OBJECT_TAG),
+                    ColliderBuilder::new(o.compound()?).mass(o.mass_kg).friction(FRICTION).collision_groups(groups).user_data(tag_base + OBJECT_TAG),
                     Some(h),
                 );
                 (Some(h), Some(c))
             }
             None => (None, None),
         };
-        // Mass properties are otherwise only computed on the first step; reset needs the centres
-        // of mass now to convert origin velocities to rapier's centre-of-mass velocities.
-        for h in bodies.iter().chain(object_body.iter()) {
+        // Mass properties are otherwise only computed on the first step; placing needs the
+        // centres of mass now to convert origin velocities to rapier's centre-of-mass velocities.
+        for h in s.bodies.iter().chain(s.object_body.iter()) {
             let colliders = &physics.colliders;
             physics.bodies[*h].recompute_mass_properties_from_colliders(colliders);
         }
-        *self = World {
-            physics,
-            bodies,
-            joints,
-            object_body,
-            floor_collider,
-            object_collider,
-            humanoid: self.humanoid.clone(),
-            object: self.object.clone(),
-            pd: self.pd,
-            targets: std::mem::take(&mut self.targets),
-            bystanders: self.bystanders,
-        };
         Ok(())
     }
 
-    fn apply_explicit_torques(&mut self) {
-        for body in self.bodies.iter() {
+    /// Removes slot `slot`'s bodies with their colliders and joints.
+    fn remove_slot_bodies(&mut self, slot: usize) {
+        let s = &mut self.slots[slot];
+        for h in s.bodies.drain(..).chain(s.object_body.take()) {
+            self.physics.remove_body(h);
+        }
+        s.joints.clear();
+        s.object_collider = None;
+    }
+
+    /// Puts slot `slot`'s bodies in `state` (relative to the slot's origin); PD targets hold it.
+    fn place(&mut self, slot: usize, state: &SimState) -> Result<()> {
+        let s = &self.slots[slot];
+        for (j, b) in state.bodies.iter().enumerate() {
+            place(&mut self.physics.bodies[s.bodies[j]], b, s.origin);
+        }
+        if let Some(h) = s.object_body {
+            place(&mut self.physics.bodies[h], &state.object, s.origin);
+        }
+        let global: Vec<Quat> = state.bodies.iter().map(|b| b.rot).collect();
+        let local = s.humanoid.local_rotations(&global);
+        self.set_slot_pd_targets(slot, &local);
+        Ok(())
+    }
+
+    fn apply_explicit_torques(&mut self, slot: usize) {
+        let s = &self.slots[slot];
+        for body in s.bodies.iter() {
             self.physics.bodies[*body].reset_torques(false);
         }
         for j in 1..NUM_JOINTS {
-            let (Some(p), Some(gains)) = (self.humanoid.bodies[j].parent, self.humanoid.bodies[j].joint) else { continue };
-            let (parent, child) = (&self.physics.bodies[self.bodies[p]], &self.physics.bodies[self.bodies[j]]);
-            let tau = pd::explicit_torque(&gains, *parent.rotation(), *child.rotation(), parent.angvel(), child.angvel(), self.targets[j]);
-            self.physics.bodies[self.bodies[j]].add_torque(tau, false);
-            self.physics.bodies[self.bodies[p]].add_torque(-tau, false);
+            let (Some(p), Some(gains)) = (s.humanoid.bodies[j].parent, s.humanoid.bodies[j].joint) else { continue };
+            let (parent, child) = (&self.physics.bodies[s.bodies[p]], &self.physics.bodies[s.bodies[j]]);
+            let tau = pd::explicit_torque(&gains, *parent.rotation(), *child.rotation(), parent.angvel(), child.angvel(), s.targets[j]);
+            self.physics.bodies[s.bodies[j]].add_torque(tau, false);
+            self.physics.bodies[s.bodies[p]].add_torque(-tau, false);
         }
-    }
-
-    fn exploded(&self) -> bool {
-        let bad = |b: &RigidBody| {
-            let p = b.translation();
-            !(p.is_finite() && b.rotation().is_finite() && b.linvel().is_finite() && b.angvel().is_finite())
-                || p.length() > MAX_DISTANCE_M
-                || b.linvel().length() > MAX_LINEAR_SPEED_M_S
-                || b.angvel().length() > MAX_ANGULAR_SPEED_RAD_S
-        };
-        self.bodies.iter().chain(self.object_body.iter()).any(|h| bad(&self.physics.bodies[*h]))
     }
 }
 
@@ -357,66 +464,37 @@ struct Touching {
     hand_force_n: [f32; 2],
 }
 
-/// Inserts the humanoid's bodies (at the origin), their colliders and the PD joints; returns the
-/// body handles and each body's joint that carries its PD target (None for the root). A
-/// bystander's colliders touch only the floor and carry no contact label.
-fn insert_humanoid(physics: &mut PhysicsWorld, humanoid: &HumanoidDesc, pd: PdMode, bystander: bool) -> (Vec<RigidBodyHandle>, Vec<Option<ImpulseJointHandle>>) {
-    let mut bodies = Vec::with_capacity(NUM_JOINTS);
-    let mut joints = Vec::with_capacity(NUM_JOINTS);
-    for (j, b) in humanoid.bodies.iter().enumerate() {
-        let mass = MassProperties::with_inertia_matrix(b.inertial.com, b.inertial.mass_kg, body_inertia(b));
-        let handle = physics.insert_body(RigidBodyBuilder::dynamic().additional_mass_properties(mass).can_sleep(false));
-        for g in &b.geoms {
-            let collider = human_collider(g, j);
-            let collider = if bystander { collider.user_data(BYSTANDER_TAG).collision_groups(InteractionGroups::new(HUMAN, FLOOR, InteractionTestMode::And)) } else { collider };
-            physics.insert_collider(collider, Some(handle));
-        }
-        let joint = match (b.parent, &b.joint) {
-            (Some(p), Some(gains)) => {
-                let inertia = pd::reduced_inertia(body_inertia(&humanoid.bodies[p]), body_inertia(b));
-                let (dt, iterations) = (physics.integration_parameters.dt, physics.integration_parameters.num_solver_iterations);
-                pd::joints(pd, b.offset, gains, inertia, dt, iterations).into_iter().map(|jt| physics.insert_impulse_joint(bodies[p], handle, jt)).last()
-            }
-            _ => None,
-        };
-        bodies.push(handle);
-        joints.push(joint);
-    }
-    (bodies, joints)
-}
-
 /// A body's inertia tensor about its centre of mass with its joint's armature added (kg·m²).
 fn body_inertia(b: &BodyDesc) -> glam::Mat3 {
     b.inertial.matrix() + glam::Mat3::from_diagonal(Vec3::splat(b.joint.map_or(0.0, |g| g.armature)))
 }
 
-fn human_collider(g: &Geom, j: usize) -> ColliderBuilder {
+/// A humanoid geometry's collider (groups and tag are the slot's, set by the caller).
+fn human_collider(g: &Geom) -> ColliderBuilder {
     let (at, builder) = match *g {
         Geom::Sphere { center, radius } => (center, ColliderBuilder::ball(radius)),
         Geom::Capsule { from, to, radius } => (Vec3::ZERO, ColliderBuilder::capsule_from_endpoints(from, to, radius)),
         Geom::Box { center, half_extents } => (center, ColliderBuilder::cuboid(half_extents.x, half_extents.y, half_extents.z)),
     };
     // Mass comes from the body's inertial (the MJCF's), not from the colliders.
-    builder
-        .translation(at)
-        .density(0.0)
-        .friction(FRICTION)
-        .collision_groups(InteractionGroups::new(HUMAN, FLOOR | OBJECT, InteractionTestMode::And))
-        .user_data(j as u128)
+    builder.translation(at).density(0.0).friction(FRICTION)
 }
 
-/// Puts a rapier body at a state whose velocity is that of the body frame's origin.
-fn place(rb: &mut RigidBody, s: &BodyState) {
-    rb.set_position(Pose::from_parts(s.pos, s.rot), true);
-    let com = s.pos + s.rot * rb.local_center_of_mass();
+/// Puts a rapier body at a state (relative to `origin`) whose velocity is that of the body
+/// frame's origin.
+fn place(rb: &mut RigidBody, s: &BodyState, origin: Vec3) {
+    let pos = s.pos + origin;
+    rb.set_position(Pose::from_parts(pos, s.rot), true);
+    let com = pos + s.rot * rb.local_center_of_mass();
     rb.set_angvel(s.ang_vel, true);
-    rb.set_linvel(s.lin_vel + s.ang_vel.cross(com - s.pos), true);
+    rb.set_linvel(s.lin_vel + s.ang_vel.cross(com - pos), true);
 }
 
-/// A rapier body's state with the velocity of its frame origin (rapier's linvel is the COM's).
-fn read_body(rb: &RigidBody) -> BodyState {
+/// A rapier body's state relative to `origin`, with the velocity of its frame origin (rapier's
+/// linvel is the COM's).
+fn read_body(rb: &RigidBody, origin: Vec3) -> BodyState {
     let pose = rb.position();
     let com = pose.translation + pose.rotation * rb.local_center_of_mass();
     let ang_vel = rb.angvel();
-    BodyState { pos: pose.translation, rot: pose.rotation, lin_vel: rb.linvel() + ang_vel.cross(pose.translation - com), ang_vel }
+    BodyState { pos: pose.translation - origin, rot: pose.rotation, lin_vel: rb.linvel() + ang_vel.cross(pose.translation - com), ang_vel }
 }
