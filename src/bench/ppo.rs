@@ -37,6 +37,7 @@ pub fn bench_ppo(gpu: &Gpu, envs: usize, iterations: usize, config: &TrainConfig
     Ok(json!({
         "bench": "ppo",
         "envs": envs,
+        "envs_per_world": config.envs_per_world,
         "rollout_policy_steps_per_s": steps / rollout_s,
         "update_s": update_s / iters,
         "train_policy_steps_per_s": steps / (rollout_s + update_s),

@@ -47,6 +47,9 @@ pub struct PpoArgs {
     /// Timed iterations per setting (after one warm-up iteration).
     #[arg(long, default_value_t = 2)]
     iterations: usize,
+    /// Environments per rapier world (`train tracker --envs-per-world`).
+    #[arg(long, default_value_t = 1)]
+    envs_per_world: usize,
     /// One JSON object per line.
     #[arg(long)]
     json: bool,
@@ -74,8 +77,9 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::Ppo(a) => {
             let gpu = Gpu::new()?;
             let envs = if a.envs.is_empty() { vec![16, 64] } else { a.envs };
+            let config = hoi_gpu::rl::train::TrainConfig { envs_per_world: a.envs_per_world, ..Default::default() };
             for n in envs {
-                let line = hoi_gpu::bench::ppo::bench_ppo(&gpu, n, a.iterations, &hoi_gpu::rl::train::TrainConfig::default())?;
+                let line = hoi_gpu::bench::ppo::bench_ppo(&gpu, n, a.iterations, &config)?;
                 println!("{}", if a.json { line.to_string() } else { readable(&line) });
             }
             Ok(())
