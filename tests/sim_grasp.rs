@@ -35,6 +35,10 @@ const BOX_KG: f32 = 1.0;
 /// Box drop (m) after 2 s and the contacts measured then, with the shoulders' targets turned
 /// `squeeze_rad` further inward than the pose that just touches the box.
 fn box_drop_after_2s(squeeze_rad: f32) -> (f32, Contacts) {
+    box_drop_after_2s_with_floor_friction(squeeze_rad, FRICTION)
+}
+
+fn box_drop_after_2s_with_floor_friction(squeeze_rad: f32, object_floor_friction: f32) -> (f32, Contacts) {
     let skel = Skeleton::neutral();
     let touch = 0.16;
     let bodies = posed(&skel, &arms_forward(touch));
@@ -43,6 +47,7 @@ fn box_drop_after_2s(squeeze_rad: f32) -> (f32, Contacts) {
     let half = Vec3::new(0.08, (l.y - r.y) * 0.5 - 0.002, 0.08);
     let object = ObjectDesc { parts: vec![Primitive { shape: Shape::Cuboid { half_extents: half }, center: Vec3::ZERO, rotation: Quat::IDENTITY }], mass_kg: BOX_KG };
     let mut w = World::new(Arc::new(HumanoidDesc::from_skeleton(&skel)), Some(Arc::new(object)), PdMode::SoftLock).expect("world");
+    w.set_object_floor_friction(object_floor_friction).expect("friction");
     let state = SimState { bodies, object: BodyState { pos: centre, ..BodyState::REST }, contact: [1.0, 1.0, 1.0, 1.0] };
     w.reset(&state).expect("reset");
     let global: Vec<Quat> = posed(&skel, &arms_forward(touch + squeeze_rad)).iter().map(|b| b.rot).collect();
@@ -71,4 +76,13 @@ fn box_between_pressed_palms_is_held_for_two_seconds() {
     let (open, c) = box_drop_after_2s(-0.4);
     assert!(open > 0.3, "with the arms opened the box should fall, dropped only {open} m");
     assert_eq!(c.hand_force_n, [0.0; 2], "open hands press on nothing");
+}
+
+#[test]
+fn frictionless_object_floor_contacts_leave_the_hands_grip_alone() {
+    // The hook that sets the object-floor friction must not touch the hand-object contacts: with
+    // it at 0, a squeezed box is still held by the hands' friction.
+    let (held, c) = box_drop_after_2s_with_floor_friction(0.25, 0.0);
+    assert!(held < 0.05, "squeezed box dropped {held} m with a frictionless floor");
+    assert!(c.label(0) && c.label(1));
 }

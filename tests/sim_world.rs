@@ -168,3 +168,29 @@ fn environments_of_a_shared_world_keep_to_themselves() {
         }
     }
 }
+
+/// How far (m) the small box slides on the floor from 2 m/s along +x, away from the humanoid.
+fn slide_distance(object_floor_friction: f32) -> f32 {
+    let object = Some(Arc::new(ObjectDesc::from(&objects::object("smallbox").expect("catalogue"))));
+    let mut w = World::new(humanoid(), object, PdMode::SoftLock).expect("world");
+    w.set_object_floor_friction(object_floor_friction).expect("friction");
+    let mut start = w.rest_state().expect("rest");
+    start.object.lin_vel = Vec3::new(2.0, 0.0, 0.0);
+    w.reset(&start).expect("reset");
+    for _ in 0..180 {
+        assert_eq!(w.step(), StepOutcome::Ok);
+    }
+    w.state().object.pos.x - start.object.pos.x
+}
+
+#[test]
+fn a_sliding_box_stops_where_its_floor_friction_says() {
+    // Coulomb: a box sliding at v0 stops after v0² / (2 μ g).
+    for mu in [1.0, 0.3] {
+        let expected = 4.0 / (2.0 * mu * 9.81);
+        let d = slide_distance(mu);
+        assert!((d - expected).abs() < 0.25 * expected, "μ {mu}: slid {d} m, Coulomb says {expected} m");
+    }
+    let mut w = World::new(humanoid(), None, PdMode::SoftLock).expect("world");
+    assert!(w.set_object_floor_friction(f32::NAN).is_err() && w.set_object_floor_friction(-0.1).is_err());
+}

@@ -160,6 +160,15 @@ pub struct TaskConfig {
     /// or a handle by friction on one face; curled, its two halves close around it.
     #[serde(default)]
     pub grip_curl_rad: f32,
+    /// Friction coefficient between the object and the floor (physics of the task; every other
+    /// pair keeps `mjcf::FRICTION`, 1.0). Furniture on a hard floor slides at about 0.2-0.5;
+    /// with 1.0 a pushed 20 kg table needs ~200 N. Configs written before it read as 1.0.
+    #[serde(default = "default_object_floor_friction")]
+    pub object_floor_friction: f32,
+}
+
+fn default_object_floor_friction() -> f32 {
+    crate::sim::mjcf::FRICTION
 }
 
 impl Default for TaskConfig {
@@ -174,6 +183,7 @@ impl Default for TaskConfig {
             max_episode_steps: 300,
             pd_target_lead_frames: 0,
             grip_curl_rad: 0.0,
+            object_floor_friction: default_object_floor_friction(),
         }
     }
 }
@@ -226,6 +236,11 @@ impl TaskConfig {
             self.grip_curl_rad.is_finite() && (0.0..=std::f32::consts::FRAC_PI_2).contains(&self.grip_curl_rad),
             "grip_curl_rad = {} must lie in [0, π/2]",
             self.grip_curl_rad
+        );
+        ensure!(
+            self.object_floor_friction.is_finite() && (0.0..=2.0).contains(&self.object_floor_friction),
+            "object_floor_friction = {} must lie in [0, 2]",
+            self.object_floor_friction
         );
         ensure!(self.obs.future_object_frames >= 1, "obs.future_object_frames must be at least 1 (q̂_{{t+1}} is always observed)");
         ensure!(self.max_episode_steps >= 1, "max_episode_steps must be at least 1");

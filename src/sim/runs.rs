@@ -96,6 +96,7 @@ pub struct ReplayReport {
 pub fn replay(reference: &Reference, pd: PdMode, task: &TaskConfig, mode: Mode) -> Result<ReplayReport> {
     ensure!(reference.states.len() >= 2, "reference {} has {} frames; at least 2 are needed", reference.name, reference.states.len());
     let mut w = World::new(reference.humanoid.clone(), reference.object.clone(), pd)?;
+    w.set_object_floor_friction(task.object_floor_friction)?;
     w.reset(&reference.states[0])?;
     let keypoints = match &reference.object {
         Some(o) => {

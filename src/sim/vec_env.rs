@@ -311,6 +311,7 @@ impl VecEnv {
                 let starts: Vec<(usize, usize)> = envs.iter_mut().map(|env| env.draw_start(refs, starts)).collect();
                 let models = starts.iter().map(|&(r, _)| (refs[r].humanoid.clone(), refs[r].object.clone())).collect();
                 let world = world.insert(World::shared(models, cfg.pd)?);
+                world.set_object_floor_friction(cfg.task.object_floor_friction)?;
                 for (slot, ((env, out), &(r, frame))) in envs.iter_mut().zip(obs.chunks_mut(layout.dim)).zip(&starts).enumerate() {
                     env.start(world, slot, refs[r].clone(), r, frame)?;
                     env.observe(cfg, layout, world, slot, out)?;

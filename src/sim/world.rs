@@ -141,6 +141,8 @@ struct Slot {
 /// The methods without a slot argument address slot 0.
 pub struct World {
     pd: PdMode,
+    /// Friction of the object-floor contacts ([`World::set_object_floor_friction`]).
+    object_floor_friction: f32,
     physics: PhysicsWorld,
     floor_collider: ColliderHandle,
     slots: Vec<Slot>,
@@ -167,7 +169,7 @@ impl World {
                 Ok(Slot { humanoid, object, origin, bodies: Vec::new(), joints: Vec::new(), object_body: None, object_collider: None, targets: vec![Quat::IDENTITY; NUM_JOINTS] })
             })
             .collect::<Result<Vec<_>>>()?;
-        let mut w = World { pd, physics: PhysicsWorld::new(), floor_collider: ColliderHandle::invalid(), slots };
+        let mut w = World { pd, object_floor_friction: FRICTION, physics: PhysicsWorld::new(), floor_collider: ColliderHandle::invalid(), slots };
         w.build()?;
         for slot in 0..n {
             let rest = w.rest_state_of(slot)?;
@@ -178,6 +180,28 @@ impl World {
 
     pub fn num_slots(&self) -> usize {
         self.slots.len()
+    }
+
+    /// Sets the friction coefficient of every object-floor contact (default `FRICTION`, that of
+    /// every other pair). A physics hook sets it on those contact manifolds only, so the hands'
+    /// grip on the object and the feet's on the floor keep theirs.
+    pub fn set_object_floor_friction(&mut self, mu: f32) -> Result<()> {
+        ensure!(mu.is_finite() && mu >= 0.0, "object-floor friction {mu} must be a finite number >= 0");
+        self.object_floor_friction = mu;
+        let hooks = self.object_hooks();
+        for c in self.slots.iter().filter_map(|s| s.object_collider) {
+            self.physics.colliders[c].set_active_hooks(hooks);
+        }
+        Ok(())
+    }
+
+    /// The physics hooks an object collider needs: none while its floor friction is the default.
+    fn object_hooks(&self) -> ActiveHooks {
+        if self.object_floor_friction == FRICTION {
+            ActiveHooks::empty()
+        } else {
+            ActiveHooks::MODIFY_SOLVER_CONTACTS
+        }
     }
 
     pub fn humanoid(&self) -> &HumanoidDesc {
@@ -266,7 +290,11 @@ impl World {
                     self.apply_explicit_torques(slot);
                 }
             }
-            self.physics.step();
+            if self.object_floor_friction == FRICTION {
+                self.physics.step();
+            } else {
+                self.physics.step_with_events(&ObjectFloorFriction(self.object_floor_friction), &());
+            }
         }
     }
 
@@ -373,6 +401,7 @@ impl World {
     fn insert_slot(&mut self, slot: usize) -> Result<()> {
         let (human, object_group) = slot_groups(slot);
         let tag_base = slot as u128 * SLOT_TAG_STRIDE;
+        let object_hooks = self.object_hooks();
         let physics = &mut self.physics;
         let s = &mut self.slots[slot];
         s.bodies.clear();
@@ -400,7 +429,7 @@ impl World {
                 let h = physics.insert_body(RigidBodyBuilder::dynamic().can_sleep(false));
                 let groups = InteractionGroups::new(object_group, FLOOR | human, InteractionTestMode::And);
                 let c = physics.insert_collider(
-                    ColliderBuilder::new(o.compound()?).mass(o.mass_kg).friction(FRICTION).collision_groups(groups).user_data(tag_base + OBJECT_TAG),
+                    ColliderBuilder::new(o.compound()?).mass(o.mass_kg).friction(FRICTION).collision_groups(groups).user_data(tag_base + OBJECT_TAG).active_hooks(object_hooks),
                     Some(h),
                 );
                 (Some(h), Some(c))
@@ -452,6 +481,22 @@ impl World {
             let tau = pd::explicit_torque(&gains, *parent.rotation(), *child.rotation(), parent.angvel(), child.angvel(), s.targets[j]);
             self.physics.bodies[s.bodies[j]].add_torque(tau, false);
             self.physics.bodies[s.bodies[p]].add_torque(-tau, false);
+        }
+    }
+}
+
+/// The physics hook of [`World::set_object_floor_friction`]: this friction coefficient on every
+/// contact manifold between an object and the floor.
+struct ObjectFloorFriction(f32);
+
+impl PhysicsHooks for ObjectFloorFriction {
+    fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
+        let tag = |h: ColliderHandle| context.colliders.get(h).map(|c| c.user_data);
+        let is_object = |t: Option<u128>| t.is_some_and(|t| t != FLOOR_TAG && t % SLOT_TAG_STRIDE == OBJECT_TAG);
+        let (a, b) = (tag(context.collider1), tag(context.collider2));
+        let object_on_floor = (a == Some(FLOOR_TAG) && is_object(b)) || (is_object(a) && b == Some(FLOOR_TAG));
+        if let (true, Some(manifold)) = (object_on_floor, context.rigid_mut()) {
+            *manifold.friction = self.0;
         }
     }
 }
