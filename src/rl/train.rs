@@ -112,11 +112,11 @@ pub struct TrainConfig {
     /// humanoids together at ~60 % of the physics cost per humanoid, but an environment's motion
     /// then depends on the others of its world. Missing in configs written before it existed: 1
     /// (every environment in its own world, as the shipped tracker was trained).
-    #[serde(default = "one")]
+    #[serde(default = "one_env_per_world")]
     pub envs_per_world: usize,
 }
 
-fn one() -> usize {
+fn one_env_per_world() -> usize {
     1
 }
 

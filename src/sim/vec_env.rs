@@ -481,7 +481,7 @@ fn step_group(cfg: &VecEnvConfig, world: &mut World, envs: &mut [Env], actions: 
             world.set_slot_pd_targets(slot, &env.pd_targets(cfg, action));
         }
     }
-    let mut exploded: Vec<bool> = envs.iter().map(|_| false).collect();
+    let mut exploded = vec![false; envs.len()];
     let live = |exploded: &[bool]| envs.iter().zip(exploded).any(|(env, &x)| !env.finished && !x);
     for _ in 0..PHYSICS_STEPS_PER_POLICY_STEP {
         if !live(&exploded) {
