@@ -202,3 +202,27 @@ fn model_sizes_match_the_pytorch_peer() {
     let err = model.forward(&mut g, &x, &c).unwrap_err().to_string();
     assert!(err.contains("[batch, 25, 221]"), "{err}");
 }
+
+/// `bench profile --mode sample` profiles a step of the sampling loop as the loop runs it: its
+/// dispatches are those one more (noised) step adds to a loop, whose modulations are computed
+/// ahead, once per chunk of steps (a profile that recomputed them per step would count more).
+#[test]
+fn the_sampling_profile_is_one_step_of_the_loop() {
+    use hoi_gpu::bench::profile::{profile, ProfileMode};
+    // Its own context, so that no other test's dispatches land in the profile or the counts.
+    let g = Gpu::new().unwrap();
+    let model = DitModel::new(&g, DitConfig::D32, 7).unwrap();
+    let schedule = NoiseSchedule::new(BetaKind::Cosine, 200).unwrap();
+    let dispatches = |steps: usize| {
+        let before = g.counters().0;
+        ddpm::sample(&model, &schedule, &g, SampleOptions { batch: 1, seed: 5, steps_per_submit: usize::MAX, steps: Some(steps) }).unwrap();
+        g.sync().unwrap();
+        g.counters().0 - before
+    };
+    dispatches(1); // the first call also packs the weights into the textures it keeps
+    let per_step = dispatches(3) - dispatches(2);
+    let lines = profile(&g, "d32", ProfileMode::Sample, 1).unwrap();
+    // The profile also lists the copies into textures, which are no dispatches.
+    let copies: u64 = lines[1..].iter().filter(|l| l.get("params").is_none() && l["op"] == "copy_to_texture").map(|l| l["dispatches"].as_u64().unwrap()).sum();
+    assert_eq!(lines[0]["dispatches"].as_u64().map(|d| d - copies), Some(per_step), "profile summary {} against {per_step} per step", lines[0]);
+}

@@ -76,11 +76,19 @@ impl KernelBenchOptions {
 
 /// (m, n, k, label) of the DiT's linear layers for `cfg` at the training batch: x [B·T, in] · Wᵀ.
 pub fn dit_matmul_shapes(name: &str, cfg: &DitConfig) -> Vec<(usize, usize, usize, String)> {
-    let rows = TRAIN_BATCH * cfg.tokens;
+    dit_layer_shapes(cfg, TRAIN_BATCH * cfg.tokens, name)
+}
+
+/// The same layers at batch 1 (one window's tokens), the rows of a batch-1 sampling step.
+pub fn dit_batch1_matmul_shapes(name: &str, cfg: &DitConfig) -> Vec<(usize, usize, usize, String)> {
+    dit_layer_shapes(cfg, cfg.tokens, &format!("{name}.b1"))
+}
+
+fn dit_layer_shapes(cfg: &DitConfig, rows: usize, prefix: &str) -> Vec<(usize, usize, usize, String)> {
     let d = cfg.d_model;
     [("in_proj", cfg.features, d), ("qkv", d, 3 * d), ("proj", d, d), ("fc1", d, cfg.mlp_hidden), ("fc2", cfg.mlp_hidden, d), ("final", d, cfg.features)]
         .into_iter()
-        .map(|(layer, k, n)| (rows, n, k, format!("{name}.{layer}")))
+        .map(|(layer, k, n)| (rows, n, k, format!("{prefix}.{layer}")))
         .collect()
 }
 
@@ -99,7 +107,7 @@ pub fn run(gpu: &Gpu, opts: &KernelBenchOptions, emit: &mut dyn FnMut(Value)) ->
             bench_matmul(gpu, n, n, n, false, "square", opts)?.into_iter().for_each(&mut out);
         }
         for (name, cfg) in &configs {
-            for (m, n, k, label) in dit_matmul_shapes(name, cfg) {
+            for (m, n, k, label) in dit_matmul_shapes(name, cfg).into_iter().chain(dit_batch1_matmul_shapes(name, cfg)) {
                 bench_matmul(gpu, m, n, k, true, &label, opts)?.into_iter().for_each(&mut out);
             }
         }

@@ -5,17 +5,19 @@
 //! AdamW; or one denoising step of the sampling loop) or one training iteration of `bench ppo`
 //! (rollout and update; its physics runs on the CPU between dispatches). It runs once to warm
 //! up, once timed unprofiled, then once more with every dispatch timed alone
-//! (`Gpu::start_profile`). Each profiled
+//! (`Gpu::start_profile`). A sampling step gets its modulations computed ahead, as in the
+//! sampling loop, so only the per-step work is profiled. Each profiled
 //! dispatch also pays one submit-and-wait, so the per-op sum exceeds the unprofiled step; both
 //! are reported, and the shares are of the per-op sum.
 
 use super::ppo::bench_trainer;
 use super::time_s;
-use crate::diffusion::ddpm::{self, SampleOptions};
+use crate::diffusion::ddpm;
 use crate::diffusion::schedule::{BetaKind, NoiseSchedule};
 use crate::gpu::profile::DispatchRecord;
-use crate::gpu::Gpu;
-use crate::nn::dit::{DitConfig, DitModel};
+use crate::gpu::{Gpu, RngStream};
+use crate::nn::dit::{steps_per_modulation_chunk, DitConfig, DitModel};
+use crate::nn::params::Graph;
 use crate::nn::init::{init_tensor, Init};
 use crate::rl::train::TrainConfig;
 use crate::rng::Rng;
@@ -66,9 +68,21 @@ fn profile_dit(gpu: &Gpu, name: &str, mode: ProfileMode, batch: usize) -> Result
         let model = &model;
         Box::new(move || trainer.step(model, &x0).map(|_| ()))
     } else {
+        // As in the sampling loop, the modulations of a chunk of steps are computed ahead, once
+        // per chunk: the profiled step is the per-step work that follows.
+        let steps = steps_per_modulation_chunk(batch).min(schedule.steps());
+        let ts: Vec<f32> = (0..steps).rev().map(|t| t as f32).collect();
+        let mods = model.step_modulations(&mut Graph::inference(&model.params), gpu, &ts, batch, None)?;
+        let mut rng = RngStream::new(5);
+        let mut x = rng.normal(gpu, &[batch, cfg.tokens, cfg.features])?;
         let model = &model;
-        let schedule = schedule.clone();
-        Box::new(move || ddpm::sample(model, &schedule, gpu, SampleOptions { batch, seed: 5, steps_per_submit: usize::MAX, steps: Some(1) }).map(|_| ()))
+        let t = steps - 1;
+        // Each step denoises the last one's output, a new tensor as in the loop (a kept input
+        // would skip the packing of the first product's operand).
+        Box::new(move || {
+            x = ddpm::denoise_step(model, &schedule, &mut rng, &x, &mods, 0, t)?;
+            Ok(())
+        })
     };
     step()?;
     gpu.sync()?;

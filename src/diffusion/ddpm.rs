@@ -6,7 +6,7 @@ use super::schedule::NoiseSchedule;
 use crate::gpu::ops::elementwise as ew;
 use crate::gpu::optim::{AdamW, AdamWConfig};
 use crate::gpu::{Gpu, RngStream, Tensor, Var};
-use crate::nn::dit::{steps_per_modulation_chunk, DitModel};
+use crate::nn::dit::{steps_per_modulation_chunk, DitModel, Modulations};
 use crate::nn::params::Graph;
 use crate::rng::Rng;
 use anyhow::{ensure, Context, Result};
@@ -135,6 +135,17 @@ pub fn posterior_step_cpu(schedule: &NoiseSchedule, t: usize, xt: &[f32], x0_hat
         .collect()
 }
 
+/// One step of [`sample`] at timestep `t`: x̂0 from the model with this step's modulations (the
+/// rows of `mods` from `row` on, one per window of `x`), then the ancestral posterior step.
+pub fn denoise_step(model: &DitModel, schedule: &NoiseSchedule, rng: &mut RngStream, x: &Tensor, mods: &Modulations, row: usize, t: usize) -> Result<Tensor> {
+    let mut g = Graph::inference(&model.params);
+    let m = mods.rows(&mut g, row, x.shape()[0])?;
+    let xv = g.constant(x);
+    let x0_hat = model.forward_modulated(&mut g, &xv, &m, None)?;
+    let z = if t > 0 { Some(rng.normal(x.gpu(), x.shape())?) } else { None };
+    posterior_step(schedule, t, x, x0_hat.value(), z.as_ref())
+}
+
 /// How a sampling loop runs.
 #[derive(Clone, Copy, Debug)]
 pub struct SampleOptions {
@@ -162,12 +173,7 @@ pub fn sample(model: &DitModel, schedule: &NoiseSchedule, gpu: &Gpu, opts: Sampl
         let ts: Vec<f32> = chunk.iter().map(|&t| t as f32).collect();
         let mods = model.step_modulations(&mut Graph::inference(&model.params), gpu, &ts, opts.batch, None)?;
         for (j, &t) in chunk.iter().enumerate() {
-            let mut g = Graph::inference(&model.params);
-            let m = mods.rows(&mut g, j * opts.batch, opts.batch)?;
-            let xv = g.constant(&x);
-            let x0_hat = model.forward_modulated(&mut g, &xv, &m, None)?;
-            let z = if t > 0 { Some(rng.normal(gpu, &shape)?) } else { None };
-            x = posterior_step(schedule, t, &x, x0_hat.value(), z.as_ref())?;
+            x = denoise_step(model, schedule, &mut rng, &x, &mods, j * opts.batch, t)?;
             i += 1;
             if i % opts.steps_per_submit.max(1) == 0 {
                 gpu.submit();
