@@ -5,7 +5,7 @@ use glam::{Mat3, Quat, Vec3};
 use hoi_gpu::geometry::objects::object;
 use hoi_gpu::motion::features::Frame;
 use hoi_gpu::motion::fk::forward;
-use hoi_gpu::motion::kinematics::frames_to_states;
+use hoi_gpu::motion::kinematics::{frames_to_states, SimState};
 use hoi_gpu::motion::skeleton::{joint, Skeleton, NUM_ROT_JOINTS};
 use hoi_gpu::sim::config::TaskConfig;
 use hoi_gpu::sim::humanoid::HumanoidDesc;
@@ -289,4 +289,38 @@ fn first_frame_starts_take_their_share_of_the_resets() {
     env.reset_all().expect("reset");
     assert!((20..=44).contains(&at_zero(&env)), "{} of 64 at frame 0", at_zero(&env));
     assert!(env.use_first_frame_starts(1.5).is_err());
+}
+
+/// `track --kinematic-body`: the body follows its reference exactly and the object alone is
+/// simulated, so a body walking into a box shoves it, and a body standing still leaves it be.
+#[test]
+fn a_kinematic_body_follows_its_reference_and_moves_the_object_it_walks_into() {
+    use hoi_gpu::rl::track::{track_references, Controller};
+    use hoi_gpu::sim::runs::standing_reference;
+    let task = TaskConfig::default();
+    let boxed = object("smallbox").unwrap();
+    let still = standing_reference(&Skeleton::neutral(), Some(&boxed), 61, &task);
+    // The same reference walking 0.6 m toward the box (at x = 0.7 m) over 2 s.
+    let mut walking = standing_reference(&Skeleton::neutral(), Some(&boxed), 61, &task);
+    for (t, s) in walking.states.iter_mut().enumerate() {
+        for b in &mut s.bodies {
+            b.pos.x += 0.01 * t as f32;
+            b.lin_vel.x += 0.3;
+        }
+    }
+    let walking = Arc::new(walking);
+    let runs = track_references(&Controller::KinematicBody, &[Arc::new(still), walking.clone()], &task, 2, 1).unwrap();
+    let object_x = |states: &[SimState]| states.iter().map(|s| s.object.pos.x).collect::<Vec<_>>();
+    let (still_track, still_states) = &runs[0];
+    assert_eq!(still_track.termination, None, "nothing disturbs a box beside a statue");
+    let xs = object_x(still_states);
+    assert!(xs.iter().all(|x| (x - xs[0]).abs() < 1e-3), "the box beside the statue moved: {xs:?}");
+    let (_, walked) = &runs[1];
+    for (t, s) in walked.iter().enumerate() {
+        for (b, r) in s.bodies.iter().zip(&walking.states[t].bodies) {
+            assert!((b.pos - r.pos).length() < 1e-4 && b.rot.angle_between(r.rot) < 1e-3, "frame {t}: body {:?} off its reference {:?}", b.pos, r.pos);
+        }
+    }
+    let xs = object_x(walked);
+    assert!(xs[xs.len() - 1] - xs[0] > 0.05, "the box the body walked into stayed: {xs:?}");
 }

@@ -93,6 +93,11 @@ pub struct TrackArgs {
     /// No policy: open-loop PD replay of the references (the baseline) through the same path.
     #[arg(long, conflicts_with = "policy")]
     open_loop: bool,
+    /// No policy and no PD: the body moves along each reference exactly (kinematic bodies) and
+    /// only the object is simulated, a perfect tracker of the body. What it keeps of the object
+    /// bounds what tracking the reference's own hand placements can do.
+    #[arg(long, conflicts_with_all = ["policy", "open_loop"])]
+    kinematic_body: bool,
     /// Task config JSON (default: the one the policy was trained with).
     #[arg(long)]
     task: Option<PathBuf>,
@@ -169,7 +174,7 @@ pub fn track(a: TrackArgs) -> Result<()> {
     let split: SplitName = a.split.into();
     hoi_gpu::pipeline::baseline::check_output_folder(&a.out, &a.reference, a.force)?;
     let gpu;
-    let policy = if a.open_loop {
+    let policy = if a.open_loop || a.kinematic_body {
         None
     } else {
         gpu = Gpu::new()?;
@@ -189,11 +194,11 @@ pub fn track(a: TrackArgs) -> Result<()> {
     ensure!(!picked.is_empty(), "the {} split of {} is empty", hoi_gpu::pipeline::baseline::split_label(split), a.reference.display());
     let all = split_references(&ds, split, &task)?;
     let refs: Vec<_> = picked.iter().map(|&i| all[i].clone()).collect();
-    let controller = match &policy {
-        Some(p) => Controller::Policy(p),
-        None => Controller::OpenLoop,
+    let (controller, label) = match &policy {
+        Some(p) => (Controller::Policy(p), format!("policy {}", a.policy.as_ref().map_or(SHIPPED_TRACKER.to_string(), |p| p.display().to_string()))),
+        None if a.kinematic_body => (Controller::KinematicBody, "kinematic body (the reference's poses; the object simulated)".to_string()),
+        None => (Controller::OpenLoop, "open-loop PD replay".to_string()),
     };
-    let label = if a.open_loop { "open-loop PD replay".to_string() } else { format!("policy {}", a.policy.as_ref().map_or(SHIPPED_TRACKER.to_string(), |p| p.display().to_string())) };
     let tracks = track_references(&controller, &refs, &task, a.envs, a.threads.unwrap_or_else(all_cores))?;
     if let Some(path) = &a.mcap {
         hoi_gpu::rl::track::write_ghost_mcap(path, &ds, split, picked[0], &tracks[0].1)?;

@@ -82,7 +82,8 @@ pub struct ReplayArgs {
     /// Where to write the simulated motion (MCAP, Foxglove scene).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// PD law: soft (default), motor, or explicit:N.
+    /// PD law: soft (default), motor, or explicit:N; or kinematic: no PD, the body moved along
+    /// the reference exactly and only the object simulated.
     #[arg(long, default_value = "soft")]
     pd: String,
     /// Termination rules: evaluation (mean body distance > 0.5 m, object > 0.25 m) or training.

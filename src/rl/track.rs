@@ -1,6 +1,7 @@
 //! `hoi-gpu track`: each reference from its first frame under the evaluation termination rules,
 //! with the trained policy's deterministic action (the mean) or no policy at all (open-loop PD
-//! replay, the baseline, through the same path). Up to `envs` references run at once, one
+//! replay, the baseline, through the same path; or the body moved along the reference exactly,
+//! kinematic, with only the object simulated). Up to `envs` references run at once, one
 //! batched forward per policy step; a finished environment takes the next reference.
 //! The simulated motions are written as a dataset-format folder with the references' names and
 //! a `tracking.json` (frames tracked, why each ended, the hand-contact timelines).
@@ -23,6 +24,9 @@ pub enum Controller<'a> {
     Policy(&'a TrainedPolicy),
     /// Zero actions: PD toward the reference pose (open loop).
     OpenLoop,
+    /// No PD: the body's bodies are kinematic and follow the reference exactly
+    /// ([`PdMode::Kinematic`]); only the object is simulated.
+    KinematicBody,
 }
 
 /// Half-open frame ranges [start, end) during which a hand touched the object.
@@ -70,7 +74,8 @@ pub fn track_references(controller: &Controller, references: &[Arc<Reference>], 
     let mut task = task.clone();
     task.max_episode_steps = references.iter().map(|r| r.states.len()).max().unwrap_or(1);
     let n = envs.clamp(1, references.len());
-    let cfg = VecEnvConfig { num_envs: n, threads, seed: 0, pd: PdMode::SoftLock, task, mode: Mode::Evaluation, envs_per_world: 1 };
+    let pd = if let Controller::KinematicBody = controller { PdMode::Kinematic } else { PdMode::SoftLock };
+    let cfg = VecEnvConfig { num_envs: n, threads, seed: 0, pd, task, mode: Mode::Evaluation, envs_per_world: 1 };
     let mut env = VecEnv::new(cfg, references.to_vec())?;
     env.set_auto_reset(false);
     let mut slots: Vec<Option<Running>> = Vec::with_capacity(n);
@@ -109,7 +114,7 @@ fn start(env: &mut VecEnv, slot: usize, reference: usize) -> Result<Running> {
 
 fn actions(controller: &Controller, env: &VecEnv, n: usize) -> Result<Vec<f32>> {
     match controller {
-        Controller::OpenLoop => Ok(vec![0.0; n * ACTION_DIM]),
+        Controller::OpenLoop | Controller::KinematicBody => Ok(vec![0.0; n * ACTION_DIM]),
         Controller::Policy(p) => {
             let obs = super::policy::network_input(&p.norm, env.observations())?;
             let mean = p.model.mean(&obs, n)?;

@@ -38,14 +38,20 @@ pub enum PdMode {
     Motor,
     /// Explicit torques, recomputed on each of `substeps` physics sub-steps per 120 Hz step.
     ExplicitTorque { substeps: u32 },
+    /// No PD: the humanoid's bodies are kinematic and move along the reference exactly, and the
+    /// object alone is simulated. A perfect tracker of the body, to see what the reference's own
+    /// hand placements do to the object in physics (`track --kinematic-body`).
+    Kinematic,
 }
 
 impl PdMode {
-    /// Parses `soft`, `motor` or `explicit:N` (N sub-steps per physics step, 1..=64).
+    /// Parses `soft`, `motor`, `explicit:N` (N sub-steps per physics step, 1..=64) or
+    /// `kinematic`.
     pub fn parse(s: &str) -> Result<PdMode> {
         match s {
             "soft" => return Ok(PdMode::SoftLock),
             "motor" => return Ok(PdMode::Motor),
+            "kinematic" => return Ok(PdMode::Kinematic),
             _ => {}
         }
         if let Some(n) = s.strip_prefix("explicit:") {
@@ -53,7 +59,7 @@ impl PdMode {
                 return Ok(PdMode::ExplicitTorque { substeps });
             }
         }
-        bail!("PD mode {s:?} is not `soft`, `motor` or `explicit:N` with N sub-steps in 1..=64")
+        bail!("PD mode {s:?} is not `soft`, `motor`, `explicit:N` with N sub-steps in 1..=64 or `kinematic`")
     }
 
     /// rapier steps per 120 Hz physics step.
@@ -82,7 +88,9 @@ pub fn joints(mode: PdMode, anchor: Vec3, gains: &JointGains, reduced_inertia: f
             }
             vec![ball.build().into()]
         }
-        PdMode::ExplicitTorque { .. } => vec![ball.build().into()],
+        // A kinematic humanoid keeps its joints only as records: rapier skips the joints of
+        // two bodies that are not dynamic.
+        PdMode::ExplicitTorque { .. } | PdMode::Kinematic => vec![ball.build().into()],
         PdMode::SoftLock => {
             let lock = GenericJointBuilder::new(JointAxesMask::ANG_AXES)
                 .local_anchor1(anchor)
@@ -181,6 +189,7 @@ mod tests {
         assert_eq!(PdMode::parse("soft").expect("valid"), PdMode::SoftLock);
         assert_eq!(PdMode::parse("motor").expect("valid"), PdMode::Motor);
         assert_eq!(PdMode::parse("explicit:8").expect("valid"), PdMode::ExplicitTorque { substeps: 8 });
+        assert_eq!(PdMode::parse("kinematic").expect("valid"), PdMode::Kinematic);
         assert!(PdMode::parse("explicit:0").is_err() && PdMode::parse("pd").is_err());
     }
 }

@@ -46,6 +46,7 @@ pub struct StandReport {
 /// Holds the rest pose with PD for `seconds` from a standing start.
 pub fn stand(humanoid: Arc<HumanoidDesc>, pd: PdMode, seconds: f32) -> Result<StandReport> {
     ensure!(seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0, "--seconds {seconds} must lie in (0, 3600]");
+    ensure!(pd != PdMode::Kinematic, "a kinematic body holds any pose by construction: --pd kinematic is for replaying references");
     let mut w = World::new(humanoid, None, pd)?;
     let rest = w.root_height();
     let steps = (seconds / TIMESTEP_S).round() as usize;
@@ -92,7 +93,7 @@ pub struct ReplayReport {
 }
 
 /// Reference state initialisation at frame 0, then PD toward each next frame's local rotations
-/// for 4 physics steps per frame, until `mode`'s termination rules fire or the reference ends.
+/// (or, with [`PdMode::Kinematic`], the body moved along the reference) for 4 physics steps per frame, until `mode`'s termination rules fire or the reference ends.
 pub fn replay(reference: &Reference, pd: PdMode, task: &TaskConfig, mode: Mode) -> Result<ReplayReport> {
     ensure!(reference.states.len() >= 2, "reference {} has {} frames; at least 2 are needed", reference.name, reference.states.len());
     let mut w = World::new(reference.humanoid.clone(), reference.object.clone(), pd)?;
@@ -111,7 +112,12 @@ pub fn replay(reference: &Reference, pd: PdMode, task: &TaskConfig, mode: Mode) 
     for t in 1..reference.states.len() {
         let global: Vec<Quat> = reference.states[t].bodies.iter().map(|b| b.rot).collect();
         w.set_pd_targets(&reference.humanoid.local_rotations(&global));
-        let exploded = (0..PHYSICS_STEPS_PER_POLICY_STEP).any(|_| w.step() == StepOutcome::Exploded);
+        let exploded = (0..PHYSICS_STEPS_PER_POLICY_STEP).any(|k| {
+            if pd == PdMode::Kinematic {
+                reference.drive_kinematic(&mut w, 0, t - 1, k);
+            }
+            w.step() == StepOutcome::Exploded
+        });
         let contacts: Contacts = w.contacts();
         let sim = with_object(w.state(), reference, t);
         simulated.push(sim.clone());

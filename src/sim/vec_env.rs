@@ -25,7 +25,7 @@ use super::reward::reward;
 use super::start_sampler::{HardStartConfig, StartSampler};
 use super::termination::{box_corners, Mode, Termination, TerminationState};
 use super::world::{ObjectDesc, StepOutcome, World, MAX_SLOTS};
-use crate::motion::kinematics::SimState;
+use crate::motion::kinematics::{BodyState, SimState};
 use crate::motion::skeleton::{joint, BodyShape, NUM_JOINTS};
 use crate::rng::Rng;
 use anyhow::{ensure, Context, Result};
@@ -51,6 +51,26 @@ pub struct Reference {
 }
 
 impl Reference {
+    /// The state a fraction `f` (0..=1) of the way from frame `t` to the next (the last frame
+    /// holds): positions and velocities interpolated linearly, rotations spherically.
+    pub fn between(&self, t: usize, f: f32) -> SimState {
+        let last = self.states.len() - 1;
+        let (a, b) = (&self.states[t.min(last)], &self.states[(t + 1).min(last)]);
+        let mix = |x: &BodyState, y: &BodyState| BodyState {
+            pos: x.pos.lerp(y.pos, f),
+            rot: x.rot.slerp(y.rot, f),
+            lin_vel: x.lin_vel.lerp(y.lin_vel, f),
+            ang_vel: x.ang_vel.lerp(y.ang_vel, f),
+        };
+        SimState { bodies: std::array::from_fn(|j| mix(&a.bodies[j], &b.bodies[j])), object: mix(&a.object, &b.object), contact: if f < 1.0 { a.contact } else { b.contact } }
+    }
+
+    /// Moves slot `slot`'s kinematic humanoid ([`PdMode::Kinematic`]) to where the reference is
+    /// at the end of physics step `k` (0-based) of the policy step from frame `t`.
+    pub fn drive_kinematic(&self, world: &mut World, slot: usize, t: usize, k: usize) {
+        world.set_slot_kinematic_pose(slot, &self.between(t, (k + 1) as f32 / PHYSICS_STEPS_PER_POLICY_STEP as f32));
+    }
+
     /// Local rotation targets that hold reference frame `t` (index 0 unused).
     fn local_targets(&self, t: usize) -> Vec<Quat> {
         let global: Vec<Quat> = self.states[t].bodies.iter().map(|b| b.rot).collect();
@@ -472,7 +492,8 @@ impl Env {
 }
 
 /// One policy step of the environments of one world (its slots, in order): each unfinished one
-/// sets its PD targets from its action, the world advances 4 physics steps (fewer once every
+/// sets its PD targets from its action (a kinematic humanoid is moved along its reference
+/// instead, before each physics step), the world advances 4 physics steps (fewer once every
 /// unfinished slot has exploded), then each takes its reward and termination. None for a
 /// finished environment (auto-reset off), which is not touched.
 fn step_group(cfg: &VecEnvConfig, world: &mut World, envs: &mut [Env], actions: &[f32]) -> Vec<Option<(f32, Option<EpisodeEnd>)>> {
@@ -483,9 +504,14 @@ fn step_group(cfg: &VecEnvConfig, world: &mut World, envs: &mut [Env], actions: 
     }
     let mut exploded = vec![false; envs.len()];
     let live = |exploded: &[bool]| envs.iter().zip(exploded).any(|(env, &x)| !env.finished && !x);
-    for _ in 0..PHYSICS_STEPS_PER_POLICY_STEP {
+    for k in 0..PHYSICS_STEPS_PER_POLICY_STEP {
         if !live(&exploded) {
             break;
+        }
+        if cfg.pd == PdMode::Kinematic {
+            for (slot, env) in envs.iter().enumerate().filter(|(_, env)| !env.finished) {
+                env.reference.drive_kinematic(world, slot, env.t, k);
+            }
         }
         world.advance();
         for (slot, env) in envs.iter().enumerate() {

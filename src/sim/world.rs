@@ -275,6 +275,16 @@ impl World {
         }
     }
 
+    /// Where slot `slot`'s kinematic humanoid ([`PdMode::Kinematic`]) is at the end of the next
+    /// physics step: `state`'s body poses (relative to the slot's origin; velocities follow
+    /// from the motion). Ignored by dynamic humanoids.
+    pub fn set_slot_kinematic_pose(&mut self, slot: usize, state: &SimState) {
+        let s = &self.slots[slot];
+        for (h, b) in s.bodies.iter().zip(&state.bodies) {
+            self.physics.bodies[*h].set_next_kinematic_position(Pose::from_parts(b.pos + s.origin, b.rot));
+        }
+    }
+
     /// Advances one 120 Hz physics step (several sub-steps for explicit PD) and tells whether
     /// slot 0 exploded.
     pub fn step(&mut self) -> StepOutcome {
@@ -406,12 +416,16 @@ impl World {
         let s = &mut self.slots[slot];
         s.bodies.clear();
         s.joints.clear();
+        let kinematic = self.pd == PdMode::Kinematic;
+        // Kinematic bodies touch the fixed floor only when asked to: the contact labels need it.
+        let collision_types = if kinematic { ActiveCollisionTypes::default() | ActiveCollisionTypes::KINEMATIC_FIXED } else { ActiveCollisionTypes::default() };
         for (j, b) in s.humanoid.bodies.iter().enumerate() {
             let mass = MassProperties::with_inertia_matrix(b.inertial.com, b.inertial.mass_kg, body_inertia(b));
-            let handle = physics.insert_body(RigidBodyBuilder::dynamic().additional_mass_properties(mass).can_sleep(false));
+            let builder = if kinematic { RigidBodyBuilder::kinematic_position_based() } else { RigidBodyBuilder::dynamic() };
+            let handle = physics.insert_body(builder.additional_mass_properties(mass).can_sleep(false));
             for g in &b.geoms {
                 let groups = InteractionGroups::new(human, FLOOR | object_group, InteractionTestMode::And);
-                physics.insert_collider(human_collider(g).collision_groups(groups).user_data(tag_base + j as u128), Some(handle));
+                physics.insert_collider(human_collider(g).collision_groups(groups).active_collision_types(collision_types).user_data(tag_base + j as u128), Some(handle));
             }
             let joint = match (b.parent, &b.joint) {
                 (Some(p), Some(gains)) => {
