@@ -4,7 +4,7 @@
 mod gpu_common;
 use gpu_common::{assert_close, assert_close_tol, gpu, Rng};
 use hoi_gpu::gpu::ops::elementwise::{self as ew, Binary, Unary};
-use hoi_gpu::gpu::ops::matmul::{matmul, matmul_bias, matmul_cpu, matmul_using, matmul_with, MatmulKernel};
+use hoi_gpu::gpu::ops::matmul::{linear_gelu, matmul, matmul_bias, matmul_cpu, matmul_using, matmul_with, MatmulKernel};
 use hoi_gpu::gpu::optim::ema_update;
 use hoi_gpu::gpu::{AdamW, AdamWConfig, Gpu, HostTensor, KernelFlavor, Tolerance};
 use hoi_gpu::nn::dit::DitConfig;
@@ -140,6 +140,31 @@ fn matmul_bias_equals_the_product_plus_a_separate_add() {
     }
     let (a, b) = (rng.host(&[3, 4]).to_gpu(g).unwrap(), rng.host(&[5, 4]).to_gpu(g).unwrap());
     let err = matmul_bias(&a, &b, false, true, &rng.host(&[4]).to_gpu(g).unwrap()).unwrap_err();
+    assert!(err.to_string().contains("bias must have shape [5]"), "{err}");
+}
+
+#[test]
+fn linear_gelu_equals_the_layer_followed_by_gelu() {
+    // Fused into the texture kernel's store (>= 25 rows on lavapipe) or run after the product:
+    // bit for bit x · Wᵀ + b followed by the element-wise GELU, and close to the CPU's.
+    let g = gpu();
+    let mut rng = Rng::new(13);
+    for (sa, sb) in [(vec![100, 221], vec![512, 221]), (vec![4, 25, 64], vec![70, 64]), (vec![25, 512], vec![2048, 512]), (vec![5, 64], vec![70, 64])] {
+        let (a, b, bias) = (rng.host(&sa), rng.host(&sb), rng.host(&[sb[0]]));
+        let (ag, bg, biasg) = (a.to_gpu(g).unwrap(), b.to_gpu(g).unwrap(), bias.to_gpu(g).unwrap());
+        let got = linear_gelu(&ag, &bg, &biasg).unwrap().to_vec().unwrap();
+        let separate = ew::unary(&matmul_bias(&ag, &bg, false, true, &biasg).unwrap(), Unary::Gelu).unwrap().to_vec().unwrap();
+        assert!(got == separate, "{sa:?} x {sb:?}: fused GELU differs from layer + GELU");
+        let mut want = matmul_cpu(&a, &b, false, true).unwrap();
+        let n = sb[0];
+        want.data.iter_mut().enumerate().for_each(|(i, v)| {
+            let x = (*v + bias.data[i % n]) as f64;
+            *v = (0.5 * x * (1.0 + (0.7978845608028654 * (x + 0.044715 * x * x * x)).tanh())) as f32;
+        });
+        assert_close(&format!("linear_gelu {sa:?} x {sb:?}"), &got, &want.data);
+    }
+    let (a, b) = (rng.host(&[3, 4]).to_gpu(g).unwrap(), rng.host(&[5, 4]).to_gpu(g).unwrap());
+    let err = linear_gelu(&a, &b, &rng.host(&[4]).to_gpu(g).unwrap()).unwrap_err();
     assert!(err.to_string().contains("bias must have shape [5]"), "{err}");
 }
 

@@ -161,6 +161,17 @@ impl Tape {
         Ok(self.record(y, &[a, b, bias], || Op::Matmul { a: a.value.clone(), b: b.value.clone(), trans_a, trans_b, biased: true }))
     }
 
+    /// GELU (tanh form) of `x · wᵀ + bias` (an MLP's first layer). Recorded for a backward it is
+    /// the product and the activation, whose backward needs the pre-activation; otherwise one
+    /// fused product where the kernel has it ([`matmul::linear_gelu`]).
+    pub fn linear_gelu(&mut self, x: &Var, w: &Var, bias: &Var) -> anyhow::Result<Var> {
+        if self.recording && [x, w, bias].iter().any(|v| v.node.is_some()) {
+            let h = self.matmul_bias(x, w, false, true, bias)?;
+            return self.unary(&h, Unary::Gelu);
+        }
+        Ok(Var { node: None, value: matmul::linear_gelu(&x.value, &w.value, &bias.value)? })
+    }
+
     /// Broadcasting `a (op) b`.
     pub fn binary(&mut self, a: &Var, b: &Var, op: Binary) -> anyhow::Result<Var> {
         let y = ew::binary(&a.value, &b.value, op)?;

@@ -2,6 +2,7 @@
 
 use super::init::Init;
 use super::params::{Builder, Graph, ParamId};
+use crate::gpu::ops::elementwise::Unary;
 use crate::gpu::Var;
 use anyhow::{ensure, Result};
 
@@ -24,13 +25,7 @@ impl Linear {
 
     /// x [..., in] → [..., out].
     pub fn forward(&self, g: &mut Graph, x: &Var) -> Result<Var> {
-        ensure!(
-            x.shape().last() == Some(&self.in_features),
-            "linear layer expects {} input features, got a tensor of shape {:?}",
-            self.in_features,
-            x.shape()
-        );
-        let w = g.param(self.weight);
+        let w = self.weight_for(g, x)?;
         match self.bias {
             Some(b) => {
                 let b = g.param(b);
@@ -38,5 +33,31 @@ impl Linear {
             }
             None => g.tape.matmul(x, &w, false, true),
         }
+    }
+
+    /// GELU (tanh form) of the layer's output, fused into the product at inference.
+    pub fn forward_gelu(&self, g: &mut Graph, x: &Var) -> Result<Var> {
+        let w = self.weight_for(g, x)?;
+        match self.bias {
+            Some(b) => {
+                let b = g.param(b);
+                g.tape.linear_gelu(x, &w, &b)
+            }
+            None => {
+                let y = g.tape.matmul(x, &w, false, true)?;
+                g.tape.unary(&y, Unary::Gelu)
+            }
+        }
+    }
+
+    /// The weight, once `x` is checked to have the layer's input features.
+    fn weight_for(&self, g: &mut Graph, x: &Var) -> Result<Var> {
+        ensure!(
+            x.shape().last() == Some(&self.in_features),
+            "linear layer expects {} input features, got a tensor of shape {:?}",
+            self.in_features,
+            x.shape()
+        );
+        Ok(g.param(self.weight))
     }
 }

@@ -23,8 +23,12 @@ impl Mlp {
     }
 
     pub fn forward(&self, g: &mut Graph, x: &Var) -> Result<Var> {
-        let h = self.fc1.forward(g, x)?;
-        let h = g.tape.unary(&h, self.activation)?;
+        let h = if self.activation == Unary::Gelu {
+            self.fc1.forward_gelu(g, x)?
+        } else {
+            let h = self.fc1.forward(g, x)?;
+            g.tape.unary(&h, self.activation)?
+        };
         self.fc2.forward(g, &h)
     }
 }

@@ -78,6 +78,7 @@ const fn kernels(shader: &'static crate::gpu::shaders::Shader, entry: &'static s
 const TEXTURE: [Kernel; 4] = [texture_kernel("matmul_texture_nn", 2), texture_kernel("matmul_texture_nt", 2), texture_kernel("matmul_texture_tn", 2), texture_kernel("matmul_texture_tt", 2)];
 /// x · Wᵀ + b (inputs: A's and B's textures, the bias buffer).
 const TEXTURE_NT_BIAS: Kernel = texture_kernel("matmul_texture_nt_bias", 3);
+const TEXTURE_NT_BIAS_GELU: Kernel = texture_kernel("matmul_texture_nt_bias_gelu", 3);
 
 const fn texture_kernel(entry: &'static str, reads: u32) -> Kernel {
     Kernel { shader: &MATMUL_TEXTURE, entry, reads, writes: 1, constants: &[], io: Io::TexturesIn(2) }
@@ -197,6 +198,22 @@ pub fn matmul_bias(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, bias: &
     run(a, b, trans_a, trans_b, f, kernel, Some(bias))
 }
 
+/// GELU (tanh form) of `x · Wᵀ + bias`, x [.., K], W [N, K], bias [N]: an MLP's first layer
+/// where no backward needs the pre-activation. The texture kernel applies both as it stores the
+/// product (same formula as the element-wise GELU); other kernels add the bias, then run it.
+pub fn linear_gelu(x: &Tensor, w: &Tensor, bias: &Tensor) -> anyhow::Result<Tensor> {
+    let f = Folded::new(matmul_shape(x.shape(), w.shape(), false, true)?, false);
+    ensure!(bias.shape() == [f.s.n], "linear bias must have shape [{}] (the layer's outputs), got {:?}", f.s.n, bias.shape());
+    let kernel = f.choose(false, true, x.gpu(), x.gpu().flavor(), true);
+    if kernel == MatmulKernel::Texture && f.s.k > 0 {
+        let out = Tensor::uninit(x.gpu(), &f.s.out_shape)?;
+        texture_matmul(x, w, false, true, &f, &out, Some(bias), true);
+        return Ok(out);
+    }
+    let y = run(x, w, false, true, f, kernel, Some(bias))?;
+    crate::gpu::ops::elementwise::unary(&y, crate::gpu::ops::elementwise::Unary::Gelu)
+}
+
 /// The kernel [`matmul`] runs for operands of these shapes on `gpu`, and the storage-buffer
 /// kernel it would run without the texture path (the two are the same on GPUs), for benchmarks.
 pub fn kernel_choice(gpu: &Gpu, a: &[usize], b: &[usize], trans_a: bool, trans_b: bool) -> anyhow::Result<(MatmulKernel, MatmulKernel)> {
@@ -223,7 +240,7 @@ fn run(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: Folded, kernel: 
     let which = 2 * trans_a as usize + trans_b as usize;
     let (kernel, groups) = match kernel {
         MatmulKernel::Texture => {
-            let fused = texture_matmul(a, b, trans_a, trans_b, &f, &out, bias);
+            let fused = texture_matmul(a, b, trans_a, trans_b, &f, &out, bias, false);
             return add_bias(out, if fused { None } else { bias });
         }
         MatmulKernel::Vec4Rows4 => (&VEC4_ROWS4[which], [n.div_ceil(16 * 16) as u32, m.div_ceil(4 * 2) as u32, batch]),
@@ -244,9 +261,10 @@ fn add_bias(out: Tensor, bias: Option<&Tensor>) -> anyhow::Result<Tensor> {
 
 /// [`MatmulKernel::Texture`]: A and B as stored, in textures (copies where their rows allow),
 /// then one product; the kernel reads whichever texel holds each op(A), op(B) value. The `bias`
-/// is added as C is stored when A is as is and B transposed (the one biased entry point); the
-/// return value says whether it was.
-fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Folded, out: &Tensor, bias: Option<&Tensor>) -> bool {
+/// is added as C is stored when A is as is and B transposed (the biased entry points, `gelu`
+/// choosing the one that then applies GELU); the return value says whether it was.
+#[allow(clippy::too_many_arguments)]
+fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Folded, out: &Tensor, bias: Option<&Tensor>, gelu: bool) -> bool {
     let gpu = a.gpu();
     let bias = bias.filter(|_| !trans_a && trans_b);
     let (m, n, k) = (f.m, f.s.n, f.s.k);
@@ -261,7 +279,7 @@ fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Fold
         Some(bias) => {
             reads.push(bias.buffer().as_entire_binding());
             cost.bytes += bias.buffer().size();
-            &TEXTURE_NT_BIAS
+            if gelu { &TEXTURE_NT_BIAS_GELU } else { &TEXTURE_NT_BIAS }
         }
         None => &TEXTURE[2 * trans_a as usize + trans_b as usize],
     };

@@ -202,7 +202,8 @@ const TEXTURE_COMMENT: &str = "\
 const TEXTURE_BINDINGS: &str = "\
 @group(0) @binding(1) var a: texture_2d<f32>;
 @group(0) @binding(2) var b: texture_2d<f32>;
-// Only the `_bias` entry point reads it: C = op(A) . op(B) + bias, bias [N] added to every row.
+// Only the `_bias` entry points read it: C = op(A) . op(B) + bias, bias [N] added to every row
+// (`_bias_gelu`: then GELU, tanh form, as the element-wise kernel computes it).
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(8) var<storage, read_write> c: array<f32>;
 
@@ -211,27 +212,49 @@ fn bias_at(col: u32) -> vec4<f32> {
     let last = p.n - 1u;
     return vec4<f32>(bias[min(col, last)], bias[min(col + 1u, last)], bias[min(col + 2u, last)], bias[min(col + 3u, last)]);
 }
+
+// GELU (tanh form) of each component, with elementwise.wgsl's constants and clamp.
+fn gelu_tanh4(x: vec4<f32>) -> vec4<f32> {
+    let u = 0.7978845608028654 * (x + 0.044715 * x * x * x);
+    return 0.5 * x * (1.0 + tanh(clamp(u, vec4<f32>(-15.0), vec4<f32>(15.0))));
+}
 ";
+
+/// What the texture kernel does to C's values as it stores them.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Epilogue {
+    Store,
+    Bias,
+    BiasGelu,
+}
 
 /// The complete text of shaders/matmul_texture.wgsl.
 pub(crate) fn matmul_texture_wgsl() -> String {
     let mut w = [TEXTURE_COMMENT, PARAMS, TEXTURE_BINDINGS, STORE].concat();
     for (trans_a, trans_b) in [(false, false), (false, true), (true, false), (true, true)] {
-        texture_entry_point(&mut w, trans_a, trans_b, false);
+        texture_entry_point(&mut w, trans_a, trans_b, Epilogue::Store);
     }
-    // A linear layer's forward, x · Wᵀ + b, with the bias added as C is stored.
-    texture_entry_point(&mut w, false, true, true);
+    // A linear layer's forward, x · Wᵀ + b, with the bias added as C is stored, and the same
+    // followed by GELU (an MLP's first layer at inference, where no backward needs x · Wᵀ + b).
+    texture_entry_point(&mut w, false, true, Epilogue::Bias);
+    texture_entry_point(&mut w, false, true, Epilogue::BiasGelu);
     w
 }
 
-/// The entry point `matmul_texture_<a><b>` (`..._bias` with `biased`) for one pair of transposes.
-fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, biased: bool) {
+/// The entry point `matmul_texture_<a><b>` (`..._bias`, `..._bias_gelu` with those epilogues)
+/// for one pair of transposes.
+fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, epilogue: Epilogue) {
+    let biased = epilogue != Epilogue::Store;
     let (rows, col4, group) = (TEXTURE_ROWS, TEXTURE_COL4, TEXTURE_GROUP);
     let xyzw = ['x', 'y', 'z', 'w'];
     let letter = |t: bool| if t { 't' } else { 'n' };
     line(w, String::new());
     line(w, format!("@compute @workgroup_size({group}, 1, 1)"));
-    let suffix = if biased { "_bias" } else { "" };
+    let suffix = match epilogue {
+        Epilogue::Store => "",
+        Epilogue::Bias => "_bias",
+        Epilogue::BiasGelu => "_bias_gelu",
+    };
     line(w, format!("fn matmul_texture_{}{}{suffix}(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {{", letter(trans_a), letter(trans_b)));
     line(w, format!("    let row0 = wg.y * {rows}u;"));
     line(w, format!("    let first_cq = wg.x * {}u + lid.x;", group * col4));
@@ -311,7 +334,11 @@ fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, biased: boo
     }
     for i in 0..rows {
         for j in 0..col4 {
-            let value = if biased { format!("c{i}_{j} + bias{j}") } else { format!("c{i}_{j}") };
+            let value = match epilogue {
+                Epilogue::Store => format!("c{i}_{j}"),
+                Epilogue::Bias => format!("c{i}_{j} + bias{j}"),
+                Epilogue::BiasGelu => format!("gelu_tanh4(c{i}_{j} + bias{j})"),
+            };
             line(w, format!("    store(0u, row0 + {i}u, 4u * cq{j}, {value});"));
         }
     }
