@@ -1,6 +1,6 @@
 // Shared by attention.wgsl (qkv from a storage buffer) and attention_texture.wgsl (qkv from a
-// texture): the parameters, the bindings both use, and the forward, which reads qkv through the
-// `qkv_at` each of them defines. Appended to both sources (shaders.rs).
+// texture): the parameters, the bindings both use, the forward and the backward, which read qkv
+// through the `qkv_at` each of them defines. Appended to both sources (shaders.rs).
 
 struct Params {
     batch: u32,
@@ -15,11 +15,20 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(2) var<storage, read> in1: array<f32>;  // forward: mask; backward: P
+@group(0) @binding(3) var<storage, read> in2: array<vec4<f32>>;  // backward: dO [B, T, D]
+@group(0) @binding(4) var<storage, read> in3: array<f32>;  // backward (k, v): dS [B, H, T, T]
 @group(0) @binding(8) var<storage, read_write> out0: array<vec4<f32>>; // forward: O; backward: dqkv
 @group(0) @binding(9) var<storage, read_write> out1: array<f32>; // forward: P; backward (q): dS
 
 fn row_index(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
     return gid.x + gid.y * groups.x * 64u;
+}
+
+// Offset (vec4 units) of feature 0 of head h of part (0 = q, 1 = k, 2 = v) of token t in batch
+// item b.
+fn qkv_offset(b: u32, t: u32, part: u32, h: u32) -> u32 {
+    let d = p.heads * p.head_dim;
+    return (b * p.tokens + t) * 3u * d + part * d + h * p.head_dim;
 }
 
 // Offset (vec4 units) of head h of token t in an [B, T, D] tensor.
@@ -71,5 +80,68 @@ fn attention_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
             acc = fma(vec4<f32>(out1[prow + j]), qkv_at(b, j, 2u, h, d), acc);
         }
         out0[o + d] = acc;
+    }
+}
+
+// Per query row i: dP_ij = dO_i . v_j, dS_ij = P_ij (dP_ij - sum_j P_ij dP_ij) (saved to out1),
+// dq_i = scale * sum_j dS_ij k_j (written into the q part of dqkv = out0). P = in1, dO = in2.
+@compute @workgroup_size(64)
+fn attention_backward_q(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let row = row_index(gid, groups);
+    if row >= p.batch * p.heads * p.tokens {
+        return;
+    }
+    let i = row % p.tokens;
+    let h = (row / p.tokens) % p.heads;
+    let b = row / (p.tokens * p.heads);
+    let prow = row * p.tokens;
+    let go = out_offset(b, i, h);
+    var weighted = 0.0;
+    for (var j = 0u; j < p.tokens; j++) {
+        var acc = vec4<f32>(0.0);
+        for (var d = 0u; d < p.head_dim; d++) {
+            acc = fma(in2[go + d], qkv_at(b, j, 2u, h, d), acc);
+        }
+        let dp = acc.x + acc.y + acc.z + acc.w;
+        out1[prow + j] = dp;
+        weighted += in1[prow + j] * dp;
+    }
+    for (var j = 0u; j < p.tokens; j++) {
+        out1[prow + j] = in1[prow + j] * (out1[prow + j] - weighted);
+    }
+    let dq = qkv_offset(b, i, 0u, h);
+    for (var d = 0u; d < p.head_dim; d++) {
+        var acc = vec4<f32>(0.0);
+        for (var j = 0u; j < p.tokens; j++) {
+            acc = fma(vec4<f32>(out1[prow + j]), qkv_at(b, j, 1u, h, d), acc);
+        }
+        out0[dq + d] = acc * p.scale;
+    }
+}
+
+// Per key row j: dk_j = scale * sum_i dS_ij q_i, dv_j = sum_i P_ij dO_i, written into the k and
+// v parts of dqkv = out0. P = in1, dO = in2, dS = in3.
+@compute @workgroup_size(64)
+fn attention_backward_kv(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let row = row_index(gid, groups);
+    if row >= p.batch * p.heads * p.tokens {
+        return;
+    }
+    let j = row % p.tokens;
+    let h = (row / p.tokens) % p.heads;
+    let b = row / (p.tokens * p.heads);
+    let head_rows = (b * p.heads + h) * p.tokens;
+    let dk = qkv_offset(b, j, 1u, h);
+    let dv = qkv_offset(b, j, 2u, h);
+    for (var d = 0u; d < p.head_dim; d++) {
+        var acc_k = vec4<f32>(0.0);
+        var acc_v = vec4<f32>(0.0);
+        for (var i = 0u; i < p.tokens; i++) {
+            let pij = (head_rows + i) * p.tokens + j;
+            acc_k = fma(vec4<f32>(in3[pij]), qkv_at(b, i, 0u, h, d), acc_k);
+            acc_v = fma(vec4<f32>(in1[pij]), in2[out_offset(b, i, h) + d], acc_v);
+        }
+        out0[dk + d] = acc_k * p.scale;
+        out0[dv + d] = acc_v;
     }
 }

@@ -408,6 +408,13 @@ fn attention_with_and_without_mask_matches_cpu() {
     // Same arithmetic in the same order: the two kernels agree bit for bit, probabilities too.
     let (tex, buf) = (attention::attention_for(&qg, heads, Some(&mg), false, KernelFlavor::Cpu).unwrap(), attention::attention_for(&qg, heads, Some(&mg), false, KernelFlavor::Gpu).unwrap());
     assert_eq!((tex.y.to_vec().unwrap(), tex.probs.to_vec().unwrap()), (buf.y.to_vec().unwrap(), buf.probs.to_vec().unwrap()));
+    // And so do the two backward kernel pairs (the gradients themselves are checked by finite
+    // differences in gpu_tape).
+    let dy = rng.host(&[b, t, d]).to_gpu(g).unwrap();
+    let grads = |flavor| attention::attention_backward_for(&qg, &buf.probs, &dy, heads, flavor).unwrap().to_vec().unwrap();
+    let (tex_grad, buf_grad) = (grads(KernelFlavor::Cpu), grads(KernelFlavor::Gpu));
+    assert!(tex_grad.iter().any(|v| *v != 0.0), "the backward wrote no gradient");
+    assert_eq!(tex_grad, buf_grad, "the texture and buffer backward kernels differ");
     assert!(attention::attention(&qg, 5, None).is_err(), "12 features do not split into 5 heads");
     assert!(attention::attention(&qg, 2, None).is_err(), "heads of 6 features are not a multiple of 4");
 }

@@ -7,6 +7,7 @@
 
 use crate::gpu::host::HostTensor;
 use crate::gpu::device::{Cost, KernelFlavor};
+use crate::gpu::Gpu;
 use crate::gpu::shaders::{Io, Kernel, ATTENTION, ATTENTION_TEXTURE};
 use crate::gpu::texture::stored_texture;
 use crate::gpu::tensor::Tensor;
@@ -30,6 +31,9 @@ const FORWARD: Kernel = Kernel::new(&ATTENTION, "attention_forward", 2, 2);
 const FORWARD_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_forward", reads: 2, writes: 2, constants: &[], io: Io::TexturesIn(1) };
 const BACKWARD_Q: Kernel = Kernel::new(&ATTENTION, "attention_backward_q", 3, 2);
 const BACKWARD_KV: Kernel = Kernel::new(&ATTENTION, "attention_backward_kv", 4, 1);
+/// The backward kernels reading qkv from a texture (CPU adapters), the rest from buffers.
+const BACKWARD_Q_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_backward_q", reads: 3, writes: 2, constants: &[], io: Io::TexturesIn(1) };
+const BACKWARD_KV_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_backward_kv", reads: 4, writes: 1, constants: &[], io: Io::TexturesIn(1) };
 
 /// Attention output and the probabilities `[B, H, T, T]` its backward needs.
 pub struct AttentionOut {
@@ -84,8 +88,7 @@ pub fn attention_for(qkv: &Tensor, heads: usize, mask: Option<&Tensor>, causal: 
     let m = mask.map(Tensor::buffer).unwrap_or(qkv.buffer());
     let p = params(b, t, d, heads, mask.is_some(), causal);
     let groups = gpu.groups_1d(b * heads * t, 64);
-    let max_side = gpu.limits().max_texture_dimension_2d as usize;
-    if flavor == KernelFlavor::Cpu && b * t <= max_side && 3 * d / 4 <= max_side {
+    if reads_qkv_texture(gpu, flavor, b * t, d) {
         let texture = stored_texture(gpu, qkv, (b * t, 3 * d), b * t);
         let reads = [wgpu::BindingResource::TextureView(texture.view()), m.as_entire_binding()];
         let writes = [y.buffer().as_entire_binding(), probs.buffer().as_entire_binding()];
@@ -97,9 +100,23 @@ pub fn attention_for(qkv: &Tensor, heads: usize, mask: Option<&Tensor>, causal: 
     Ok(AttentionOut { y, probs })
 }
 
+/// Whether the kernels for `flavor` read the packed qkv of `rows` tokens from a texture: on CPU
+/// adapters, where texture loads are vectorised, when it fits one.
+fn reads_qkv_texture(gpu: &Gpu, flavor: KernelFlavor, rows: usize, d: usize) -> bool {
+    let max_side = gpu.limits().max_texture_dimension_2d as usize;
+    flavor == KernelFlavor::Cpu && rows <= max_side && 3 * d / 4 <= max_side
+}
+
 /// Gradient of the packed `qkv` from the output gradient `dy` `[B, T, D]`. Masks need not be
 /// passed: masked keys have probability 0 in `probs`, which zeroes their gradients.
 pub fn attention_backward(qkv: &Tensor, probs: &Tensor, dy: &Tensor, heads: usize) -> anyhow::Result<Tensor> {
+    attention_backward_for(qkv, probs, dy, heads, qkv.gpu().flavor())
+}
+
+/// [`attention_backward`] with the kernels the given adapter family would choose: on CPU
+/// adapters qkv is read from a texture, with the same arithmetic in the same order, so the
+/// same gradients (tests exercise both families on any adapter).
+pub fn attention_backward_for(qkv: &Tensor, probs: &Tensor, dy: &Tensor, heads: usize, flavor: KernelFlavor) -> anyhow::Result<Tensor> {
     let (b, t, d) = dims(qkv.shape(), heads, None)?;
     ensure!(dy.shape() == [b, t, d], "attention backward: dy {:?} should be [{b}, {t}, {d}]", dy.shape());
     let gpu = qkv.gpu();
@@ -107,8 +124,19 @@ pub fn attention_backward(qkv: &Tensor, probs: &Tensor, dy: &Tensor, heads: usiz
     let ds = Tensor::uninit(gpu, probs.shape())?;
     let p = params(b, t, d, heads, false, false);
     let groups = gpu.groups_1d(b * heads * t, 64);
-    gpu.launch(&BACKWARD_Q, &p, &[qkv.buffer(), probs.buffer(), dy.buffer()], &[dqkv.buffer(), ds.buffer()], groups);
-    gpu.launch(&BACKWARD_KV, &p, &[qkv.buffer(), probs.buffer(), dy.buffer(), ds.buffer()], &[dqkv.buffer()], groups);
+    if reads_qkv_texture(gpu, flavor, b * t, d) {
+        let texture = stored_texture(gpu, qkv, (b * t, 3 * d), b * t);
+        let q_reads = [wgpu::BindingResource::TextureView(texture.view()), probs.buffer().as_entire_binding(), dy.buffer().as_entire_binding()];
+        let q_writes = [dqkv.buffer().as_entire_binding(), ds.buffer().as_entire_binding()];
+        let bytes = texture.bytes() + probs.buffer().size() + dy.buffer().size();
+        gpu.launch_bound(&BACKWARD_Q_TEXTURE, &p, &q_reads, &q_writes, groups, Cost { flops: None, bytes: bytes + dqkv.buffer().size() + ds.buffer().size() });
+        let kv_reads = [wgpu::BindingResource::TextureView(texture.view()), probs.buffer().as_entire_binding(), dy.buffer().as_entire_binding(), ds.buffer().as_entire_binding()];
+        let kv_writes = [dqkv.buffer().as_entire_binding()];
+        gpu.launch_bound(&BACKWARD_KV_TEXTURE, &p, &kv_reads, &kv_writes, groups, Cost { flops: None, bytes: bytes + ds.buffer().size() + dqkv.buffer().size() });
+    } else {
+        gpu.launch(&BACKWARD_Q, &p, &[qkv.buffer(), probs.buffer(), dy.buffer()], &[dqkv.buffer(), ds.buffer()], groups);
+        gpu.launch(&BACKWARD_KV, &p, &[qkv.buffer(), probs.buffer(), dy.buffer(), ds.buffer()], &[dqkv.buffer()], groups);
+    }
     Ok(dqkv)
 }
 
