@@ -24,6 +24,11 @@ fn row_index(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
     return gid.x + gid.y * groups.x * 64u;
 }
 
+// (token, head, batch item) of invocation row ((b * H) + h) * T + t.
+fn token_head_item(row: u32) -> vec3<u32> {
+    return vec3<u32>(row % p.tokens, (row / p.tokens) % p.heads, row / (p.tokens * p.heads));
+}
+
 // Offset (vec4 units) of feature 0 of head h of part (0 = q, 1 = k, 2 = v) of token t in batch
 // item b.
 fn qkv_offset(b: u32, t: u32, part: u32, h: u32) -> u32 {
@@ -42,9 +47,10 @@ fn attention_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
     if row >= p.batch * p.heads * p.tokens {
         return;
     }
-    let i = row % p.tokens;
-    let h = (row / p.tokens) % p.heads;
-    let b = row / (p.tokens * p.heads);
+    let t_h_b = token_head_item(row);
+    let i = t_h_b.x;
+    let h = t_h_b.y;
+    let b = t_h_b.z;
     let prow = row * p.tokens;
     var mx = -3.4e38;
     for (var j = 0u; j < p.tokens; j++) {
@@ -91,9 +97,10 @@ fn attention_backward_q(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(
     if row >= p.batch * p.heads * p.tokens {
         return;
     }
-    let i = row % p.tokens;
-    let h = (row / p.tokens) % p.heads;
-    let b = row / (p.tokens * p.heads);
+    let t_h_b = token_head_item(row);
+    let i = t_h_b.x;
+    let h = t_h_b.y;
+    let b = t_h_b.z;
     let prow = row * p.tokens;
     let go = out_offset(b, i, h);
     var weighted = 0.0;
@@ -127,9 +134,10 @@ fn attention_backward_kv(@builtin(global_invocation_id) gid: vec3<u32>, @builtin
     if row >= p.batch * p.heads * p.tokens {
         return;
     }
-    let j = row % p.tokens;
-    let h = (row / p.tokens) % p.heads;
-    let b = row / (p.tokens * p.heads);
+    let t_h_b = token_head_item(row);
+    let j = t_h_b.x;
+    let h = t_h_b.y;
+    let b = t_h_b.z;
     let head_rows = (b * p.heads + h) * p.tokens;
     let dk = qkv_offset(b, j, 1u, h);
     let dv = qkv_offset(b, j, 2u, h);
