@@ -94,8 +94,8 @@ pub struct TrackArgs {
     #[arg(long, conflicts_with = "policy")]
     open_loop: bool,
     /// No policy and no PD: the body moves along each reference exactly (kinematic bodies) and
-    /// only the object is simulated, a perfect tracker of the body. What it keeps of the object
-    /// bounds what tracking the reference's own hand placements can do.
+    /// only the object is simulated, a perfect (and rigid) tracker of the body. What it keeps of
+    /// the object is what the reference's own trajectories do to it in this physics.
     #[arg(long, conflicts_with_all = ["policy", "open_loop"])]
     kinematic_body: bool,
     /// Task config JSON (default: the one the policy was trained with).
