@@ -11,6 +11,14 @@
 // The forward and the backward are in attention_common.wgsl, appended to this file.
 
 @group(0) @binding(1) var<storage, read> qkv: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> in1: array<f32>;  // forward: mask; backward: P
+@group(0) @binding(3) var<storage, read> in2: array<vec4<f32>>;  // backward: dO [B, T, D]
+@group(0) @binding(4) var<storage, read> in3: array<f32>;  // backward (k, v): dS
+
+// Features 4d .. 4d + 3 of head h of dO's token t in batch item b.
+fn do_at(b: u32, t: u32, h: u32, d: u32) -> vec4<f32> {
+    return in2[out_offset(b, t, h) + d];
+}
 
 // Features 4d .. 4d + 3 of head h of part `part` of token t in batch item b.
 fn qkv_at(b: u32, t: u32, part: u32, h: u32, d: u32) -> vec4<f32> {

@@ -13,10 +13,9 @@ struct Params {
     _pad0: u32,
 }
 
+// Each source also declares `in1` (forward: the mask; backward: P [B, H, T, T]) and `in3`
+// (backward, k and v: dS [B, H, T, T]) and defines `qkv_at` and `do_at` (dO [B, T, D]).
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(2) var<storage, read> in1: array<f32>;  // forward: mask; backward: P
-@group(0) @binding(3) var<storage, read> in2: array<vec4<f32>>;  // backward: dO [B, T, D]
-@group(0) @binding(4) var<storage, read> in3: array<f32>;  // backward (k, v): dS [B, H, T, T]
 @group(0) @binding(8) var<storage, read_write> out0: array<vec4<f32>>; // forward: O; backward: dqkv
 @group(0) @binding(9) var<storage, read_write> out1: array<f32>; // forward: P; backward (q): dS
 
@@ -90,7 +89,7 @@ fn attention_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
 }
 
 // Per query row i: dP_ij = dO_i . v_j, dS_ij = P_ij (dP_ij - sum_j P_ij dP_ij) (saved to out1),
-// dq_i = scale * sum_j dS_ij k_j (written into the q part of dqkv = out0). P = in1, dO = in2.
+// dq_i = scale * sum_j dS_ij k_j (written into the q part of dqkv = out0). P = in1, dO = do_at.
 @compute @workgroup_size(64)
 fn attention_backward_q(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let row = row_index(gid, groups);
@@ -102,12 +101,11 @@ fn attention_backward_q(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(
     let h = t_h_b.y;
     let b = t_h_b.z;
     let prow = row * p.tokens;
-    let go = out_offset(b, i, h);
     var weighted = 0.0;
     for (var j = 0u; j < p.tokens; j++) {
         var acc = vec4<f32>(0.0);
         for (var d = 0u; d < p.head_dim; d++) {
-            acc = fma(in2[go + d], qkv_at(b, j, 2u, h, d), acc);
+            acc = fma(do_at(b, i, h, d), qkv_at(b, j, 2u, h, d), acc);
         }
         let dp = acc.x + acc.y + acc.z + acc.w;
         out1[prow + j] = dp;
@@ -127,7 +125,7 @@ fn attention_backward_q(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(
 }
 
 // Per key row j: dk_j = scale * sum_i dS_ij q_i, dv_j = sum_i P_ij dO_i, written into the k and
-// v parts of dqkv = out0. P = in1, dO = in2, dS = in3.
+// v parts of dqkv = out0. P = in1, dO = do_at, dS = in3.
 @compute @workgroup_size(64)
 fn attention_backward_kv(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let row = row_index(gid, groups);
@@ -147,7 +145,7 @@ fn attention_backward_kv(@builtin(global_invocation_id) gid: vec3<u32>, @builtin
         for (var i = 0u; i < p.tokens; i++) {
             let pij = (head_rows + i) * p.tokens + j;
             acc_k = fma(vec4<f32>(in3[pij]), qkv_at(b, i, 0u, h, d), acc_k);
-            acc_v = fma(vec4<f32>(in1[pij]), in2[out_offset(b, i, h) + d], acc_v);
+            acc_v = fma(vec4<f32>(in1[pij]), do_at(b, i, h, d), acc_v);
         }
         out0[dk + d] = acc_k * p.scale;
         out0[dv + d] = acc_v;

@@ -27,13 +27,14 @@ struct Params {
 }
 
 const FORWARD: Kernel = Kernel::new(&ATTENTION, "attention_forward", 2, 2);
-/// The forward reading qkv from a texture (CPU adapters, where texture loads are vectorised).
-const FORWARD_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_forward", reads: 2, writes: 2, constants: &[], io: Io::TexturesIn(1) };
+/// The forward reading qkv from a texture (CPU adapters, where texture loads are vectorised);
+/// its second input is dO's texture slot of the backward, unused (bound to qkv's texture).
+const FORWARD_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_forward", reads: 3, writes: 2, constants: &[], io: Io::TexturesIn(2) };
 const BACKWARD_Q: Kernel = Kernel::new(&ATTENTION, "attention_backward_q", 3, 2);
 const BACKWARD_KV: Kernel = Kernel::new(&ATTENTION, "attention_backward_kv", 4, 1);
-/// The backward kernels reading qkv from a texture (CPU adapters), the rest from buffers.
-const BACKWARD_Q_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_backward_q", reads: 3, writes: 2, constants: &[], io: Io::TexturesIn(1) };
-const BACKWARD_KV_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_backward_kv", reads: 4, writes: 1, constants: &[], io: Io::TexturesIn(1) };
+/// The backward kernels reading qkv and dO from textures (CPU adapters), P and dS from buffers.
+const BACKWARD_Q_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_backward_q", reads: 3, writes: 2, constants: &[], io: Io::TexturesIn(2) };
+const BACKWARD_KV_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_backward_kv", reads: 4, writes: 1, constants: &[], io: Io::TexturesIn(2) };
 
 /// Attention output and the probabilities `[B, H, T, T]` its backward needs.
 pub struct AttentionOut {
@@ -90,7 +91,7 @@ pub fn attention_for(qkv: &Tensor, heads: usize, mask: Option<&Tensor>, causal: 
     let groups = gpu.groups_1d(b * heads * t, 64);
     if reads_qkv_texture(gpu, flavor, b * t, d) {
         let texture = stored_texture(gpu, qkv, (b * t, 3 * d), b * t);
-        let reads = [wgpu::BindingResource::TextureView(texture.view()), m.as_entire_binding()];
+        let reads = [wgpu::BindingResource::TextureView(texture.view()), wgpu::BindingResource::TextureView(texture.view()), m.as_entire_binding()];
         let writes = [y.buffer().as_entire_binding(), probs.buffer().as_entire_binding()];
         let cost = Cost { flops: None, bytes: texture.bytes() + m.size() + y.buffer().size() + probs.buffer().size() };
         gpu.launch_bound(&FORWARD_TEXTURE, &p, &reads, &writes, groups, cost);
@@ -114,7 +115,7 @@ pub fn attention_backward(qkv: &Tensor, probs: &Tensor, dy: &Tensor, heads: usiz
 }
 
 /// [`attention_backward`] with the kernels the given adapter family would choose: on CPU
-/// adapters qkv is read from a texture, with the same arithmetic in the same order, so the
+/// adapters qkv and dy are read from textures, with the same arithmetic in the same order, so the
 /// same gradients (tests exercise both families on any adapter).
 pub fn attention_backward_for(qkv: &Tensor, probs: &Tensor, dy: &Tensor, heads: usize, flavor: KernelFlavor) -> anyhow::Result<Tensor> {
     let (b, t, d) = dims(qkv.shape(), heads, None)?;
@@ -126,11 +127,13 @@ pub fn attention_backward_for(qkv: &Tensor, probs: &Tensor, dy: &Tensor, heads: 
     let groups = gpu.groups_1d(b * heads * t, 64);
     if reads_qkv_texture(gpu, flavor, b * t, d) {
         let texture = stored_texture(gpu, qkv, (b * t, 3 * d), b * t);
-        let q_reads = [wgpu::BindingResource::TextureView(texture.view()), probs.buffer().as_entire_binding(), dy.buffer().as_entire_binding()];
+        let dy_texture = stored_texture(gpu, dy, (b * t, d), b * t);
+        let (qkv_view, dy_view) = (|| wgpu::BindingResource::TextureView(texture.view()), || wgpu::BindingResource::TextureView(dy_texture.view()));
+        let q_reads = [qkv_view(), dy_view(), probs.buffer().as_entire_binding()];
         let q_writes = [dqkv.buffer().as_entire_binding(), ds.buffer().as_entire_binding()];
-        let bytes = texture.bytes() + probs.buffer().size() + dy.buffer().size();
+        let bytes = texture.bytes() + dy_texture.bytes() + probs.buffer().size();
         gpu.launch_bound(&BACKWARD_Q_TEXTURE, &p, &q_reads, &q_writes, groups, Cost { flops: None, bytes: bytes + dqkv.buffer().size() + ds.buffer().size() });
-        let kv_reads = [wgpu::BindingResource::TextureView(texture.view()), probs.buffer().as_entire_binding(), dy.buffer().as_entire_binding(), ds.buffer().as_entire_binding()];
+        let kv_reads = [qkv_view(), dy_view(), probs.buffer().as_entire_binding(), ds.buffer().as_entire_binding()];
         let kv_writes = [dqkv.buffer().as_entire_binding()];
         gpu.launch_bound(&BACKWARD_KV_TEXTURE, &p, &kv_reads, &kv_writes, groups, Cost { flops: None, bytes: bytes + ds.buffer().size() + dqkv.buffer().size() });
     } else {
