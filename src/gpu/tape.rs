@@ -139,12 +139,18 @@ impl Tape {
         Var { node: None, value: t.clone() }
     }
 
+    /// Whether an op on `inputs` is recorded for a backward: while recording, when one of them
+    /// is on the tape.
+    fn records(&self, inputs: &[&Var]) -> bool {
+        self.recording && inputs.iter().any(|v| v.node.is_some())
+    }
+
     /// Wraps an op result, recording `op` when recording and some input needs a gradient.
     fn record(&mut self, value: Tensor, inputs: &[&Var], op: impl FnOnce() -> Op) -> Var {
-        let ids: Vec<Option<usize>> = inputs.iter().map(|v| v.node).collect();
-        if !self.recording || ids.iter().all(Option::is_none) {
+        if !self.records(inputs) {
             return Var { node: None, value };
         }
+        let ids: Vec<Option<usize>> = inputs.iter().map(|v| v.node).collect();
         self.nodes.push(Node { op: op(), inputs: ids });
         Var { node: Some(self.nodes.len() - 1), value }
     }
@@ -165,7 +171,7 @@ impl Tape {
     /// the product and the activation, whose backward needs the pre-activation; otherwise one
     /// fused product where the kernel has it ([`matmul::linear_gelu`]).
     pub fn linear_gelu(&mut self, x: &Var, w: &Var, bias: &Var) -> anyhow::Result<Var> {
-        if self.recording && [x, w, bias].iter().any(|v| v.node.is_some()) {
+        if self.records(&[x, w, bias]) {
             let h = self.matmul_bias(x, w, false, true, bias)?;
             return self.unary(&h, Unary::Gelu);
         }

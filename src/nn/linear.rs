@@ -37,14 +37,14 @@ impl Linear {
 
     /// GELU (tanh form) of the layer's output, fused into the product at inference.
     pub fn forward_gelu(&self, g: &mut Graph, x: &Var) -> Result<Var> {
-        let w = self.weight_for(g, x)?;
         match self.bias {
             Some(b) => {
+                let w = self.weight_for(g, x)?;
                 let b = g.param(b);
                 g.tape.linear_gelu(x, &w, &b)
             }
             None => {
-                let y = g.tape.matmul(x, &w, false, true)?;
+                let y = self.forward(g, x)?;
                 g.tape.unary(&y, Unary::Gelu)
             }
         }

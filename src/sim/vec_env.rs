@@ -25,7 +25,7 @@ use super::reward::reward;
 use super::start_sampler::{HardStartConfig, StartSampler};
 use super::termination::{box_corners, Mode, Termination, TerminationState};
 use super::world::{ObjectDesc, StepOutcome, World, MAX_SLOTS};
-use crate::motion::kinematics::{BodyState, SimState};
+use crate::motion::kinematics::SimState;
 use crate::motion::skeleton::{joint, BodyShape, NUM_JOINTS};
 use crate::rng::Rng;
 use anyhow::{ensure, Context, Result};
@@ -51,24 +51,15 @@ pub struct Reference {
 }
 
 impl Reference {
-    /// The state a fraction `f` (0..=1) of the way from frame `t` to the next (the last frame
-    /// holds): positions and velocities interpolated linearly, rotations spherically.
-    pub fn between(&self, t: usize, f: f32) -> SimState {
+    /// Moves slot `slot`'s kinematic humanoid ([`PdMode::Kinematic`]) to where the reference is
+    /// at the end of physics step `k` (0-based) of the policy step from frame `t` (the last frame
+    /// holds): body positions interpolated linearly, rotations spherically.
+    pub fn drive_kinematic(&self, world: &mut World, slot: usize, t: usize, k: usize) {
+        let f = (k + 1) as f32 / PHYSICS_STEPS_PER_POLICY_STEP as f32;
         let last = self.states.len() - 1;
         let (a, b) = (&self.states[t.min(last)], &self.states[(t + 1).min(last)]);
-        let mix = |x: &BodyState, y: &BodyState| BodyState {
-            pos: x.pos.lerp(y.pos, f),
-            rot: x.rot.slerp(y.rot, f),
-            lin_vel: x.lin_vel.lerp(y.lin_vel, f),
-            ang_vel: x.ang_vel.lerp(y.ang_vel, f),
-        };
-        SimState { bodies: std::array::from_fn(|j| mix(&a.bodies[j], &b.bodies[j])), object: mix(&a.object, &b.object), contact: if f < 1.0 { a.contact } else { b.contact } }
-    }
-
-    /// Moves slot `slot`'s kinematic humanoid ([`PdMode::Kinematic`]) to where the reference is
-    /// at the end of physics step `k` (0-based) of the policy step from frame `t`.
-    pub fn drive_kinematic(&self, world: &mut World, slot: usize, t: usize, k: usize) {
-        world.set_slot_kinematic_pose(slot, &self.between(t, (k + 1) as f32 / PHYSICS_STEPS_PER_POLICY_STEP as f32));
+        let poses: Vec<(Vec3, Quat)> = a.bodies.iter().zip(&b.bodies).map(|(x, y)| (x.pos.lerp(y.pos, f), x.rot.slerp(y.rot, f))).collect();
+        world.set_slot_kinematic_poses(slot, &poses);
     }
 
     /// Local rotation targets that hold reference frame `t` (index 0 unused).

@@ -276,12 +276,12 @@ impl World {
     }
 
     /// Where slot `slot`'s kinematic humanoid ([`PdMode::Kinematic`]) is at the end of the next
-    /// physics step: `state`'s body poses (relative to the slot's origin; velocities follow
-    /// from the motion). Ignored by dynamic humanoids.
-    pub fn set_slot_kinematic_pose(&mut self, slot: usize, state: &SimState) {
+    /// physics step: each body's (position, rotation), relative to the slot's origin (velocities
+    /// follow from the motion). Ignored by dynamic humanoids.
+    pub fn set_slot_kinematic_poses(&mut self, slot: usize, poses: &[(Vec3, Quat)]) {
         let s = &self.slots[slot];
-        for (h, b) in s.bodies.iter().zip(&state.bodies) {
-            self.physics.bodies[*h].set_next_kinematic_position(Pose::from_parts(b.pos + s.origin, b.rot));
+        for (h, (pos, rot)) in s.bodies.iter().zip(poses) {
+            self.physics.bodies[*h].set_next_kinematic_position(Pose::from_parts(*pos + s.origin, *rot));
         }
     }
 

@@ -185,7 +185,7 @@ pub fn matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool) -> anyhow::R
 pub fn matmul_with(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, flavor: KernelFlavor) -> anyhow::Result<Tensor> {
     let f = Folded::new(matmul_shape(a.shape(), b.shape(), trans_a, trans_b)?, trans_a);
     let kernel = f.choose(trans_a, trans_b, a.gpu(), flavor, true);
-    run(a, b, trans_a, trans_b, f, kernel, None)
+    run(a, b, trans_a, trans_b, f, kernel, Epilogue::Store)
 }
 
 /// `op(A) · op(B) + bias`, `bias` [N] added to every row (a linear layer's forward). The
@@ -195,7 +195,7 @@ pub fn matmul_bias(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, bias: &
     let f = Folded::new(matmul_shape(a.shape(), b.shape(), trans_a, trans_b)?, trans_a);
     ensure!(bias.shape() == [f.s.n], "matmul bias must have shape [{}] (the columns of the product), got {:?}", f.s.n, bias.shape());
     let kernel = f.choose(trans_a, trans_b, a.gpu(), a.gpu().flavor(), true);
-    run(a, b, trans_a, trans_b, f, kernel, Some(bias))
+    run(a, b, trans_a, trans_b, f, kernel, Epilogue::Bias(bias))
 }
 
 /// GELU (tanh form) of `x · Wᵀ + bias`, x [.., K], W [N, K], bias [N]: an MLP's first layer
@@ -205,13 +205,7 @@ pub fn linear_gelu(x: &Tensor, w: &Tensor, bias: &Tensor) -> anyhow::Result<Tens
     let f = Folded::new(matmul_shape(x.shape(), w.shape(), false, true)?, false);
     ensure!(bias.shape() == [f.s.n], "linear bias must have shape [{}] (the layer's outputs), got {:?}", f.s.n, bias.shape());
     let kernel = f.choose(false, true, x.gpu(), x.gpu().flavor(), true);
-    if kernel == MatmulKernel::Texture && f.s.k > 0 {
-        let out = Tensor::uninit(x.gpu(), &f.s.out_shape)?;
-        texture_matmul(x, w, false, true, &f, &out, Some(bias), true);
-        return Ok(out);
-    }
-    let y = run(x, w, false, true, f, kernel, Some(bias))?;
-    crate::gpu::ops::elementwise::unary(&y, crate::gpu::ops::elementwise::Unary::Gelu)
+    run(x, w, false, true, f, kernel, Epilogue::BiasGelu(bias))
 }
 
 /// The kernel [`matmul`] runs for operands of these shapes on `gpu`, and the storage-buffer
@@ -228,11 +222,29 @@ pub fn matmul_using(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, kernel
     let f = Folded::new(matmul_shape(a.shape(), b.shape(), trans_a, trans_b)?, trans_a);
     ensure!(f.fits(kernel, trans_a, trans_b, a.gpu()), "the {kernel:?} matmul kernel cannot take {:?}{} x {:?}{}",
         a.shape(), if trans_a { "ᵀ" } else { "" }, b.shape(), if trans_b { "ᵀ" } else { "" });
-    run(a, b, trans_a, trans_b, f, kernel, None)
+    run(a, b, trans_a, trans_b, f, kernel, Epilogue::Store)
 }
 
-/// The product with `kernel`, plus `bias` (fused where the texture kernel has an entry for it).
-fn run(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: Folded, kernel: MatmulKernel, bias: Option<&Tensor>) -> anyhow::Result<Tensor> {
+/// What follows the product: nothing, a bias [N] on every row, or the bias and then GELU.
+#[derive(Clone, Copy)]
+enum Epilogue<'a> {
+    Store,
+    Bias(&'a Tensor),
+    BiasGelu(&'a Tensor),
+}
+
+impl<'a> Epilogue<'a> {
+    fn bias(self) -> Option<&'a Tensor> {
+        match self {
+            Epilogue::Store => None,
+            Epilogue::Bias(b) | Epilogue::BiasGelu(b) => Some(b),
+        }
+    }
+}
+
+/// The product with `kernel`, then `epilogue` (fused where the texture kernel has an entry for
+/// it, else the element-wise ops).
+fn run(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: Folded, kernel: MatmulKernel, epilogue: Epilogue) -> anyhow::Result<Tensor> {
     let gpu = a.gpu();
     let out = Tensor::uninit(gpu, &f.s.out_shape)?;
     ensure!(f.s.k > 0 || numel(&f.s.out_shape) == 0, "matmul with an empty inner dimension (K = 0)");
@@ -240,8 +252,8 @@ fn run(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: Folded, kernel: 
     let which = 2 * trans_a as usize + trans_b as usize;
     let (kernel, groups) = match kernel {
         MatmulKernel::Texture => {
-            let fused = texture_matmul(a, b, trans_a, trans_b, &f, &out, bias, false);
-            return add_bias(out, if fused { None } else { bias });
+            let fused = texture_matmul(a, b, trans_a, trans_b, &f, &out, epilogue);
+            return if fused { Ok(out) } else { finish(out, epilogue) };
         }
         MatmulKernel::Vec4Rows4 => (&VEC4_ROWS4[which], [n.div_ceil(16 * 16) as u32, m.div_ceil(4 * 2) as u32, batch]),
         MatmulKernel::Vec4 => (&VEC4[which], [n.div_ceil(16 * 16) as u32, m.div_ceil(16 * 2) as u32, batch]),
@@ -249,24 +261,26 @@ fn run(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: Folded, kernel: 
         MatmulKernel::Tiled => (&TILED[which], [n.div_ceil(64) as u32, m.div_ceil(64) as u32, batch]),
     };
     gpu.launch_counted(kernel, &f.params(), &[a.buffer(), b.buffer()], &[out.buffer()], groups, Some(f.flops()));
-    add_bias(out, bias)
+    finish(out, epilogue)
 }
 
-fn add_bias(out: Tensor, bias: Option<&Tensor>) -> anyhow::Result<Tensor> {
-    match bias {
-        Some(bias) => crate::gpu::ops::elementwise::add(&out, bias),
-        None => Ok(out),
+/// `epilogue` as element-wise ops on a stored product.
+fn finish(out: Tensor, epilogue: Epilogue) -> anyhow::Result<Tensor> {
+    use crate::gpu::ops::elementwise::{add, unary, Unary};
+    match epilogue {
+        Epilogue::Store => Ok(out),
+        Epilogue::Bias(bias) => add(&out, bias),
+        Epilogue::BiasGelu(bias) => unary(&add(&out, bias)?, Unary::Gelu),
     }
 }
 
 /// [`MatmulKernel::Texture`]: A and B as stored, in textures (copies where their rows allow),
 /// then one product; the kernel reads whichever texel holds each op(A), op(B) value. The `bias`
-/// is added as C is stored when A is as is and B transposed (the biased entry points, `gelu`
-/// choosing the one that then applies GELU); the return value says whether it was.
-#[allow(clippy::too_many_arguments)]
-fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Folded, out: &Tensor, bias: Option<&Tensor>, gelu: bool) -> bool {
+/// and GELU of the `epilogue` are applied as C is stored when A is as is and B transposed (the
+/// biased entry points); the return value says whether they were.
+fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Folded, out: &Tensor, epilogue: Epilogue) -> bool {
     let gpu = a.gpu();
-    let bias = bias.filter(|_| !trans_a && trans_b);
+    let bias = epilogue.bias().filter(|_| !trans_a && trans_b);
     let (m, n, k) = (f.m, f.s.n, f.s.k);
     // Along K the textures run to a multiple of 4, zero-padded.
     let k_rows = 4 * k.div_ceil(4);
@@ -279,7 +293,7 @@ fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Fold
         Some(bias) => {
             reads.push(bias.buffer().as_entire_binding());
             cost.bytes += bias.buffer().size();
-            if gelu { &TEXTURE_NT_BIAS_GELU } else { &TEXTURE_NT_BIAS }
+            if let Epilogue::BiasGelu(_) = epilogue { &TEXTURE_NT_BIAS_GELU } else { &TEXTURE_NT_BIAS }
         }
         None => &TEXTURE[2 * trans_a as usize + trans_b as usize],
     };
