@@ -1,23 +1,9 @@
-// Optimiser kernels: per-tensor sums of squares and the global-norm clip factor, the AdamW
-// update (bias-corrected moments, decoupled weight decay, gradients scaled by the clip factor
-// read from the GPU so no readback is needed), and the EMA of weights.
+// Optimiser kernels reading storage buffers (GPUs; optim_texture.wgsl has the CPU adapters'
+// variants): per-tensor sums of squares and the global-norm clip factor, the AdamW update
+// (bias-corrected moments, decoupled weight decay, gradients scaled by the clip factor read from
+// the GPU so no readback is needed), and the EMA of weights. The parameters and the arithmetic
+// both files share are in optim_common.wgsl (appended).
 
-struct Params {
-    n: u32,          // elements (or tensors, for clip_factor)
-    slot: u32,       // sum_squares: index of the output slot
-    use_clip: u32,   // adamw: 1 to multiply gradients by clip[1]
-    _pad0: u32,
-    lr: f32,
-    beta1: f32,
-    beta2: f32,
-    eps: f32,
-    decay: f32,        // adamw: multiplicative weight decay 1 - lr * weight_decay; ema: decay rate
-    bias_corr1: f32,   // 1 - beta1^t
-    bias_corr2: f32,   // 1 - beta2^t
-    max_norm: f32,     // clip_factor
-}
-
-@group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> in0: array<f32>;
 @group(0) @binding(2) var<storage, read> in1: array<f32>;
 @group(0) @binding(8) var<storage, read_write> out0: array<f32>;
@@ -59,16 +45,12 @@ fn clip_factor() {
     out0[1] = min(1.0, p.max_norm / (norm + 1e-6));
 }
 
-// AdamW step of element i: g = in0 (times the clip factor in1[1]), param = out0, m = out1,
-// v = out2.
+// AdamW step of element i: g = in0 (times the clip factor), param = out0, m = out1, v = out2.
 fn adamw_element(i: u32, clip: f32) {
-    let g = in0[i] * clip;
-    let m = p.beta1 * out1[i] + (1.0 - p.beta1) * g;
-    let v = p.beta2 * out2[i] + (1.0 - p.beta2) * g * g;
-    out1[i] = m;
-    out2[i] = v;
-    let update = (m / p.bias_corr1) / (sqrt(v / p.bias_corr2) + p.eps);
-    out0[i] = out0[i] * p.decay - p.lr * update;
+    let s = adamw1(in0[i] * clip, out0[i], out1[i], out2[i]);
+    out0[i] = s.x;
+    out1[i] = s.y;
+    out2[i] = s.z;
 }
 
 // AdamW over 4 consecutive elements per invocation (straight-line code that llvmpipe runs
@@ -99,5 +81,5 @@ fn ema(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) g
     if i >= p.n {
         return;
     }
-    out0[i] = p.decay * out0[i] + (1.0 - p.decay) * in0[i];
+    out0[i] = ema1(out0[i], in0[i]);
 }

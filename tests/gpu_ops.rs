@@ -268,6 +268,33 @@ fn unary_ops_and_their_backwards() {
     }
 }
 
+/// The flat-texture kernels (CPU adapters) and the buffer kernels (GPUs) give the same values,
+/// bit for bit, and the CPU reference's, on tensors large enough for the texture kernels: one
+/// ending mid-texel, one over several texture rows and dispatch groups.
+#[test]
+fn elementwise_texture_and_buffer_kernels_agree() {
+    let g = gpu();
+    let mut rng = Rng::new(31);
+    let bits = |t: hoi_gpu::gpu::Tensor| t.to_vec().unwrap().iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
+    for shape in [&[16387][..], &[5, 13001]] {
+        let (x, dy) = (rng.host(shape).map(|v| v * 6.0), rng.host(shape));
+        let (xg, dyg) = (x.to_gpu(g).unwrap(), dy.to_gpu(g).unwrap());
+        for op in [Unary::Gelu, Unary::Silu, Unary::Affine { alpha: -1.5, beta: 0.25 }, Unary::Exp] {
+            let [tex, buf] = [KernelFlavor::Cpu, KernelFlavor::Gpu].map(|f| ew::unary_for(&xg, op, f).unwrap());
+            assert_close(&format!("{op:?} {shape:?}"), &tex.to_vec().unwrap(), &ew::unary_cpu(&x, op).data);
+            assert_eq!(bits(tex), bits(buf), "{op:?} {shape:?}: the kernel families differ");
+            let [tex, buf] = [KernelFlavor::Cpu, KernelFlavor::Gpu].map(|f| ew::unary_backward_for(&xg, &dyg, op, f).unwrap());
+            assert_close(&format!("{op:?} backward {shape:?}"), &tex.to_vec().unwrap(), &ew::unary_backward_cpu(&x, &dy, op).data);
+            assert_eq!(bits(tex), bits(buf), "{op:?} backward {shape:?}: the kernel families differ");
+        }
+        for op in [Binary::Add, Binary::Sub, Binary::Mul] {
+            let [tex, buf] = [KernelFlavor::Cpu, KernelFlavor::Gpu].map(|f| ew::binary_for(&xg, &dyg, op, f).unwrap());
+            assert_close(&format!("{op:?} {shape:?}"), &tex.to_vec().unwrap(), &ew::binary_cpu(&x, &dy, op).unwrap().data);
+            assert_eq!(bits(tex), bits(buf), "{op:?} {shape:?}: the kernel families differ");
+        }
+    }
+}
+
 #[test]
 fn gelu_survives_extreme_inputs() {
     let g = gpu();

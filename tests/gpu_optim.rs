@@ -3,11 +3,19 @@
 
 mod gpu_common;
 use gpu_common::{assert_close, gpu, Rng};
-use hoi_gpu::gpu::ops::elementwise::{binary_cpu, unary_backward_cpu, unary_cpu, Binary, Unary};
+use hoi_gpu::gpu::ops::elementwise::{binary_cpu, scale, unary_backward_cpu, unary_cpu, Binary, Unary};
 use hoi_gpu::gpu::ops::matmul::matmul_cpu;
 use hoi_gpu::gpu::ops::reduce::sum_to_cpu;
-use hoi_gpu::gpu::optim::{adamw_step_cpu, ema_update, grad_norm_clip, grad_norm_clip_cpu};
-use hoi_gpu::gpu::{AdamW, AdamWConfig, HostTensor, Tape, Tensor};
+use hoi_gpu::gpu::optim::{adamw_step_cpu, ema_update, ema_update_for, grad_norm_clip, grad_norm_clip_cpu};
+use hoi_gpu::gpu::{AdamW, AdamWConfig, HostTensor, KernelFlavor, Tape, Tensor};
+
+/// Both kernel families: the texture kernels (CPU adapters) and the buffer kernels (GPUs).
+const FLAVORS: [KernelFlavor; 2] = [KernelFlavor::Cpu, KernelFlavor::Gpu];
+
+/// Shapes with a tail of 1-3 elements after the kernels' groups of 4, one spanning several
+/// workgroups, and two large enough for the texture kernels: one ending mid-texel after 4 rows
+/// of the flat texture, one of 13 rows and 4 workgroups of the texture sum of squares.
+const SHAPES: [&[usize]; 5] = [&[3, 5], &[7], &[2, 1029], &[16387], &[3, 17000]];
 
 #[test]
 fn first_adamw_step_matches_the_hand_computed_value() {
@@ -24,33 +32,74 @@ fn first_adamw_step_matches_the_hand_computed_value() {
     assert_eq!(opt.steps(), 1);
 }
 
-/// Shapes with a tail of 1-3 elements after the kernel's groups of 4, and one spanning several
-/// workgroups, with and without weight decay.
+/// AdamW with clipping, both kernel families, against the CPU reference; without weight decay
+/// on one parameter.
 #[test]
 fn adamw_steps_with_clipping_match_the_cpu_reference() {
     let g = gpu();
-    let mut rng = Rng::new(20);
-    let cfg = AdamWConfig { lr: 0.05, weight_decay: 0.1, ..AdamWConfig::default() };
-    let shapes: [&[usize]; 3] = [&[3, 5], &[7], &[2, 1029]];
-    let mut hp: Vec<HostTensor> = shapes.iter().map(|s| rng.host(s)).collect();
-    let mut hm: Vec<HostTensor> = shapes.iter().map(|s| HostTensor::zeros(s)).collect();
-    let mut hv = hm.clone();
-    let params: Vec<Tensor> = hp.iter().map(|h| h.to_gpu(g).unwrap()).collect();
-    let refs: Vec<&Tensor> = params.iter().collect();
-    let mut opt = AdamW::new(cfg, &refs).unwrap();
-    opt.exclude_from_weight_decay(1);
-    for step in 1..=4 {
-        let grads: Vec<HostTensor> = shapes.iter().map(|s| rng.host(s).map(|v| v * 3.0)).collect();
-        let gg: Vec<Tensor> = grads.iter().map(|h| h.to_gpu(g).unwrap()).collect();
-        let stats = opt.step(&refs, &gg.iter().collect::<Vec<_>>(), Some(1.0)).unwrap().unwrap().to_vec().unwrap();
-        let (norm, factor) = grad_norm_clip_cpu(&grads.iter().collect::<Vec<_>>(), 1.0);
-        assert!((stats[0] - norm).abs() < 1e-4 * norm && (stats[1] - factor).abs() < 1e-5, "{stats:?} vs {norm} {factor}");
-        for i in 0..shapes.len() {
-            adamw_step_cpu(&cfg, step, &mut hp[i], &grads[i], &mut hm[i], &mut hv[i], factor, i != 1);
+    for flavor in FLAVORS {
+        let mut rng = Rng::new(20);
+        let cfg = AdamWConfig { lr: 0.05, weight_decay: 0.1, ..AdamWConfig::default() };
+        let mut hp: Vec<HostTensor> = SHAPES.iter().map(|s| rng.host(s)).collect();
+        let mut hm: Vec<HostTensor> = SHAPES.iter().map(|s| HostTensor::zeros(s)).collect();
+        let mut hv = hm.clone();
+        let params: Vec<Tensor> = hp.iter().map(|h| h.to_gpu(g).unwrap()).collect();
+        let refs: Vec<&Tensor> = params.iter().collect();
+        let mut opt = AdamW::new(cfg, &refs).unwrap().with_kernel_flavor(flavor);
+        opt.exclude_from_weight_decay(1);
+        for step in 1..=4 {
+            let grads: Vec<HostTensor> = SHAPES.iter().map(|s| rng.host(s).map(|v| v * 3.0)).collect();
+            let gg: Vec<Tensor> = grads.iter().map(|h| h.to_gpu(g).unwrap()).collect();
+            let stats = opt.step(&refs, &gg.iter().collect::<Vec<_>>(), Some(1.0)).unwrap().unwrap().to_vec().unwrap();
+            let (norm, factor) = grad_norm_clip_cpu(&grads.iter().collect::<Vec<_>>(), 1.0);
+            assert!((stats[0] - norm).abs() < 1e-4 * norm && (stats[1] - factor).abs() < 1e-5, "{flavor:?}: {stats:?} vs {norm} {factor}");
+            for i in 0..SHAPES.len() {
+                adamw_step_cpu(&cfg, step, &mut hp[i], &grads[i], &mut hm[i], &mut hv[i], factor, i != 1);
+            }
+        }
+        for i in 0..SHAPES.len() {
+            assert_close(&format!("{flavor:?} param {i}"), &params[i].to_vec().unwrap(), &hp[i].data);
         }
     }
-    for i in 0..shapes.len() {
-        assert_close(&format!("param {i}"), &params[i].to_vec().unwrap(), &hp[i].data);
+}
+
+/// Without clipping the texture and buffer kernels do the same arithmetic: the same parameters
+/// and moments, bit for bit.
+#[test]
+fn adamw_texture_and_buffer_kernels_agree_bit_for_bit() {
+    let g = gpu();
+    let run = |flavor: KernelFlavor| -> Vec<Vec<f32>> {
+        let mut rng = Rng::new(22);
+        let params: Vec<Tensor> = SHAPES.iter().map(|s| rng.host(s).to_gpu(g).unwrap()).collect();
+        let refs: Vec<&Tensor> = params.iter().collect();
+        let mut opt = AdamW::new(AdamWConfig { lr: 0.01, ..AdamWConfig::default() }, &refs).unwrap().with_kernel_flavor(flavor);
+        for _ in 0..3 {
+            let grads: Vec<Tensor> = SHAPES.iter().map(|s| rng.host(s).to_gpu(g).unwrap()).collect();
+            assert!(opt.step(&refs, &grads.iter().collect::<Vec<_>>(), None).unwrap().is_none());
+        }
+        let (_, moments) = opt.state();
+        params.iter().chain(moments.iter().flat_map(|(m, v)| [m, v])).map(|t| t.to_vec().unwrap()).collect()
+    };
+    let (textures, buffers) = (run(KernelFlavor::Cpu), run(KernelFlavor::Gpu));
+    for (i, (t, b)) in textures.iter().zip(&buffers).enumerate() {
+        assert!(t.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()), "tensor {i} differs between the kernel families");
+    }
+}
+
+/// The texture sum of squares counts only the tensor's elements, whatever the buffer holds past
+/// them: here a pooled buffer that last held a larger tensor of 7s.
+#[test]
+fn gradient_norm_ignores_what_a_buffer_holds_past_its_tensor() {
+    let g = gpu();
+    // Both sizes are in the buffer pool's class of 114,688 bytes, which no other test uses.
+    let sevens = scale(&Tensor::from_slice(g, &[28672], &[7.0; 28672]).unwrap(), 1.0).unwrap();
+    drop(sevens);
+    let ones = scale(&Tensor::from_slice(g, &[24579], &[1.0; 24579]).unwrap(), 1.0).unwrap();
+    for flavor in FLAVORS {
+        let p = ones.duplicate().unwrap();
+        let mut opt = AdamW::new(AdamWConfig::default(), &[&p]).unwrap().with_kernel_flavor(flavor);
+        let stats = opt.step(&[&p], &[&ones], Some(1.0)).unwrap().unwrap().to_vec().unwrap();
+        assert!((stats[0] - 24579f32.sqrt()).abs() < 1e-3, "{flavor:?}: norm {} of 24579 ones", stats[0]);
     }
 }
 
@@ -74,6 +123,25 @@ fn ema_moves_towards_the_parameters() {
     ema_update(&[&ema], &[&p], 0.9).unwrap();
     let got = ema.to_vec().unwrap();
     assert!((got[0] - 1.2).abs() < 1e-6 && (got[1] + 0.1).abs() < 1e-6, "{got:?}");
+}
+
+/// The texture and buffer EMA kernels agree bit for bit and with the formula, on a tensor large
+/// enough for the texture kernel, ending mid-texel.
+#[test]
+fn ema_texture_and_buffer_kernels_agree() {
+    let g = gpu();
+    let mut rng = Rng::new(23);
+    let (start, target) = (rng.host(&[16387]), rng.host(&[16387]));
+    let expected: Vec<f32> = start.data.iter().zip(&target.data).map(|(e, p)| 0.9 * e + (1.0 - 0.9) * p).collect();
+    let mut results = Vec::new();
+    for flavor in FLAVORS {
+        let ema = start.to_gpu(g).unwrap();
+        ema_update_for(&[&ema], &[&target.to_gpu(g).unwrap()], 0.9, flavor).unwrap();
+        let got = ema.to_vec().unwrap();
+        assert_close(&format!("{flavor:?} EMA"), &got, &expected);
+        results.push(got);
+    }
+    assert!(results[0].iter().zip(&results[1]).all(|(a, b)| a.to_bits() == b.to_bits()), "the kernel families differ");
 }
 
 /// Weights of a 3-layer MLP, PyTorch Linear convention (w: [out, in]).

@@ -103,12 +103,13 @@ impl Recorder {
         }
     }
 
-    /// Records the copy of `buffer`'s first `size.width * size.height` texels (rows of
-    /// `bytes_per_row`, a multiple of 256) into `texture`.
-    pub(crate) fn copy_to_texture(&mut self, device: &wgpu::Device, buffer: &wgpu::Buffer, bytes_per_row: u32, texture: &wgpu::Texture, size: wgpu::Extent3d) {
+    /// Records the copy of `size.width * size.height` texels of `buffer`, laid out as `layout`
+    /// says (offset a multiple of 16; a row stride, a multiple of 256, needed only for several
+    /// rows), into `texture` from texel row `first_row`.
+    pub(crate) fn copy_to_texture(&mut self, device: &wgpu::Device, buffer: &wgpu::Buffer, layout: wgpu::TexelCopyBufferLayout, texture: &wgpu::Texture, first_row: u32, size: wgpu::Extent3d) {
         self.encoder(device).copy_buffer_to_texture(
-            wgpu::TexelCopyBufferInfo { buffer, layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(bytes_per_row), rows_per_image: None } },
-            wgpu::TexelCopyTextureInfo { texture, mip_level: 0, origin: wgpu::Origin3d::ZERO, aspect: wgpu::TextureAspect::All },
+            wgpu::TexelCopyBufferInfo { buffer, layout },
+            wgpu::TexelCopyTextureInfo { texture, mip_level: 0, origin: wgpu::Origin3d { x: 0, y: first_row, z: 0 }, aspect: wgpu::TextureAspect::All },
             size,
         );
     }

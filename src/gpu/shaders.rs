@@ -20,24 +20,26 @@ macro_rules! shader {
     ($id:ident, $file:literal) => {
         pub(crate) const $id: Shader = Shader { name: $file, source: include_str!(concat!("../../shaders/", $file)) };
     };
-    // A file with a shared part appended (WGSL has no includes).
-    ($id:ident, $file:literal + $shared:literal) => {
+    // A file with shared parts appended (WGSL has no includes).
+    ($id:ident, $file:literal $(+ $shared:literal)+) => {
         pub(crate) const $id: Shader = Shader {
             name: $file,
-            source: concat!(include_str!(concat!("../../shaders/", $file)), "\n", include_str!(concat!("../../shaders/", $shared))),
+            source: concat!(include_str!(concat!("../../shaders/", $file)) $(, "\n", include_str!(concat!("../../shaders/", $shared)))+),
         };
     };
 }
 
 shader!(MATMUL, "matmul.wgsl");
 shader!(MATMUL_VEC4, "matmul_vec4.wgsl");
-shader!(ELEMENTWISE, "elementwise.wgsl");
+shader!(ELEMENTWISE, "elementwise.wgsl" + "elementwise_common.wgsl");
+shader!(ELEMENTWISE_TEXTURE, "elementwise_texture.wgsl" + "elementwise_common.wgsl" + "flat_texture.wgsl");
 shader!(REDUCE, "reduce.wgsl");
 shader!(NORM, "norm.wgsl");
 shader!(SHAPE, "shape.wgsl");
 shader!(ATTENTION, "attention.wgsl" + "attention_common.wgsl");
 shader!(RNG, "rng.wgsl");
-shader!(OPTIM, "optim.wgsl");
+shader!(OPTIM, "optim.wgsl" + "optim_common.wgsl");
+shader!(OPTIM_TEXTURE, "optim_texture.wgsl" + "optim_common.wgsl" + "flat_texture.wgsl");
 shader!(MATMUL_TEXTURE, "matmul_texture.wgsl");
 shader!(MATMUL_PACK, "matmul_pack.wgsl");
 shader!(PPO_LOSS, "ppo_loss.wgsl");
@@ -45,7 +47,7 @@ shader!(ATTENTION_TEXTURE, "attention_texture.wgsl" + "attention_common.wgsl");
 
 /// Every shader file, for validation.
 #[cfg(test)]
-pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &REDUCE, &NORM, &SHAPE, &ATTENTION, &RNG, &OPTIM, &MATMUL_TEXTURE, &MATMUL_PACK, &PPO_LOSS, &ATTENTION_TEXTURE];
+pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &ELEMENTWISE_TEXTURE, &REDUCE, &NORM, &SHAPE, &ATTENTION, &RNG, &OPTIM, &OPTIM_TEXTURE, &MATMUL_TEXTURE, &MATMUL_PACK, &PPO_LOSS, &ATTENTION_TEXTURE];
 
 /// What a kernel's inputs and outputs are bound as.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -1,5 +1,6 @@
 //! Scratch rgba32float textures: the matmul's operands repacked for `textureLoad`, which
-//! lavapipe vectorises where it loads storage buffers one lane and one component at a time.
+//! lavapipe vectorises where it loads storage buffers one lane and one component at a time, and
+//! flat copies of tensors for the optimiser and element-wise kernels of CPU adapters.
 //! They come from a pool keyed by size (the DiT's shapes repeat every step) and go back to it
 //! when dropped; reuse by a later op in the same encoder is safe (queue order, as for buffers).
 //! llvmpipe compiles a separate variant of a shader for every combination of its textures' sizes
@@ -10,7 +11,7 @@
 //! operand read by several products (a weight in the forward and the backward, or in every step
 //! of a rollout or a sampling loop; a minibatch read by two networks) is copied once.
 
-use super::device::{Cost, Gpu};
+use super::device::{Cost, Gpu, KernelFlavor};
 use super::shaders::{Io, Kernel, MATMUL_PACK};
 use super::tensor::Tensor;
 use std::collections::HashMap;
@@ -73,6 +74,11 @@ impl ScratchTexture {
         &self.texture.as_ref().expect("a scratch texture holds its texture until dropped").1
     }
 
+    /// The texture as a kernel input.
+    pub(crate) fn binding(&self) -> wgpu::BindingResource<'_> {
+        wgpu::BindingResource::TextureView(self.view())
+    }
+
     /// Records the copy of `buffer`, whose rows of 4 · width floats are exactly the texture's
     /// rows, into the texture's `width` x `height` texels: memcpys, where a packing kernel
     /// moves 0.1-1 GB/s on lavapipe. Rows of a multiple of 256 bytes (width a multiple of 16
@@ -86,9 +92,31 @@ impl ScratchTexture {
         let cost = Cost { flops: None, bytes: 2 * self.bytes() };
         gpu.record_work("copy_to_texture", bytemuck::cast_slice(&[width, height]), [0; 3], cost, |r| {
             if width % 16 == 0 {
-                r.copy_to_texture(device, buffer, 16 * width, texture, size)
+                r.copy_to_texture(device, buffer, rows_of(0, Some(16 * width)), texture, 0, size)
             } else {
                 r.copy_rows_to_texture(device, buffer, 16 * width, height, texture)
+            }
+        });
+    }
+
+    /// Records the copy of the first `texels` texels of `buffer` (4 floats each; the buffer holds
+    /// whole texels) into rows of the texture's `width` texels: the full rows in one copy, the
+    /// last, shorter one in another.
+    pub(crate) fn copy_flat_from(&self, gpu: &Gpu, buffer: &wgpu::Buffer, texels: u32) {
+        let width = self.size.0;
+        let (full_rows, rest) = (texels / width, texels % width);
+        debug_assert!(buffer.size() >= 16 * texels as u64 && full_rows + (rest > 0) as u32 <= self.size.1, "copy_flat_from: buffer or texture too small");
+        let texture = &self.texture.as_ref().expect("a scratch texture holds its texture until dropped").0;
+        let device = &gpu.inner.device;
+        let cost = Cost { flops: None, bytes: 32 * texels as u64 };
+        gpu.record_work("copy_to_texture", bytemuck::cast_slice(&[width, full_rows]), [0; 3], cost, |r| {
+            if full_rows > 0 {
+                let size = wgpu::Extent3d { width, height: full_rows, depth_or_array_layers: 1 };
+                r.copy_to_texture(device, buffer, rows_of(0, (full_rows > 1).then_some(16 * width)), texture, 0, size);
+            }
+            if rest > 0 {
+                let size = wgpu::Extent3d { width: rest, height: 1, depth_or_array_layers: 1 };
+                r.copy_to_texture(device, buffer, rows_of(16 * (full_rows * width) as u64, None), texture, full_rows, size);
             }
         });
     }
@@ -162,6 +190,11 @@ impl OperandTextures {
     }
 }
 
+/// A buffer's texel rows for a copy: from byte `offset`, `bytes_per_row` apart.
+fn rows_of(offset: u64, bytes_per_row: Option<u32>) -> wgpu::TexelCopyBufferLayout {
+    wgpu::TexelCopyBufferLayout { offset, bytes_per_row, rows_per_image: None }
+}
+
 /// `n`, or the next integer above it that is not a power of two.
 fn not_power_of_two(n: u32) -> u32 {
     let mut n = n;
@@ -169,6 +202,40 @@ fn not_power_of_two(n: u32) -> u32 {
         n += 1;
     }
     n
+}
+
+/// Texels per row of a flat texture: 16 KiB rows, so all full rows go in one copy.
+pub(crate) const FLAT_TEXELS_PER_ROW: u32 = 1024;
+
+/// Smallest tensor the flat-texture kernels take: below it the copies cost more than the buffer
+/// kernels' slower loads.
+const MIN_FLAT_TEXTURE_ELEMENTS: usize = 16384;
+
+/// Flat textures of all of `tensors` when the kernels of `flavor` read textures (CPU adapters,
+/// tensors of at least [`MIN_FLAT_TEXTURE_ELEMENTS`] that fit one); None: read the buffers.
+pub(crate) fn flat_textures_for(gpu: &Gpu, flavor: KernelFlavor, tensors: &[&Tensor]) -> Option<Vec<ScratchTexture>> {
+    if flavor != KernelFlavor::Cpu || tensors.iter().any(|t| t.numel() < MIN_FLAT_TEXTURE_ELEMENTS) {
+        return None;
+    }
+    tensors.iter().map(|t| flat_texture(gpu, t)).collect()
+}
+
+/// `x`'s values in a new flat texture, texel q holding elements 4q .. 4q + 3 at
+/// (q % [`FLAT_TEXELS_PER_ROW`], q / [`FLAT_TEXELS_PER_ROW`]) and the last texel's elements past
+/// the tensor whatever its buffer holds there; None when the adapter's textures are too small
+/// (or the buffer does not end on a whole texel).
+/// Not kept: the optimiser rewrites the tensors it reads, and an element-wise op's inputs are
+/// mostly read once.
+fn flat_texture(gpu: &Gpu, x: &Tensor) -> Option<ScratchTexture> {
+    let texels = x.numel().div_ceil(4).max(1) as u32;
+    let (width, height) = (texels.min(FLAT_TEXELS_PER_ROW), texels.div_ceil(FLAT_TEXELS_PER_ROW));
+    let max_side = gpu.limits().max_texture_dimension_2d;
+    if not_power_of_two(width) > max_side || not_power_of_two(height) > max_side || x.buffer().size() < 16 * texels as u64 {
+        return None;
+    }
+    let texture = ScratchTexture::new(gpu, width, height);
+    texture.copy_flat_from(gpu, x.buffer(), texels);
+    Some(texture)
 }
 
 #[repr(C)]

@@ -1,9 +1,13 @@
 //! Element-wise ops: activations (ReLU, GELU tanh form and exact, SiLU, tanh, QuickGELU), exp,
 //! abs, square, affine `alpha·x + beta`, and broadcasting add/sub/mul (numpy rules, up to 8 dimensions).
+//! On CPU adapters large operands of the output's shape are read from flat textures
+//! (`elementwise_texture.wgsl`, about twice the buffers' rate on lavapipe); the values are the same.
 
+use crate::gpu::device::{Cost, KernelFlavor};
 use crate::gpu::host::HostTensor;
-use crate::gpu::shaders::{Kernel, ELEMENTWISE};
+use crate::gpu::shaders::{Io, Kernel, ELEMENTWISE, ELEMENTWISE_TEXTURE};
 use crate::gpu::tensor::{numel, Tensor};
+use crate::gpu::texture::{flat_textures_for, FLAT_TEXELS_PER_ROW};
 use anyhow::{bail, ensure};
 
 /// Highest rank the broadcasting kernels handle.
@@ -160,7 +164,8 @@ struct Params {
     beta: f32,
     rank: u32,
     same: u32,
-    _pad: [u32; 2],
+    texels_per_row: u32,
+    _pad: u32,
     shape: [u32; MAX_RANK],
     a_strides: [u32; MAX_RANK],
     b_strides: [u32; MAX_RANK],
@@ -169,6 +174,26 @@ struct Params {
 const UNARY: Kernel = Kernel::new(&ELEMENTWISE, "unary", 1, 1);
 const UNARY_BACKWARD: Kernel = Kernel::new(&ELEMENTWISE, "unary_backward", 2, 1);
 const BINARY: Kernel = Kernel::new(&ELEMENTWISE, "binary", 2, 1);
+/// Their flat-texture twins (binary: operands of the output's shape only).
+const UNARY_TEXTURE: Kernel = Kernel { shader: &ELEMENTWISE_TEXTURE, entry: "unary", reads: 1, writes: 1, constants: &[], io: Io::TexturesIn(1) };
+const UNARY_BACKWARD_TEXTURE: Kernel = Kernel { shader: &ELEMENTWISE_TEXTURE, entry: "unary_backward", reads: 2, writes: 1, constants: &[], io: Io::TexturesIn(2) };
+const BINARY_TEXTURE: Kernel = Kernel { shader: &ELEMENTWISE_TEXTURE, entry: "binary", reads: 2, writes: 1, constants: &[], io: Io::TexturesIn(2) };
+
+/// Runs `kernel` on `inputs` into `out` (4 elements per invocation), or its flat-texture twin
+/// where the kernels of `flavor` read the inputs from textures.
+fn launch_elementwise(kernels: (&Kernel, &Kernel), params: Params, inputs: &[&Tensor], out: &Tensor, flavor: KernelFlavor) {
+    let gpu = out.gpu();
+    let groups = gpu.groups_1d(out.numel().div_ceil(4), 256);
+    match flat_textures_for(gpu, flavor, inputs) {
+        Some(textures) => {
+            let params = Params { texels_per_row: FLAT_TEXELS_PER_ROW, ..params };
+            let reads: Vec<_> = textures.iter().map(|t| t.binding()).collect();
+            let cost = Cost { flops: None, bytes: textures.iter().map(|t| t.bytes()).sum::<u64>() + out.buffer().size() };
+            gpu.launch_bound(kernels.1, &params, &reads, &[out.buffer().as_entire_binding()], groups, cost);
+        }
+        None => gpu.launch(kernels.0, &params, &inputs.iter().map(|t| t.buffer()).collect::<Vec<_>>(), &[out.buffer()], groups),
+    }
+}
 
 fn unary_params(n: usize, op: Unary) -> Params {
     let (code, alpha, beta) = op.code();
@@ -177,18 +202,26 @@ fn unary_params(n: usize, op: Unary) -> Params {
 
 /// `op(x)` element-wise on the GPU.
 pub fn unary(x: &Tensor, op: Unary) -> anyhow::Result<Tensor> {
+    unary_for(x, op, x.gpu().flavor())
+}
+
+/// [`unary`] with the kernels of adapter family `flavor` (tests run both on any adapter).
+pub fn unary_for(x: &Tensor, op: Unary, flavor: KernelFlavor) -> anyhow::Result<Tensor> {
     let out = Tensor::uninit(x.gpu(), x.shape())?;
-    let gpu = x.gpu();
-    gpu.launch(&UNARY, &unary_params(x.numel(), op), &[x.buffer()], &[out.buffer()], gpu.groups_1d(x.numel().div_ceil(4), 256));
+    launch_elementwise((&UNARY, &UNARY_TEXTURE), unary_params(x.numel(), op), &[x], &out, flavor);
     Ok(out)
 }
 
 /// `dy · op'(x)` element-wise on the GPU (the backward of [`unary`]).
 pub fn unary_backward(x: &Tensor, dy: &Tensor, op: Unary) -> anyhow::Result<Tensor> {
+    unary_backward_for(x, dy, op, x.gpu().flavor())
+}
+
+/// [`unary_backward`] with the kernels of adapter family `flavor`.
+pub fn unary_backward_for(x: &Tensor, dy: &Tensor, op: Unary, flavor: KernelFlavor) -> anyhow::Result<Tensor> {
     ensure!(x.shape() == dy.shape(), "unary backward: x {:?} and dy {:?} differ in shape", x.shape(), dy.shape());
     let out = Tensor::uninit(x.gpu(), x.shape())?;
-    let gpu = x.gpu();
-    gpu.launch(&UNARY_BACKWARD, &unary_params(x.numel(), op), &[x.buffer(), dy.buffer()], &[out.buffer()], gpu.groups_1d(x.numel().div_ceil(4), 256));
+    launch_elementwise((&UNARY_BACKWARD, &UNARY_BACKWARD_TEXTURE), unary_params(x.numel(), op), &[x, dy], &out, flavor);
     Ok(out)
 }
 
@@ -238,11 +271,21 @@ fn binary_params(a: &[usize], b: &[usize], out: &[usize], op: u32) -> anyhow::Re
 
 /// `a (op) b` with broadcasting on the GPU.
 pub fn binary(a: &Tensor, b: &Tensor, op: Binary) -> anyhow::Result<Tensor> {
+    binary_for(a, b, op, a.gpu().flavor())
+}
+
+/// [`binary`] with the kernels of adapter family `flavor` (the texture kernel takes operands of
+/// the output's shape; broadcasts read the buffers on every adapter).
+pub fn binary_for(a: &Tensor, b: &Tensor, op: Binary, flavor: KernelFlavor) -> anyhow::Result<Tensor> {
     let shape = broadcast_shape(a.shape(), b.shape())?;
     let params = binary_params(a.shape(), b.shape(), &shape, op as u32)?;
     let out = Tensor::uninit(a.gpu(), &shape)?;
-    let gpu = a.gpu();
-    gpu.launch(&BINARY, &params, &[a.buffer(), b.buffer()], &[out.buffer()], gpu.groups_1d(numel(&shape).div_ceil(4), 256));
+    if params.same == 1 {
+        launch_elementwise((&BINARY, &BINARY_TEXTURE), params, &[a, b], &out, flavor);
+    } else {
+        let gpu = a.gpu();
+        gpu.launch(&BINARY, &params, &[a.buffer(), b.buffer()], &[out.buffer()], gpu.groups_1d(numel(&shape).div_ceil(4), 256));
+    }
     Ok(out)
 }
 

@@ -1,0 +1,57 @@
+// The element-wise kernels of elementwise.wgsl for CPU adapters, reading flat textures
+// (flat_texture.wgsl, appended) and writing a storage buffer: one texel, 4 elements, per
+// invocation. Binary ops only for operands of the output's shape. elementwise_common.wgsl
+// (appended) has the arithmetic, so the values are those of the buffer kernels.
+
+@group(0) @binding(1) var in0: texture_2d<f32>;
+@group(0) @binding(2) var in1: texture_2d<f32>;
+@group(0) @binding(8) var<storage, read_write> out0: array<f32>;
+
+// Elements 4q .. 4q + 3 of the output, those that exist (straight-line when all 4 do).
+fn store_texel(q: u32, v: vec4<f32>) {
+    let first = 4u * q;
+    if first + 3u < p.n {
+        out0[first] = v.x;
+        out0[first + 1u] = v.y;
+        out0[first + 2u] = v.z;
+        out0[first + 3u] = v.w;
+        return;
+    }
+    for (var c = 0u; first + c < p.n; c++) {
+        out0[first + c] = v[c];
+    }
+}
+
+// out0 = op(in0).
+@compute @workgroup_size(256)
+fn unary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let q = linear_index(gid, groups);
+    if 4u * q >= p.n {
+        return;
+    }
+    let x = flat_texel(in0, q, p.texels_per_row);
+    store_texel(q, vec4<f32>(unary_forward(p.op, x.x), unary_forward(p.op, x.y), unary_forward(p.op, x.z), unary_forward(p.op, x.w)));
+}
+
+// out0 = dx = dy * op'(x), with x = in0 and dy = in1.
+@compute @workgroup_size(256)
+fn unary_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let q = linear_index(gid, groups);
+    if 4u * q >= p.n {
+        return;
+    }
+    let x = flat_texel(in0, q, p.texels_per_row);
+    let dy = flat_texel(in1, q, p.texels_per_row);
+    let d = vec4<f32>(unary_derivative(p.op, x.x), unary_derivative(p.op, x.y), unary_derivative(p.op, x.z), unary_derivative(p.op, x.w));
+    store_texel(q, dy * d);
+}
+
+// out0 = in0 (op) in1, both of the output's shape.
+@compute @workgroup_size(256)
+fn binary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let q = linear_index(gid, groups);
+    if 4u * q >= p.n {
+        return;
+    }
+    store_texel(q, combine4(flat_texel(in0, q, p.texels_per_row), flat_texel(in1, q, p.texels_per_row)));
+}
