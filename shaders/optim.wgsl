@@ -10,8 +10,6 @@
 @group(0) @binding(9) var<storage, read_write> out1: array<f32>;
 @group(0) @binding(10) var<storage, read_write> out2: array<f32>;
 
-var<workgroup> partial: array<f32, 256>;
-
 // One workgroup: out0[slot] = sum of in0[i]^2 over the n elements.
 @compute @workgroup_size(256)
 fn sum_squares(@builtin(local_invocation_id) lid: vec3<u32>) {
@@ -19,16 +17,9 @@ fn sum_squares(@builtin(local_invocation_id) lid: vec3<u32>) {
     for (var i = lid.x; i < p.n; i += 256u) {
         acc += in0[i] * in0[i];
     }
-    partial[lid.x] = acc;
-    workgroupBarrier();
-    for (var half = 128u; half > 0u; half /= 2u) {
-        if lid.x < half {
-            partial[lid.x] += partial[lid.x + half];
-        }
-        workgroupBarrier();
-    }
+    let total = workgroup_sum(lid.x, acc);
     if lid.x == 0u {
-        out0[p.slot] = partial[0];
+        out0[p.slot] = total;
     }
 }
 

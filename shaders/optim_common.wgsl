@@ -30,3 +30,18 @@ fn adamw1(g: f32, param: f32, m_old: f32, v_old: f32) -> vec3<f32> {
 fn ema1(ema: f32, param: f32) -> f32 {
     return p.decay * ema + (1.0 - p.decay) * param;
 }
+
+var<workgroup> partial: array<f32, 256>;
+
+// The sum of `value` over the 256 invocations of a workgroup (every invocation gets it).
+fn workgroup_sum(lid: u32, value: f32) -> f32 {
+    partial[lid] = value;
+    workgroupBarrier();
+    for (var half = 128u; half > 0u; half /= 2u) {
+        if lid < half {
+            partial[lid] += partial[lid + half];
+        }
+        workgroupBarrier();
+    }
+    return partial[0];
+}

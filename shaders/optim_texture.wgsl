@@ -15,8 +15,6 @@
 // neighbouring texels).
 const SUM_TEXELS_PER_INVOCATION: u32 = 16u;
 
-var<workgroup> partial: array<f32, 256>;
-
 fn texel(t: texture_2d<f32>, q: u32) -> vec4<f32> {
     return flat_texel(t, q, p.texels_per_row);
 }
@@ -37,16 +35,9 @@ fn sum_squares(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_
         let x = select(vec4<f32>(0.0), texel(in0, q), inside);
         acc += x * x;
     }
-    partial[lid.x] = acc.x + acc.y + acc.z + acc.w;
-    workgroupBarrier();
-    for (var half = 128u; half > 0u; half /= 2u) {
-        if lid.x < half {
-            partial[lid.x] += partial[lid.x + half];
-        }
-        workgroupBarrier();
-    }
+    let total = workgroup_sum(lid.x, acc.x + acc.y + acc.z + acc.w);
     if lid.x == 0u {
-        out0[p.slot + wg.x] = partial[0];
+        out0[p.slot + wg.x] = total;
     }
 }
 
