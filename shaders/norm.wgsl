@@ -2,29 +2,15 @@
 // affine, or followed by the DiT's adaLN modulation y = LN(x) * (1 + scale) + shift with scale
 // and shift per batch item; and the DiT's gated residual y = base + v * gate (gate per item,
 // broadcast over the tokens); each with its backward. Invocation index = gid.x + gid.y * num_workgroups.x * 64.
+// norm_common.wgsl (appended) has the parameters; norm_texture.wgsl the gated residual for CPU
+// adapters.
 
-struct Params {
-    rows: u32,    // number of rows (all leading dimensions flattened)
-    dim: u32,     // row length (the normalised / softmaxed axis)
-    eps: f32,
-    affine: u32,  // layer norm: 0 plain, 1 gamma and beta per feature, 2 adaLN modulation per item
-    tokens: u32,  // rows per batch item (the adaLN scale/shift and the gate are per item)
-    with_base: u32,  // gated_residual: 1 to add in0
-    _pad1: u32,
-    _pad2: u32,
-}
-
-@group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> in0: array<f32>;
 @group(0) @binding(2) var<storage, read> in1: array<f32>;
 @group(0) @binding(3) var<storage, read> in2: array<f32>;
 @group(0) @binding(4) var<storage, read> in3: array<f32>;
 @group(0) @binding(8) var<storage, read_write> out0: array<f32>;
 @group(0) @binding(9) var<storage, read_write> out1: array<f32>;
-
-fn index(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
-    return gid.x + gid.y * groups.x * 64u;
-}
 
 // out0 = softmax(in0) along rows.
 @compute @workgroup_size(64)
@@ -168,21 +154,6 @@ fn layer_norm_param_grads(@builtin(global_invocation_id) gid: vec3<u32>, @builti
     }
     out0[c] = ds;
     out1[c] = dh;
-}
-
-// The per-item vector index of element i of a [B, tokens, dim] tensor: item * dim + feature.
-fn channel(i: u32) -> u32 {
-    return (i / (p.tokens * p.dim)) * p.dim + i % p.dim;
-}
-
-// The gated residual kernel takes 4 elements of [B, tokens, dim] per invocation: when dim is a
-// multiple of 4 those share one row, so the index arithmetic runs once.
-fn first_of_four(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
-    return 4u * index(gid, groups);
-}
-
-fn shares_row(first: u32) -> bool {
-    return p.dim % 4u == 0u && first + 3u < p.rows * p.dim;
 }
 
 // out0 = base + v * gate[c] (base = in0 when with_base, else 0), v = in1, gate = in2: the

@@ -417,6 +417,26 @@ fn layer_norm_modulate_and_gated_residual_match_cpu() {
     assert!(norm::gated_residual(&x, &x, &rng.host(&[3, 8]).to_gpu(g).unwrap()).is_err(), "gate must be [B, D]");
 }
 
+/// The gated residual and its input gradient from flat textures (CPU adapters) equal the buffer
+/// kernels' bit for bit and the CPU reference, with rows of a multiple of 4 and not.
+#[test]
+fn gated_residual_texture_and_buffer_kernels_agree() {
+    let g = gpu();
+    let mut rng = Rng::new(32);
+    let bits = |t: &hoi_gpu::gpu::Tensor| t.to_vec().unwrap().iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
+    for (b, t, d) in [(2, 25, 512), (3, 25, 223)] {
+        let (x, v, dy, gate) = (rng.host(&[b, t, d]), rng.host(&[b, t, d]), rng.host(&[b, t, d]), rng.host(&[b, d]));
+        let (xg, vg, dyg, gg) = (x.to_gpu(g).unwrap(), v.to_gpu(g).unwrap(), dy.to_gpu(g).unwrap(), gate.to_gpu(g).unwrap());
+        let [tex, buf] = [KernelFlavor::Cpu, KernelFlavor::Gpu].map(|f| norm::gated_residual_for(&xg, &vg, &gg, f).unwrap());
+        assert_close(&format!("gated residual [{b},{t},{d}]"), &tex.to_vec().unwrap(), &norm::gated_residual_cpu(&x, &v, &gate).unwrap().data);
+        assert_eq!(bits(&tex), bits(&buf), "gated residual [{b},{t},{d}]: the kernel families differ");
+        let [tex, buf] = [KernelFlavor::Cpu, KernelFlavor::Gpu].map(|f| norm::gated_residual_backward_for(&vg, &gg, &dyg, f).unwrap().0);
+        let zeros = HostTensor::zeros(&[b, t, d]);
+        assert_close(&format!("dv [{b},{t},{d}]"), &tex.to_vec().unwrap(), &norm::gated_residual_cpu(&zeros, &dy, &gate).unwrap().data);
+        assert_eq!(bits(&tex), bits(&buf), "dv [{b},{t},{d}]: the kernel families differ");
+    }
+}
+
 #[test]
 fn attention_with_and_without_mask_matches_cpu() {
     let g = gpu();

@@ -34,7 +34,8 @@ shader!(MATMUL_VEC4, "matmul_vec4.wgsl");
 shader!(ELEMENTWISE, "elementwise.wgsl" + "elementwise_common.wgsl");
 shader!(ELEMENTWISE_TEXTURE, "elementwise_texture.wgsl" + "elementwise_common.wgsl" + "flat_texture.wgsl");
 shader!(REDUCE, "reduce.wgsl");
-shader!(NORM, "norm.wgsl");
+shader!(NORM, "norm.wgsl" + "norm_common.wgsl");
+shader!(NORM_TEXTURE, "norm_texture.wgsl" + "norm_common.wgsl" + "flat_texture.wgsl");
 shader!(SHAPE, "shape.wgsl");
 shader!(ATTENTION, "attention.wgsl" + "attention_common.wgsl");
 shader!(RNG, "rng.wgsl");
@@ -47,7 +48,7 @@ shader!(ATTENTION_TEXTURE, "attention_texture.wgsl" + "attention_common.wgsl");
 
 /// Every shader file, for validation.
 #[cfg(test)]
-pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &ELEMENTWISE_TEXTURE, &REDUCE, &NORM, &SHAPE, &ATTENTION, &RNG, &OPTIM, &OPTIM_TEXTURE, &MATMUL_TEXTURE, &MATMUL_PACK, &PPO_LOSS, &ATTENTION_TEXTURE];
+pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &ELEMENTWISE_TEXTURE, &REDUCE, &NORM, &NORM_TEXTURE, &SHAPE, &ATTENTION, &RNG, &OPTIM, &OPTIM_TEXTURE, &MATMUL_TEXTURE, &MATMUL_PACK, &PPO_LOSS, &ATTENTION_TEXTURE];
 
 /// What a kernel's inputs and outputs are bound as.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

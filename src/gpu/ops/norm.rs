@@ -5,8 +5,10 @@
 //! by a modulation, or a broadcast multiply followed by an add, would write and read again.
 
 use crate::gpu::host::HostTensor;
-use crate::gpu::shaders::{Kernel, NORM};
+use crate::gpu::device::{Cost, KernelFlavor};
+use crate::gpu::shaders::{Io, Kernel, NORM, NORM_TEXTURE};
 use crate::gpu::tensor::Tensor;
+use crate::gpu::texture::{flat_textures_for, FLAT_TEXELS_PER_ROW};
 use anyhow::ensure;
 
 #[repr(C)]
@@ -18,7 +20,8 @@ struct Params {
     affine: u32,
     tokens: u32,
     with_base: u32,
-    _pad: [u32; 2],
+    texels_per_row: u32,
+    _pad: u32,
 }
 
 const SOFTMAX: Kernel = Kernel::new(&NORM, "softmax", 1, 1);
@@ -28,6 +31,8 @@ const LAYER_NORM_BACKWARD: Kernel = Kernel::new(&NORM, "layer_norm_backward", 4,
 const LAYER_NORM_PARAM_GRADS: Kernel = Kernel::new(&NORM, "layer_norm_param_grads", 3, 2);
 const GATED_RESIDUAL: Kernel = Kernel::new(&NORM, "gated_residual", 3, 1);
 const GATE_GRAD: Kernel = Kernel::new(&NORM, "gate_grad", 2, 1);
+/// The gated residual reading base and v from flat textures (CPU adapters).
+const GATED_RESIDUAL_TEXTURE: Kernel = Kernel { shader: &NORM_TEXTURE, entry: "gated_residual", reads: 3, writes: 1, constants: &[], io: Io::TexturesIn(2) };
 
 /// `Params::affine` of the three layer-norm forms.
 const PLAIN: u32 = 0;
@@ -154,23 +159,51 @@ fn item_params(b: usize, t: usize, d: usize) -> Params {
 
 /// The DiT's gated residual `base + v·gate`; base and v `[B, T, D]`, gate `[B, D]`.
 pub fn gated_residual(base: &Tensor, v: &Tensor, gate: &Tensor) -> anyhow::Result<Tensor> {
+    gated_residual_for(base, v, gate, v.gpu().flavor())
+}
+
+/// [`gated_residual`] with the kernel of adapter family `flavor` (tests run both on any adapter).
+pub fn gated_residual_for(base: &Tensor, v: &Tensor, gate: &Tensor, flavor: KernelFlavor) -> anyhow::Result<Tensor> {
     let (b, t, d) = item_dims(v.shape(), gate.shape(), gate.shape())?;
     ensure!(base.shape() == v.shape(), "gated residual: base {:?} and v {:?} differ", base.shape(), v.shape());
-    let gpu = v.gpu();
-    let y = Tensor::uninit(gpu, v.shape())?;
-    let p = Params { with_base: 1, ..item_params(b, t, d) };
-    gpu.launch(&GATED_RESIDUAL, &p, &[base.buffer(), v.buffer(), gate.buffer()], &[y.buffer()], gpu.groups_1d(v.numel().div_ceil(4), GROUP));
+    let y = Tensor::uninit(v.gpu(), v.shape())?;
+    launch_gated(Params { with_base: 1, ..item_params(b, t, d) }, base, v, gate, &y, flavor);
     Ok(y)
+}
+
+/// `y = base + v·gate` (or `v·gate` without `with_base`), from flat textures of base and v where
+/// the kernels of `flavor` read them.
+fn launch_gated(p: Params, base: &Tensor, v: &Tensor, gate: &Tensor, y: &Tensor, flavor: KernelFlavor) {
+    let gpu = v.gpu();
+    let groups = gpu.groups_1d(v.numel().div_ceil(4), GROUP);
+    // The backward passes dy as both: one texture serves.
+    let same = base.buffer() == v.buffer();
+    let inputs: &[&Tensor] = if same { &[v] } else { &[base, v] };
+    match flat_textures_for(gpu, flavor, inputs) {
+        Some(textures) => {
+            let (base_t, v_t) = (&textures[0], &textures[textures.len() - 1]);
+            let reads = [base_t.binding(), v_t.binding(), gate.buffer().as_entire_binding()];
+            let cost = Cost { flops: None, bytes: textures.iter().map(|t| t.bytes()).sum::<u64>() + gate.buffer().size() + y.buffer().size() };
+            let p = Params { texels_per_row: FLAT_TEXELS_PER_ROW, ..p };
+            gpu.launch_bound(&GATED_RESIDUAL_TEXTURE, &p, &reads, &[y.buffer().as_entire_binding()], groups, cost);
+        }
+        None => gpu.launch(&GATED_RESIDUAL, &p, &[base.buffer(), v.buffer(), gate.buffer()], &[y.buffer()], groups),
+    }
 }
 
 /// Gradients (dv, dgate) of [`gated_residual`] (dbase is dy itself).
 pub fn gated_residual_backward(v: &Tensor, gate: &Tensor, dy: &Tensor) -> anyhow::Result<(Tensor, Tensor)> {
+    gated_residual_backward_for(v, gate, dy, v.gpu().flavor())
+}
+
+/// [`gated_residual_backward`] with the kernels of adapter family `flavor`.
+pub fn gated_residual_backward_for(v: &Tensor, gate: &Tensor, dy: &Tensor, flavor: KernelFlavor) -> anyhow::Result<(Tensor, Tensor)> {
     let (b, t, d) = item_dims(v.shape(), gate.shape(), gate.shape())?;
     ensure!(dy.shape() == v.shape(), "gated residual backward: dy {:?} vs v {:?}", dy.shape(), v.shape());
     let gpu = v.gpu();
     let p = item_params(b, t, d);
     let dv = Tensor::uninit(gpu, v.shape())?;
-    gpu.launch(&GATED_RESIDUAL, &p, &[dy.buffer(), dy.buffer(), gate.buffer()], &[dv.buffer()], gpu.groups_1d(v.numel().div_ceil(4), GROUP));
+    launch_gated(p, dy, dy, gate, &dv, flavor);
     let dgate = Tensor::uninit(gpu, &[b, d])?;
     gpu.launch(&GATE_GRAD, &p, &[v.buffer(), dy.buffer()], &[dgate.buffer()], gpu.groups_1d(b * d, GROUP));
     Ok((dv, dgate))
