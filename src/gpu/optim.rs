@@ -138,8 +138,10 @@ impl AdamW {
         for (i, ((p, g), (m, _))) in params.iter().zip(grads).zip(&self.moments).enumerate() {
             ensure!(p.shape() == g.shape() && p.shape() == m.shape(), "AdamW parameter {i}: parameter {:?}, gradient {:?}, state {:?} differ", p.shape(), g.shape(), m.shape());
         }
-        let Some(gpu) = params.first().map(|p| p.gpu()) else { return Ok(None) };
-        let grad_textures = flat_textures(gpu, self.flavor, grads);
+        let grad_textures = match params.first() {
+            Some(first) => flat_textures(first.gpu(), self.flavor, grads),
+            None => Vec::new(),
+        };
         let clip = max_grad_norm.map(|max| grad_norm_clip_for(grads, &grad_textures, max)).transpose()?;
         self.step += 1;
         let c = self.config;
@@ -162,6 +164,7 @@ impl AdamW {
             };
             let clip_buf = clip.as_ref().map(Tensor::buffer).unwrap_or(g.buffer());
             let writes = [p.buffer(), m.buffer(), v.buffer()];
+            let gpu = p.gpu();
             let textures = g_texture.as_ref().and_then(|g| Some((g, flat_textures_for(gpu, self.flavor, &[p, m, v])?)));
             match textures {
                 Some((g, pmv)) => {
