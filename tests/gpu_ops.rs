@@ -40,8 +40,10 @@ fn matmul_all_transposes_both_variants_batched_and_shared() {
 #[test]
 fn texture_matmul_at_every_transpose_and_ragged_shape() {
     // The texture kernel takes any shape of one product: K, M and N neither multiples of 4 nor
-    // of the 32 x 256 workgroup block (so the last block row and column are partial, and the
-    // zero padding along K matters), and a batched A times a shared B folded into one product.
+    // of the 32 (or 28) x 256 workgroup block (so the last block row and column are partial, and
+    // the zero padding along K matters), and a batched A times a shared B folded into one
+    // product. M = 70, 33 and 1 take the 28-row block, 64 and 128 the 32-row one (see
+    // `texture_row_blocks_pad_the_fewest_rows`).
     // Operands whose rows are multiples of 64 floats are copied into their textures instead of
     // packed, into textures one texel wider and taller than that (no power-of-two sides):
     // (64, 128, 64) copies every operand at every transpose; with (128, 64, 70) the operands
@@ -71,6 +73,28 @@ fn texture_matmul_at_every_transpose_and_ragged_shape() {
 }
 
 #[test]
+fn texture_row_blocks_pad_the_fewest_rows() {
+    // One window's 25 tokens (batch-1 sampling) and 50 take the 28-row entry points, 800 rows (a
+    // batch of 32 windows) and 64 the 32-row ones; both blocks give the CPU's product, the
+    // 28-row one with its last workgroup row partial (M = 50, transposed A included).
+    let g = &Gpu::new().unwrap();
+    let mut rng = Rng::new(14);
+    for (m, suffix) in [(25, "_r28"), (50, "_r28"), (64, ""), (800, "")] {
+        for (ta, tb) in [(false, true), (true, false)] {
+            let (k, n) = (36, 72);
+            let a = rng.host(&if ta { [k, m] } else { [m, k] });
+            let b = rng.host(&if tb { [n, k] } else { [k, n] });
+            g.start_profile().unwrap();
+            let got = matmul_using(&a.to_gpu(g).unwrap(), &b.to_gpu(g).unwrap(), ta, tb, MatmulKernel::Texture).unwrap().to_vec().unwrap();
+            let records = g.finish_profile().unwrap();
+            let entry = format!("matmul_texture_{}{}{suffix}", if ta { 't' } else { 'n' }, if tb { 't' } else { 'n' });
+            assert!(records.iter().any(|r| r.kernel == entry), "M = {m}: {entry} expected, ran {:?}", records.iter().map(|r| &r.kernel).collect::<Vec<_>>());
+            assert_close(&format!("{entry} M = {m}"), &got, &matmul_cpu(&a, &b, ta, tb).unwrap().data);
+        }
+    }
+}
+
+#[test]
 fn texture_operands_are_copied_once_and_follow_every_write_to_their_buffer() {
     // The texture kernel keeps each operand's texture until the operand's buffer is written
     // again: a second product of the same operands copies (A: 256-float rows) and packs (W: 221
@@ -90,7 +114,7 @@ fn texture_operands_are_copied_once_and_follow_every_write_to_their_buffer() {
     check("first product");
     check("second product");
     let records = g.finish_profile().unwrap();
-    let count = |kernel: &str| records.iter().filter(|r| r.kernel == kernel).count();
+    let count = |kernel: &str| records.iter().filter(|r| r.kernel.starts_with(kernel)).count();
     assert_eq!((count("matmul_texture_nt"), count("copy_to_texture")), (2, 2), "two products, each operand copied once");
     let w221 = rng.host(&[96, 221]).to_gpu(g).unwrap();
     let x = rng.host(&[70, 221]).to_gpu(g).unwrap();

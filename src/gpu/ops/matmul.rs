@@ -75,18 +75,39 @@ const fn kernels(shader: &'static crate::gpu::shaders::Shader, entry: &'static s
     ]
 }
 
-const TEXTURE: [Kernel; 4] = [texture_kernel("matmul_texture_nn", 2), texture_kernel("matmul_texture_nt", 2), texture_kernel("matmul_texture_tn", 2), texture_kernel("matmul_texture_tt", 2)];
-/// x · Wᵀ + b (inputs: A's and B's textures, the bias buffer).
-const TEXTURE_NT_BIAS: Kernel = texture_kernel("matmul_texture_nt_bias", 3);
-const TEXTURE_NT_BIAS_GELU: Kernel = texture_kernel("matmul_texture_nt_bias_gelu", 3);
-
-const fn texture_kernel(entry: &'static str, reads: u32) -> Kernel {
-    Kernel { shader: &MATMUL_TEXTURE, entry, reads, writes: 1, constants: &[], io: Io::TexturesIn(2) }
+/// The texture kernel's entry points for one row block.
+struct TextureKernels {
+    /// By transposes (index: 2·trans_a + trans_b).
+    plain: [Kernel; 4],
+    /// x · Wᵀ + b (inputs: A's and B's textures, the bias buffer), and then GELU.
+    bias: Kernel,
+    bias_gelu: Kernel,
 }
 
-/// Rows of C per invocation of the texture kernel (matmul_codegen.rs writes it); the row block is
-/// the same for the whole workgroup, so llvmpipe loads A once for all its lanes.
-pub(crate) const TEXTURE_ROWS: usize = 32;
+/// Per row block of [`TEXTURE_ROW_BLOCKS`], in that order.
+const TEXTURE: [TextureKernels; 2] = [
+    texture_kernels(["matmul_texture_nn", "matmul_texture_nt", "matmul_texture_tn", "matmul_texture_tt", "matmul_texture_nt_bias", "matmul_texture_nt_bias_gelu"]),
+    texture_kernels(["matmul_texture_nn_r28", "matmul_texture_nt_r28", "matmul_texture_tn_r28", "matmul_texture_tt_r28", "matmul_texture_nt_bias_r28", "matmul_texture_nt_bias_gelu_r28"]),
+];
+
+const fn texture_kernels([nn, nt, tn, tt, bias, bias_gelu]: [&'static str; 6]) -> TextureKernels {
+    const fn kernel(entry: &'static str, reads: u32) -> Kernel {
+        Kernel { shader: &MATMUL_TEXTURE, entry, reads, writes: 1, constants: &[], io: Io::TexturesIn(2) }
+    }
+    TextureKernels { plain: [kernel(nn, 2), kernel(nt, 2), kernel(tn, 2), kernel(tt, 2)], bias: kernel(bias, 3), bias_gelu: kernel(bias_gelu, 3) }
+}
+
+/// Rows of C per invocation of the texture kernel's entry points (matmul_codegen.rs writes one
+/// set per block); the row block is the same for the whole workgroup, so llvmpipe loads A once
+/// for all its lanes. 32 rows load A least often; 28 pad fewer rows for some M (one window's 25
+/// tokens: 28 rows of work instead of 32, 12 % less; batch-1 sampling's products).
+pub(crate) const TEXTURE_ROW_BLOCKS: [usize; 2] = [32, 28];
+
+/// Index into [`TEXTURE_ROW_BLOCKS`] of the block that pads M to the fewest rows (the first on
+/// a tie).
+fn texture_row_block(m: usize) -> usize {
+    (0..TEXTURE_ROW_BLOCKS.len()).min_by_key(|&i| m.div_ceil(TEXTURE_ROW_BLOCKS[i]) * TEXTURE_ROW_BLOCKS[i]).expect("row blocks exist")
+}
 /// vec4 column groups of C per invocation, `TEXTURE_GROUP` groups apart so that neighbouring
 /// invocations read neighbouring texels of B.
 pub(crate) const TEXTURE_COL4: usize = 4;
@@ -286,16 +307,18 @@ fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Fold
     let k_rows = 4 * k.div_ceil(4);
     let a_tex = if trans_a { stored_texture(gpu, a, (k, m), k_rows) } else { stored_texture(gpu, a, (m, k), m) };
     let b_tex = if trans_b { stored_texture(gpu, b, (n, k), n) } else { stored_texture(gpu, b, (k, n), k_rows) };
-    let groups = [n.div_ceil(4 * TEXTURE_COL4 * TEXTURE_GROUP) as u32, m.div_ceil(TEXTURE_ROWS) as u32, 1];
+    let block = texture_row_block(m);
+    let groups = [n.div_ceil(4 * TEXTURE_COL4 * TEXTURE_GROUP) as u32, m.div_ceil(TEXTURE_ROW_BLOCKS[block]) as u32, 1];
+    let kernels = &TEXTURE[block];
     let mut reads = vec![wgpu::BindingResource::TextureView(a_tex.view()), wgpu::BindingResource::TextureView(b_tex.view())];
     let mut cost = Cost { flops: Some(f.flops()), bytes: a_tex.bytes() + b_tex.bytes() + out.buffer().size() };
     let kernel = match bias {
         Some(bias) => {
             reads.push(bias.buffer().as_entire_binding());
             cost.bytes += bias.buffer().size();
-            if let Epilogue::BiasGelu(_) = epilogue { &TEXTURE_NT_BIAS_GELU } else { &TEXTURE_NT_BIAS }
+            if let Epilogue::BiasGelu(_) = epilogue { &kernels.bias_gelu } else { &kernels.bias }
         }
-        None => &TEXTURE[2 * trans_a as usize + trans_b as usize],
+        None => &kernels.plain[2 * trans_a as usize + trans_b as usize],
     };
     gpu.launch_bound(kernel, &f.params(), &reads, &[out.buffer().as_entire_binding()], groups, cost);
     bias.is_some()
