@@ -88,11 +88,6 @@ fn layer_norm(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     out1[2u * r + 1u] = rstd;
 }
 
-// Offset of row r's batch item in a [B, dim] per-item vector.
-fn item_base(r: u32) -> u32 {
-    return (r / max(p.tokens, 1u)) * p.dim;
-}
-
 // The factor between the normalised value and the output (layer_norm_backward's bindings).
 fn output_factor(item: u32, j: u32) -> f32 {
     if p.affine == 1u {

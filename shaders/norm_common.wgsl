@@ -31,3 +31,8 @@ fn first_of_four(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
 fn shares_row(first: u32) -> bool {
     return p.dim % 4u == 0u && first + 3u < p.rows * p.dim;
 }
+
+// Offset of row r's batch item in a [B, dim] per-item vector.
+fn item_base(r: u32) -> u32 {
+    return (r / max(p.tokens, 1u)) * p.dim;
+}

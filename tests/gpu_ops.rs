@@ -461,6 +461,68 @@ fn gated_residual_texture_and_buffer_kernels_agree() {
     }
 }
 
+/// CPU reference of the layer norm's input gradient: rstd · (g − mean(g) − x̂ · mean(g · x̂)) with
+/// g = dy · factor (1, gamma, or 1 + scale of the row's item), in f64.
+fn layer_norm_dx_cpu(x: &HostTensor, dy: &HostTensor, factor: impl Fn(usize, usize) -> f64, eps: f64) -> Vec<f32> {
+    let dim = *x.shape.last().unwrap();
+    let mut dx = Vec::with_capacity(x.numel());
+    for (r, (xr, dyr)) in x.data.chunks(dim).zip(dy.data.chunks(dim)).enumerate() {
+        let mean = xr.iter().map(|&v| v as f64).sum::<f64>() / dim as f64;
+        let rstd = 1.0 / (xr.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / dim as f64 + eps).sqrt();
+        let xh: Vec<f64> = xr.iter().map(|&v| (v as f64 - mean) * rstd).collect();
+        let g: Vec<f64> = dyr.iter().enumerate().map(|(j, &d)| d as f64 * factor(r, j)).collect();
+        let mean_g = g.iter().sum::<f64>() / dim as f64;
+        let mean_gx = g.iter().zip(&xh).map(|(a, b)| a * b).sum::<f64>() / dim as f64;
+        dx.extend(g.iter().zip(&xh).map(|(gj, xj)| (rstd * (gj - mean_g - xj * mean_gx)) as f32));
+    }
+    dx
+}
+
+/// The layer norm's row kernels (CPU adapters: x and dy from flat textures, a row per workgroup)
+/// and the per-row buffer kernels against the CPU, forward and input gradient, in all three
+/// forms: one window of 512 features (batch-1 sampling), rows of 21 texels (the lanes' shares
+/// differ, rows straddle texture rows), and a row length that is no multiple of 4 and a tensor
+/// below the row kernels' size, which keep the buffer kernel.
+#[test]
+fn layer_norm_row_kernels_match_the_buffer_kernels_and_cpu() {
+    let g = &Gpu::new().unwrap();
+    let mut rng = Rng::new(33);
+    for ((b, t, d), textured) in [((1, 25, 512), true), ((3, 25, 84), true), ((4, 50, 37), false), ((2, 20, 36), false)] {
+        let (x, dy) = (rng.host(&[b, t, d]).map(|v| v * 3.0 + 0.5), rng.host(&[b, t, d]));
+        let (scale, shift) = (rng.host(&[b, d]), rng.host(&[b, d]));
+        let (xg, dyg, sg, hg) = (x.to_gpu(g).unwrap(), dy.to_gpu(g).unwrap(), scale.to_gpu(g).unwrap(), shift.to_gpu(g).unwrap());
+        let what = |form: &str, flavor: KernelFlavor| format!("{form} [{b},{t},{d}] {flavor:?}");
+        let want_mod = norm::modulate_cpu(&norm::layer_norm_cpu(&x, None, 1e-6).unwrap(), &scale, &shift).unwrap();
+        let want_dx_mod = layer_norm_dx_cpu(&x, &dy, |r, j| 1.0 + scale.data[(r / t) * d + j] as f64, 1e-6);
+        let rows = HostTensor::new(&[b * t, d], x.data.clone()).unwrap();
+        let (gamma, beta) = (rng.host(&[d]), rng.host(&[d]));
+        let (gg, bg) = (gamma.to_gpu(g).unwrap(), beta.to_gpu(g).unwrap());
+        let want_affine = norm::layer_norm_cpu(&rows, Some((&gamma, &beta)), 1e-5).unwrap();
+        let want_dx_affine = layer_norm_dx_cpu(&x, &dy, |_, j| gamma.data[j] as f64, 1e-5);
+        let want_dx_plain = layer_norm_dx_cpu(&x, &dy, |_, _| 1.0, 1e-5);
+        for flavor in [KernelFlavor::Cpu, KernelFlavor::Gpu] {
+            g.start_profile().unwrap();
+            let out = norm::layer_norm_modulate_for(&xg, &sg, &hg, 1e-6, flavor).unwrap();
+            assert_close(&what("modulate", flavor), &out.y.to_vec().unwrap(), &want_mod.data);
+            let (dx, _, _) = norm::layer_norm_modulate_backward_for(&xg, &out.stats, &sg, &dyg, flavor).unwrap();
+            assert_close(&what("modulate dx", flavor), &dx.to_vec().unwrap(), &want_dx_mod);
+            let ran: Vec<&str> = g.finish_profile().unwrap().iter().map(|r| r.kernel).collect();
+            let rows_kernels = flavor == KernelFlavor::Cpu && textured;
+            assert_eq!(ran.contains(&"layer_norm_rows") && ran.contains(&"layer_norm_backward_rows"), rows_kernels, "{}: ran {ran:?}", what("kernels", flavor));
+
+            let x_rows = xg.reshape(&[b * t, d]).unwrap();
+            let dy_rows = dyg.reshape(&[b * t, d]).unwrap();
+            let out = norm::layer_norm_for(&x_rows, Some((&gg, &bg)), 1e-5, flavor).unwrap();
+            assert_close(&what("affine", flavor), &out.y.to_vec().unwrap(), &want_affine.data);
+            let dx = norm::layer_norm_backward_for(&x_rows, &out.stats, Some(&gg), &dy_rows, flavor).unwrap();
+            assert_close(&what("affine dx", flavor), &dx.to_vec().unwrap(), &want_dx_affine);
+            let out = norm::layer_norm_for(&x_rows, None, 1e-5, flavor).unwrap();
+            let dx = norm::layer_norm_backward_for(&x_rows, &out.stats, None, &dy_rows, flavor).unwrap();
+            assert_close(&what("plain dx", flavor), &dx.to_vec().unwrap(), &want_dx_plain);
+        }
+    }
+}
+
 #[test]
 fn attention_with_and_without_mask_matches_cpu() {
     let g = gpu();

@@ -36,6 +36,7 @@ shader!(ELEMENTWISE_TEXTURE, "elementwise_texture.wgsl" + "elementwise_common.wg
 shader!(REDUCE, "reduce.wgsl");
 shader!(NORM, "norm.wgsl" + "norm_common.wgsl");
 shader!(NORM_TEXTURE, "norm_texture.wgsl" + "norm_common.wgsl" + "flat_texture.wgsl");
+shader!(LAYER_NORM_TEXTURE, "layer_norm_texture.wgsl" + "norm_common.wgsl" + "flat_texture.wgsl");
 shader!(SHAPE, "shape.wgsl");
 shader!(ATTENTION, "attention.wgsl" + "attention_common.wgsl");
 shader!(RNG, "rng.wgsl");
@@ -48,7 +49,7 @@ shader!(ATTENTION_TEXTURE, "attention_texture.wgsl" + "attention_common.wgsl");
 
 /// Every shader file, for validation.
 #[cfg(test)]
-pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &ELEMENTWISE_TEXTURE, &REDUCE, &NORM, &NORM_TEXTURE, &SHAPE, &ATTENTION, &RNG, &OPTIM, &OPTIM_TEXTURE, &MATMUL_TEXTURE, &MATMUL_PACK, &PPO_LOSS, &ATTENTION_TEXTURE];
+pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &ELEMENTWISE_TEXTURE, &REDUCE, &NORM, &NORM_TEXTURE, &LAYER_NORM_TEXTURE, &SHAPE, &ATTENTION, &RNG, &OPTIM, &OPTIM_TEXTURE, &MATMUL_TEXTURE, &MATMUL_PACK, &PPO_LOSS, &ATTENTION_TEXTURE];
 
 /// What a kernel's inputs and outputs are bound as.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -214,7 +214,13 @@ const MIN_FLAT_TEXTURE_ELEMENTS: usize = 16384;
 /// Flat textures of all of `tensors` when the kernels of `flavor` read textures (CPU adapters,
 /// tensors of at least [`MIN_FLAT_TEXTURE_ELEMENTS`] that fit one); None: read the buffers.
 pub(crate) fn flat_textures_for(gpu: &Gpu, flavor: KernelFlavor, tensors: &[&Tensor]) -> Option<Vec<ScratchTexture>> {
-    if flavor != KernelFlavor::Cpu || tensors.iter().any(|t| t.numel() < MIN_FLAT_TEXTURE_ELEMENTS) {
+    flat_textures_of_at_least(gpu, flavor, tensors, MIN_FLAT_TEXTURE_ELEMENTS)
+}
+
+/// [`flat_textures_for`] with another smallest size, for kernels whose texture variant gains
+/// more than faster loads.
+pub(crate) fn flat_textures_of_at_least(gpu: &Gpu, flavor: KernelFlavor, tensors: &[&Tensor], min_elements: usize) -> Option<Vec<ScratchTexture>> {
+    if flavor != KernelFlavor::Cpu || tensors.iter().any(|t| t.numel() < min_elements) {
         return None;
     }
     tensors.iter().map(|t| flat_texture(gpu, t)).collect()

@@ -6,9 +6,9 @@
 
 use crate::gpu::host::HostTensor;
 use crate::gpu::device::{Cost, KernelFlavor};
-use crate::gpu::shaders::{Io, Kernel, NORM, NORM_TEXTURE};
+use crate::gpu::shaders::{Io, Kernel, LAYER_NORM_TEXTURE, NORM, NORM_TEXTURE};
 use crate::gpu::tensor::Tensor;
-use crate::gpu::texture::{flat_textures_for, FLAT_TEXELS_PER_ROW};
+use crate::gpu::texture::{flat_textures_for, flat_textures_of_at_least, ScratchTexture, FLAT_TEXELS_PER_ROW};
 use anyhow::ensure;
 
 #[repr(C)]
@@ -33,6 +33,12 @@ const GATED_RESIDUAL: Kernel = Kernel::new(&NORM, "gated_residual", 3, 1);
 const GATE_GRAD: Kernel = Kernel::new(&NORM, "gate_grad", 2, 1);
 /// The gated residual reading base and v from flat textures (CPU adapters).
 const GATED_RESIDUAL_TEXTURE: Kernel = Kernel { shader: &NORM_TEXTURE, entry: "gated_residual", reads: 3, writes: 1, constants: &[], io: Io::TexturesIn(2) };
+/// Layer norm and its input gradient from flat textures of x (and dy), a row per workgroup (CPU
+/// adapters; rows of a multiple of 4 values).
+const LAYER_NORM_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_rows", reads: 4, writes: 2, constants: &[], io: Io::TexturesIn(2) };
+const LAYER_NORM_BACKWARD_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_backward_rows", reads: 4, writes: 1, constants: &[], io: Io::TexturesIn(2) };
+/// Invocations sharing a row in the row kernels (`ROW_LANES` of layer_norm_texture.wgsl).
+const ROW_LANES: u32 = 8;
 
 /// `Params::affine` of the three layer-norm forms.
 const PLAIN: u32 = 0;
@@ -82,6 +88,11 @@ pub struct LayerNormOut {
 /// Layer norm along the last axis with `eps` inside the square root; `affine` = (gamma, beta),
 /// each of the row length.
 pub fn layer_norm(x: &Tensor, affine: Option<(&Tensor, &Tensor)>, eps: f32) -> anyhow::Result<LayerNormOut> {
+    layer_norm_for(x, affine, eps, x.gpu().flavor())
+}
+
+/// [`layer_norm`] with the kernel of adapter family `flavor` (tests run both on any adapter).
+pub fn layer_norm_for(x: &Tensor, affine: Option<(&Tensor, &Tensor)>, eps: f32, flavor: KernelFlavor) -> anyhow::Result<LayerNormOut> {
     let (rows, dim) = rows_dim(x.shape())?;
     if let Some((g, b)) = affine {
         ensure!(g.shape() == [dim] && b.shape() == [dim], "layer norm gamma {:?} / beta {:?} must both be [{dim}]", g.shape(), b.shape());
@@ -91,31 +102,90 @@ pub fn layer_norm(x: &Tensor, affine: Option<(&Tensor, &Tensor)>, eps: f32) -> a
     let stats = Tensor::uninit(gpu, &[rows, 2])?;
     let (g, b) = affine.map(|(g, b)| (g.buffer(), b.buffer())).unwrap_or((x.buffer(), x.buffer()));
     let form = if affine.is_some() { PER_FEATURE } else { PLAIN };
-    let p = Params { eps, affine: form, ..params(rows, dim) };
-    gpu.launch(&LAYER_NORM, &p, &[x.buffer(), g, b], &[y.buffer(), stats.buffer()], gpu.groups_1d(rows, GROUP));
-    Ok(LayerNormOut { y, stats })
+    let out = LayerNormOut { y, stats };
+    launch_layer_norm(Params { eps, affine: form, ..params(rows, dim) }, x, [g, b], &out, flavor);
+    Ok(out)
 }
 
 /// The DiT's `LN(x)·(1 + scale) + shift` (LN without affine): x `[B, T, D]`, scale and shift
 /// `[B, D]`.
 pub fn layer_norm_modulate(x: &Tensor, scale: &Tensor, shift: &Tensor, eps: f32) -> anyhow::Result<LayerNormOut> {
+    layer_norm_modulate_for(x, scale, shift, eps, x.gpu().flavor())
+}
+
+/// [`layer_norm_modulate`] with the kernel of adapter family `flavor`.
+pub fn layer_norm_modulate_for(x: &Tensor, scale: &Tensor, shift: &Tensor, eps: f32, flavor: KernelFlavor) -> anyhow::Result<LayerNormOut> {
     let (b, t, d) = item_dims(x.shape(), scale.shape(), shift.shape())?;
     let gpu = x.gpu();
-    let y = Tensor::uninit(gpu, x.shape())?;
-    let stats = Tensor::uninit(gpu, &[b * t, 2])?;
+    let out = LayerNormOut { y: Tensor::uninit(gpu, x.shape())?, stats: Tensor::uninit(gpu, &[b * t, 2])? };
     let p = Params { eps, affine: PER_ITEM_MODULATION, ..item_params(b, t, d) };
-    gpu.launch(&LAYER_NORM, &p, &[x.buffer(), scale.buffer(), shift.buffer()], &[y.buffer(), stats.buffer()], gpu.groups_1d(b * t, GROUP));
-    Ok(LayerNormOut { y, stats })
+    launch_layer_norm(p, x, [scale.buffer(), shift.buffer()], &out, flavor);
+    Ok(out)
+}
+
+/// Smallest tensor the layer norm's row kernels take: they also spread few rows over every core
+/// (one window's 25 rows of 512 at batch-1 sampling: 9 layer norms 7.1 -> 3.1 ms with the
+/// copies, on the 2-core VM), so they pay below the element-wise kernels' threshold.
+const MIN_ROW_TEXTURE_ELEMENTS: usize = 4096;
+
+/// Flat textures of `tensors` for the row kernels where the kernels of `flavor` read them and
+/// rows of `dim` values start on a texel.
+fn row_textures(x: &Tensor, dim: u32, flavor: KernelFlavor, tensors: &[&Tensor]) -> Option<Vec<ScratchTexture>> {
+    if dim % 4 != 0 {
+        return None;
+    }
+    flat_textures_of_at_least(x.gpu(), flavor, tensors, MIN_ROW_TEXTURE_ELEMENTS)
+}
+
+/// The layer norm of `x`'s rows into `out`: `modulation` holds gamma and beta, or scale and
+/// shift (any buffers when plain, unread).
+fn launch_layer_norm(p: Params, x: &Tensor, modulation: [&wgpu::Buffer; 2], out: &LayerNormOut, flavor: KernelFlavor) {
+    let gpu = x.gpu();
+    let rows = p.rows as usize;
+    let [m1, m2] = modulation;
+    let writes = [out.y.buffer(), out.stats.buffer()];
+    match row_textures(x, p.dim, flavor, &[x]) {
+        Some(textures) => {
+            let x_t = &textures[0];
+            let reads = [x_t.binding(), x_t.binding(), m1.as_entire_binding(), m2.as_entire_binding()];
+            let cost = Cost { flops: None, bytes: x_t.bytes() + m1.size() + m2.size() + writes.iter().map(|w| w.size()).sum::<u64>() };
+            let p = Params { texels_per_row: FLAT_TEXELS_PER_ROW, ..p };
+            let writes = writes.map(wgpu::Buffer::as_entire_binding);
+            gpu.launch_bound(&LAYER_NORM_ROWS, &p, &reads, &writes, gpu.groups_1d(rows * ROW_LANES as usize, ROW_LANES), cost);
+        }
+        None => gpu.launch(&LAYER_NORM, &p, &[x.buffer(), m1, m2], &writes, gpu.groups_1d(rows, GROUP)),
+    }
+}
+
+/// dx of a layer norm of `x`'s rows: `factor` holds gamma or scale (any buffer when plain).
+fn launch_layer_norm_backward(p: Params, x: &Tensor, stats: &Tensor, factor: &wgpu::Buffer, dy: &Tensor, dx: &Tensor, flavor: KernelFlavor) {
+    let gpu = x.gpu();
+    let rows = p.rows as usize;
+    match row_textures(x, p.dim, flavor, &[x, dy]) {
+        Some(textures) => {
+            let reads = [textures[0].binding(), textures[1].binding(), factor.as_entire_binding(), stats.buffer().as_entire_binding()];
+            let bytes = textures.iter().map(|t| t.bytes()).sum::<u64>() + factor.size() + stats.buffer().size() + dx.buffer().size();
+            let p = Params { texels_per_row: FLAT_TEXELS_PER_ROW, ..p };
+            let groups = gpu.groups_1d(rows * ROW_LANES as usize, ROW_LANES);
+            gpu.launch_bound(&LAYER_NORM_BACKWARD_ROWS, &p, &reads, &[dx.buffer().as_entire_binding()], groups, Cost { flops: None, bytes });
+        }
+        None => gpu.launch(&LAYER_NORM_BACKWARD, &p, &[x.buffer(), stats.buffer(), factor, dy.buffer()], &[dx.buffer()], gpu.groups_1d(rows, GROUP)),
+    }
 }
 
 /// Gradients (dx, dscale, dshift) of [`layer_norm_modulate`].
 pub fn layer_norm_modulate_backward(x: &Tensor, stats: &Tensor, scale: &Tensor, dy: &Tensor) -> anyhow::Result<(Tensor, Tensor, Tensor)> {
+    layer_norm_modulate_backward_for(x, stats, scale, dy, x.gpu().flavor())
+}
+
+/// [`layer_norm_modulate_backward`] with the kernels of adapter family `flavor`.
+pub fn layer_norm_modulate_backward_for(x: &Tensor, stats: &Tensor, scale: &Tensor, dy: &Tensor, flavor: KernelFlavor) -> anyhow::Result<(Tensor, Tensor, Tensor)> {
     let (b, t, d) = item_dims(x.shape(), scale.shape(), scale.shape())?;
     ensure!(dy.shape() == x.shape(), "layer norm modulate backward: dy {:?} vs x {:?}", dy.shape(), x.shape());
     let gpu = x.gpu();
     let p = Params { affine: PER_ITEM_MODULATION, ..item_params(b, t, d) };
     let dx = Tensor::uninit(gpu, x.shape())?;
-    gpu.launch(&LAYER_NORM_BACKWARD, &p, &[x.buffer(), stats.buffer(), scale.buffer(), dy.buffer()], &[dx.buffer()], gpu.groups_1d(b * t, GROUP));
+    launch_layer_norm_backward(p, x, stats, scale.buffer(), dy, &dx, flavor);
     let (dscale, dshift) = (Tensor::uninit(gpu, &[b, d])?, Tensor::uninit(gpu, &[b, d])?);
     gpu.launch(&LAYER_NORM_PARAM_GRADS, &p, &[x.buffer(), stats.buffer(), dy.buffer()], &[dscale.buffer(), dshift.buffer()], gpu.groups_1d(b * d, GROUP));
     Ok((dx, dscale, dshift))
@@ -123,13 +193,18 @@ pub fn layer_norm_modulate_backward(x: &Tensor, stats: &Tensor, scale: &Tensor, 
 
 /// dx of [`layer_norm`] (gamma given when it was affine).
 pub fn layer_norm_backward(x: &Tensor, stats: &Tensor, gamma: Option<&Tensor>, dy: &Tensor) -> anyhow::Result<Tensor> {
+    layer_norm_backward_for(x, stats, gamma, dy, x.gpu().flavor())
+}
+
+/// [`layer_norm_backward`] with the kernel of adapter family `flavor`.
+pub fn layer_norm_backward_for(x: &Tensor, stats: &Tensor, gamma: Option<&Tensor>, dy: &Tensor, flavor: KernelFlavor) -> anyhow::Result<Tensor> {
     let (rows, dim) = rows_dim(x.shape())?;
     ensure!(dy.shape() == x.shape(), "layer norm backward: dy {:?} vs x {:?}", dy.shape(), x.shape());
     let gpu = x.gpu();
     let dx = Tensor::uninit(gpu, x.shape())?;
     let p = Params { affine: if gamma.is_some() { PER_FEATURE } else { PLAIN }, ..params(rows, dim) };
     let g = gamma.map(Tensor::buffer).unwrap_or(x.buffer());
-    gpu.launch(&LAYER_NORM_BACKWARD, &p, &[x.buffer(), stats.buffer(), g, dy.buffer()], &[dx.buffer()], gpu.groups_1d(rows, GROUP));
+    launch_layer_norm_backward(p, x, stats, g, dy, &dx, flavor);
     Ok(dx)
 }
 
