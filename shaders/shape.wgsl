@@ -10,7 +10,7 @@ struct Params {
     dst_axis: u32,  // copy_block: extent of the axis in the destination
     src_off: u32,   // copy_block: first copied index along the source axis
     dst_off: u32,   // copy_block: first written index along the destination axis
-    _pad: u32,
+    parts: u32,     // split_parts: parts written (the outputs past them are not)
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -18,6 +18,11 @@ struct Params {
 @group(0) @binding(2) var<storage, read> in1: array<f32>;
 @group(0) @binding(3) var<storage, read> in2: array<f32>;
 @group(0) @binding(8) var<storage, read_write> out0: array<f32>;
+@group(0) @binding(9) var<storage, read_write> out1: array<f32>;
+@group(0) @binding(10) var<storage, read_write> out2: array<f32>;
+@group(0) @binding(11) var<storage, read_write> out3: array<f32>;
+@group(0) @binding(12) var<storage, read_write> out4: array<f32>;
+@group(0) @binding(13) var<storage, read_write> out5: array<f32>;
 
 fn index(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
     return gid.x + gid.y * groups.x * 256u;
@@ -34,6 +39,27 @@ fn copy_block(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     let j = (e / p.inner) % p.len;
     let o = e / (p.inner * p.len);
     out0[(o * p.dst_axis + p.dst_off + j) * p.inner + i] = in0[(o * p.src_axis + p.src_off + j) * p.inner + i];
+}
+
+// Up to 6 equal parts of src along an axis in one dispatch: part k (out_k) holds
+// src[o, src_off + k * len + j, i] for j < len; one invocation per element of a part; src = in0.
+@compute @workgroup_size(256)
+fn split_parts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let e = index(gid, groups);
+    if e >= p.n {
+        return;
+    }
+    let i = e % p.inner;
+    let j = (e / p.inner) % p.len;
+    let o = e / (p.inner * p.len);
+    let first = (o * p.src_axis + p.src_off + j) * p.inner + i;
+    let part = p.len * p.inner;
+    out0[e] = in0[first];
+    if p.parts > 1u { out1[e] = in0[first + part]; }
+    if p.parts > 2u { out2[e] = in0[first + 2u * part]; }
+    if p.parts > 3u { out3[e] = in0[first + 3u * part]; }
+    if p.parts > 4u { out4[e] = in0[first + 4u * part]; }
+    if p.parts > 5u { out5[e] = in0[first + 5u * part]; }
 }
 
 // out0[r, :] = table[index[r], :]; table = in0, index = in1 (row numbers stored as f32).

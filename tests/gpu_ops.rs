@@ -612,3 +612,23 @@ fn slice_concat_and_gather_match_cpu() {
     assert!(shape::gather_rows(&table.to_gpu(g).unwrap(), &[5]).is_err(), "index out of range is an error");
     assert!(shape::slice(&xg, 1, 4, 3).is_err(), "slice past the end is an error");
 }
+
+#[test]
+fn split_gives_each_part_as_its_slice() {
+    // Up to six parts per dispatch: 6 (one dispatch), 2 (four outputs unwritten) and 8 (a second
+    // dispatch for the last two), along the first, a middle and the last axis.
+    let g = gpu();
+    let mut rng = Rng::new(15);
+    for (shape, axis, n) in [(vec![2, 3072], 1, 6), (vec![2, 1024], 1, 2), (vec![3, 16, 5], 1, 8), (vec![12, 2, 3], 0, 6), (vec![2, 3, 24], 2, 8)] {
+        let x = rng.host(&shape);
+        let parts = shape::split(&x.to_gpu(g).unwrap(), axis, n).unwrap();
+        assert_eq!(parts.len(), n);
+        let len = shape[axis] / n;
+        for (k, part) in parts.iter().enumerate() {
+            let want = shape::slice_cpu(&x, axis, k * len, len).unwrap();
+            assert_eq!(part.shape(), &want.shape[..]);
+            assert_eq!(part.to_vec().unwrap(), want.data, "{shape:?} split {n} along {axis}: part {k}");
+        }
+    }
+    assert!(shape::split(&rng.host(&[2, 10]).to_gpu(g).unwrap(), 1, 3).is_err(), "10 does not split into 3");
+}

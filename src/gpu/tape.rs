@@ -323,12 +323,13 @@ impl Tape {
         Ok(self.record(y, &[x], || Op::Slice { in_shape: x.shape().to_vec(), axis, start }))
     }
 
-    /// `n` equal parts along `axis` (e.g. the six adaLN vectors).
+    /// `n` equal parts along `axis` (e.g. the six adaLN vectors); each part's backward is a
+    /// slice's.
     pub fn split(&mut self, x: &Var, axis: usize, n: usize) -> anyhow::Result<Vec<Var>> {
-        let extent = *x.shape().get(axis).with_context(|| format!("split: axis {axis} out of range for {:?}", x.shape()))?;
-        ensure!(n > 0 && extent % n == 0, "split: axis {axis} of {:?} does not divide into {n} parts", x.shape());
-        let len = extent / n;
-        (0..n).map(|i| self.slice(x, axis, i * len, len)).collect()
+        let parts = shape::split(&x.value, axis, n)?;
+        let len = parts.first().map_or(0, |p| p.shape()[axis]);
+        let in_shape = x.shape().to_vec();
+        Ok(parts.into_iter().enumerate().map(|(i, part)| self.record(part, &[x], || Op::Slice { in_shape: in_shape.clone(), axis, start: i * len })).collect())
     }
 
     /// Concatenation along `axis`.

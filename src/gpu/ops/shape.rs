@@ -16,10 +16,13 @@ struct Params {
     dst_axis: u32,
     src_off: u32,
     dst_off: u32,
-    _pad: u32,
+    parts: u32,
 }
 
 const COPY_BLOCK: Kernel = Kernel::new(&SHAPE, "copy_block", 1, 1);
+const SPLIT_PARTS: Kernel = Kernel::new(&SHAPE, "split_parts", 1, MAX_SPLIT_PARTS as u32);
+/// Parts [`split`] writes per dispatch (out0 .. out5 of split_parts).
+const MAX_SPLIT_PARTS: usize = 6;
 const GATHER_ROWS: Kernel = Kernel::new(&SHAPE, "gather_rows", 2, 1);
 const SCATTER_ADD_ROWS: Kernel = Kernel::new(&SHAPE, "scatter_add_rows", 3, 1);
 
@@ -47,7 +50,7 @@ fn copy_block(src: &Tensor, src_off: usize, dst: &Tensor, dst_off: usize, axis: 
         dst_axis: dst_axis as u32,
         src_off: src_off as u32,
         dst_off: dst_off as u32,
-        _pad: 0,
+        parts: 0,
     };
     let gpu = src.gpu();
     gpu.launch(&COPY_BLOCK, &p, &[src.buffer()], &[dst.buffer()], gpu.groups_1d(n, 256));
@@ -63,6 +66,39 @@ pub fn slice(x: &Tensor, axis: usize, start: usize, len: usize) -> anyhow::Resul
     let out = Tensor::uninit(x.gpu(), &shape)?;
     copy_block(x, start, &out, 0, axis, len)?;
     Ok(out)
+}
+
+/// `n` equal parts of `x` along `axis` (the six adaLN vectors of a DiT block): up to six parts
+/// per dispatch, where a slice per part takes a dispatch each.
+pub fn split(x: &Tensor, axis: usize, n: usize) -> anyhow::Result<Vec<Tensor>> {
+    let (outer, extent, inner) = split_at_axis(x.shape(), axis)?;
+    ensure!(n > 0 && extent % n == 0, "split: axis {axis} of {:?} does not divide into {n} parts", x.shape());
+    let len = extent / n;
+    let mut shape = x.shape().to_vec();
+    shape[axis] = len;
+    let gpu = x.gpu();
+    let parts = (0..n).map(|_| Tensor::uninit(gpu, &shape)).collect::<anyhow::Result<Vec<_>>>()?;
+    let per_part = outer * len * inner;
+    if per_part == 0 {
+        return Ok(parts);
+    }
+    for (group, outs) in parts.chunks(MAX_SPLIT_PARTS).enumerate() {
+        // The kernel binds six outputs; past the group's parts, one-value stand-ins it never writes.
+        let stand_ins = (outs.len()..MAX_SPLIT_PARTS).map(|_| Tensor::uninit(gpu, &[1])).collect::<anyhow::Result<Vec<_>>>()?;
+        let writes: Vec<&wgpu::Buffer> = outs.iter().chain(&stand_ins).map(Tensor::buffer).collect();
+        let p = Params {
+            n: per_part as u32,
+            inner: inner as u32,
+            len: len as u32,
+            src_axis: extent as u32,
+            dst_axis: len as u32,
+            src_off: (group * MAX_SPLIT_PARTS * len) as u32,
+            dst_off: 0,
+            parts: outs.len() as u32,
+        };
+        gpu.launch(&SPLIT_PARTS, &p, &[x.buffer()], &writes, gpu.groups_1d(per_part, 256));
+    }
+    Ok(parts)
 }
 
 /// Backward of [`slice`]: `dy` placed at `start` along `axis` in zeros of `in_shape`.
