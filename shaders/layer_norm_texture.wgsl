@@ -1,10 +1,10 @@
 // Layer norm (plain, affine, or with the DiT's adaLN modulation) and its input gradient for CPU
-// adapters: one row per workgroup of ROW_LANES invocations, which read neighbouring texels of the
-// row from flat textures (flat_texture.wgsl, appended; llvmpipe loads them as whole vectors) and
-// add their partial sums in lane order. norm.wgsl's kernels take a row per invocation, which
-// leaves one core idle at a few rows (25 at batch-1 sampling) and loads one value at a time.
-// Rows of a multiple of 4 values only (a row starts on a texel). norm_common.wgsl (appended) has
-// the parameters.
+// adapters: norm.wgsl's kernels, one row per invocation with the same sums in the same order,
+// reading x (and dy) from flat textures (flat_texture.wgsl, appended; llvmpipe loads a texel as
+// one vector where it loads a storage buffer one value at a time), in workgroups of 8 so that
+// a few rows (one window's 25 at batch-1 sampling) still spread over every core. Rows of a
+// multiple of 4 values only (a row starts on a texel). norm_common.wgsl (appended) has the
+// parameters.
 
 @group(0) @binding(1) var x_tex: texture_2d<f32>;
 // The backward's dy; the forward binds x here again (unread).
@@ -17,24 +17,10 @@
 // Forward: the statistics.
 @group(0) @binding(9) var<storage, read_write> out1: array<f32>;
 
-const ROW_LANES: u32 = 8u;
+const ROW_GROUP: u32 = 8u;
 
-var<workgroup> lane_sums: array<vec2<f32>, ROW_LANES>;
-
-// The sums over the workgroup's lanes of `v`, added in lane order, in every lane.
-fn row_totals(lane: u32, v: vec2<f32>) -> vec2<f32> {
-    lane_sums[lane] = v;
-    workgroupBarrier();
-    var s = vec2<f32>(0.0);
-    for (var i = 0u; i < ROW_LANES; i++) {
-        s += lane_sums[i];
-    }
-    workgroupBarrier();
-    return s;
-}
-
-fn row_of(wg: vec3<u32>, groups: vec3<u32>) -> u32 {
-    return wg.x + wg.y * groups.x;
+fn row_of(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
+    return gid.x + gid.y * groups.x * ROW_GROUP;
 }
 
 // Values i .. i + 3 of in3 and of in4.
@@ -57,30 +43,43 @@ fn output_factor4(item: u32, j: u32) -> vec4<f32> {
     return vec4<f32>(1.0);
 }
 
+fn store4(o: u32, v: vec4<f32>) {
+    out0[o] = v.x;
+    out0[o + 1u] = v.y;
+    out0[o + 2u] = v.z;
+    out0[o + 3u] = v.w;
+}
+
 // out0 = (x - mean) * rstd, then * gamma + beta (affine 1) or * (1 + scale) + shift of the
 // row's batch item (affine 2); out1 = (mean, rstd) per row.
 @compute @workgroup_size(8)
-fn layer_norm_rows(@builtin(local_invocation_index) lane: u32, @builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let r = row_of(wg, groups);
+fn layer_norm_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let r = row_of(gid, groups);
     if r >= p.rows {
         return;
     }
     let texels = p.dim / 4u;
     let first = r * texels;
-    var s = 0.0;
-    for (var c = lane; c < texels; c += ROW_LANES) {
+    var mean = 0.0;
+    for (var c = 0u; c < texels; c++) {
         let v = flat_texel(x_tex, first + c, p.texels_per_row);
-        s += (v.x + v.y) + (v.z + v.w);
+        mean += v.x;
+        mean += v.y;
+        mean += v.z;
+        mean += v.w;
     }
-    let mean = row_totals(lane, vec2<f32>(s, 0.0)).x / f32(p.dim);
-    var ss = 0.0;
-    for (var c = lane; c < texels; c += ROW_LANES) {
+    mean /= f32(p.dim);
+    var var_sum = 0.0;
+    for (var c = 0u; c < texels; c++) {
         let d = flat_texel(x_tex, first + c, p.texels_per_row) - mean;
-        ss += dot(d, d);
+        var_sum += d.x * d.x;
+        var_sum += d.y * d.y;
+        var_sum += d.z * d.z;
+        var_sum += d.w * d.w;
     }
-    let rstd = inverseSqrt(row_totals(lane, vec2<f32>(ss, 0.0)).x / f32(p.dim) + p.eps);
+    let rstd = inverseSqrt(var_sum / f32(p.dim) + p.eps);
     let item = item_base(r);
-    for (var c = lane; c < texels; c += ROW_LANES) {
+    for (var c = 0u; c < texels; c++) {
         let j = 4u * c;
         var y = (flat_texel(x_tex, first + c, p.texels_per_row) - mean) * rstd;
         if p.affine == 1u {
@@ -88,22 +87,16 @@ fn layer_norm_rows(@builtin(local_invocation_index) lane: u32, @builtin(workgrou
         } else if p.affine == 2u {
             y = y * (1.0 + in3_four(item + j)) + in4_four(item + j);
         }
-        let o = 4u * (first + c);
-        out0[o] = y.x;
-        out0[o + 1u] = y.y;
-        out0[o + 2u] = y.z;
-        out0[o + 3u] = y.w;
+        store4(4u * (first + c), y);
     }
-    if lane == 0u {
-        out1[2u * r] = mean;
-        out1[2u * r + 1u] = rstd;
-    }
+    out1[2u * r] = mean;
+    out1[2u * r + 1u] = rstd;
 }
 
 // out0 = dx = rstd * (g - mean(g) - xhat * mean(g * xhat)), g = dy * the output factor.
 @compute @workgroup_size(8)
-fn layer_norm_backward_rows(@builtin(local_invocation_index) lane: u32, @builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let r = row_of(wg, groups);
+fn layer_norm_backward_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let r = row_of(gid, groups);
     if r >= p.rows {
         return;
     }
@@ -112,21 +105,20 @@ fn layer_norm_backward_rows(@builtin(local_invocation_index) lane: u32, @builtin
     let mean = in4[2u * r];
     let rstd = in4[2u * r + 1u];
     let item = item_base(r);
-    var sums = vec2<f32>(0.0);
-    for (var c = lane; c < texels; c += ROW_LANES) {
+    var sum_g = 0.0;
+    var sum_gx = 0.0;
+    for (var c = 0u; c < texels; c++) {
         let g = flat_texel(dy_tex, first + c, p.texels_per_row) * output_factor4(item, 4u * c);
         let xh = (flat_texel(x_tex, first + c, p.texels_per_row) - mean) * rstd;
-        sums += vec2<f32>((g.x + g.y) + (g.z + g.w), dot(g, xh));
+        for (var k = 0u; k < 4u; k++) {
+            sum_g += g[k];
+            sum_gx += g[k] * xh[k];
+        }
     }
-    let t = row_totals(lane, sums) / f32(p.dim);
-    for (var c = lane; c < texels; c += ROW_LANES) {
+    let inv_n = 1.0 / f32(p.dim);
+    for (var c = 0u; c < texels; c++) {
         let g = flat_texel(dy_tex, first + c, p.texels_per_row) * output_factor4(item, 4u * c);
         let xh = (flat_texel(x_tex, first + c, p.texels_per_row) - mean) * rstd;
-        let dx = rstd * (g - t.x - xh * t.y);
-        let o = 4u * (first + c);
-        out0[o] = dx.x;
-        out0[o + 1u] = dx.y;
-        out0[o + 2u] = dx.z;
-        out0[o + 3u] = dx.w;
+        store4(4u * (first + c), rstd * (g - sum_g * inv_n - xh * sum_gx * inv_n));
     }
 }

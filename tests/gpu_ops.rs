@@ -478,11 +478,12 @@ fn layer_norm_dx_cpu(x: &HostTensor, dy: &HostTensor, factor: impl Fn(usize, usi
     dx
 }
 
-/// The layer norm's row kernels (CPU adapters: x and dy from flat textures, a row per workgroup)
-/// and the per-row buffer kernels against the CPU, forward and input gradient, in all three
-/// forms: one window of 512 features (batch-1 sampling), rows of 21 texels (the lanes' shares
-/// differ, rows straddle texture rows), and a row length that is no multiple of 4 and a tensor
-/// below the row kernels' size, which keep the buffer kernel.
+/// The layer norm's row kernels (CPU adapters: x and dy from flat textures, workgroups of 8
+/// rows) equal the per-row buffer kernels bit for bit (same sums in the same order) and the CPU
+/// in f64, forward and input gradient, in all three forms: one window of 512 features (batch-1
+/// sampling: 4 workgroups, the last one partial), rows of 21 texels (rows straddle texture rows),
+/// and a row length that is no multiple of 4 and a tensor below the row kernels' size, which
+/// keep the buffer kernel.
 #[test]
 fn layer_norm_row_kernels_match_the_buffer_kernels_and_cpu() {
     let g = &Gpu::new().unwrap();
@@ -491,34 +492,37 @@ fn layer_norm_row_kernels_match_the_buffer_kernels_and_cpu() {
         let (x, dy) = (rng.host(&[b, t, d]).map(|v| v * 3.0 + 0.5), rng.host(&[b, t, d]));
         let (scale, shift) = (rng.host(&[b, d]), rng.host(&[b, d]));
         let (xg, dyg, sg, hg) = (x.to_gpu(g).unwrap(), dy.to_gpu(g).unwrap(), scale.to_gpu(g).unwrap(), shift.to_gpu(g).unwrap());
-        let what = |form: &str, flavor: KernelFlavor| format!("{form} [{b},{t},{d}] {flavor:?}");
-        let want_mod = norm::modulate_cpu(&norm::layer_norm_cpu(&x, None, 1e-6).unwrap(), &scale, &shift).unwrap();
-        let want_dx_mod = layer_norm_dx_cpu(&x, &dy, |r, j| 1.0 + scale.data[(r / t) * d + j] as f64, 1e-6);
-        let rows = HostTensor::new(&[b * t, d], x.data.clone()).unwrap();
         let (gamma, beta) = (rng.host(&[d]), rng.host(&[d]));
         let (gg, bg) = (gamma.to_gpu(g).unwrap(), beta.to_gpu(g).unwrap());
-        let want_affine = norm::layer_norm_cpu(&rows, Some((&gamma, &beta)), 1e-5).unwrap();
-        let want_dx_affine = layer_norm_dx_cpu(&x, &dy, |_, j| gamma.data[j] as f64, 1e-5);
-        let want_dx_plain = layer_norm_dx_cpu(&x, &dy, |_, _| 1.0, 1e-5);
-        for flavor in [KernelFlavor::Cpu, KernelFlavor::Gpu] {
+        let rows = HostTensor::new(&[b * t, d], x.data.clone()).unwrap();
+        let want = [
+            norm::modulate_cpu(&norm::layer_norm_cpu(&x, None, 1e-6).unwrap(), &scale, &shift).unwrap().data,
+            layer_norm_dx_cpu(&x, &dy, |r, j| 1.0 + scale.data[(r / t) * d + j] as f64, 1e-6),
+            norm::layer_norm_cpu(&rows, Some((&gamma, &beta)), 1e-5).unwrap().data,
+            layer_norm_dx_cpu(&x, &dy, |_, j| gamma.data[j] as f64, 1e-5),
+            norm::layer_norm_cpu(&rows, None, 1e-5).unwrap().data,
+            layer_norm_dx_cpu(&x, &dy, |_, _| 1.0, 1e-5),
+        ];
+        let forms = ["modulate", "modulate dx", "affine", "affine dx", "plain", "plain dx"];
+        let outputs = |flavor: KernelFlavor| -> Vec<Vec<f32>> {
             g.start_profile().unwrap();
-            let out = norm::layer_norm_modulate_for(&xg, &sg, &hg, 1e-6, flavor).unwrap();
-            assert_close(&what("modulate", flavor), &out.y.to_vec().unwrap(), &want_mod.data);
-            let (dx, _, _) = norm::layer_norm_modulate_backward_for(&xg, &out.stats, &sg, &dyg, flavor).unwrap();
-            assert_close(&what("modulate dx", flavor), &dx.to_vec().unwrap(), &want_dx_mod);
+            let modulated = norm::layer_norm_modulate_for(&xg, &sg, &hg, 1e-6, flavor).unwrap();
+            let (dx_mod, _, _) = norm::layer_norm_modulate_backward_for(&xg, &modulated.stats, &sg, &dyg, flavor).unwrap();
             let ran: Vec<&str> = g.finish_profile().unwrap().iter().map(|r| r.kernel).collect();
             let rows_kernels = flavor == KernelFlavor::Cpu && textured;
-            assert_eq!(ran.contains(&"layer_norm_rows") && ran.contains(&"layer_norm_backward_rows"), rows_kernels, "{}: ran {ran:?}", what("kernels", flavor));
-
-            let x_rows = xg.reshape(&[b * t, d]).unwrap();
-            let dy_rows = dyg.reshape(&[b * t, d]).unwrap();
-            let out = norm::layer_norm_for(&x_rows, Some((&gg, &bg)), 1e-5, flavor).unwrap();
-            assert_close(&what("affine", flavor), &out.y.to_vec().unwrap(), &want_affine.data);
-            let dx = norm::layer_norm_backward_for(&x_rows, &out.stats, Some(&gg), &dy_rows, flavor).unwrap();
-            assert_close(&what("affine dx", flavor), &dx.to_vec().unwrap(), &want_dx_affine);
-            let out = norm::layer_norm_for(&x_rows, None, 1e-5, flavor).unwrap();
-            let dx = norm::layer_norm_backward_for(&x_rows, &out.stats, None, &dy_rows, flavor).unwrap();
-            assert_close(&what("plain dx", flavor), &dx.to_vec().unwrap(), &want_dx_plain);
+            assert_eq!(ran.contains(&"layer_norm_rows") && ran.contains(&"layer_norm_backward_rows"), rows_kernels, "[{b},{t},{d}] {flavor:?}: ran {ran:?}");
+            let (x_rows, dy_rows) = (xg.reshape(&[b * t, d]).unwrap(), dyg.reshape(&[b * t, d]).unwrap());
+            let affine = norm::layer_norm_for(&x_rows, Some((&gg, &bg)), 1e-5, flavor).unwrap();
+            let dx_affine = norm::layer_norm_backward_for(&x_rows, &affine.stats, Some(&gg), &dy_rows, flavor).unwrap();
+            let plain = norm::layer_norm_for(&x_rows, None, 1e-5, flavor).unwrap();
+            let dx_plain = norm::layer_norm_backward_for(&x_rows, &plain.stats, None, &dy_rows, flavor).unwrap();
+            [&modulated.y, &dx_mod, &affine.y, &dx_affine, &plain.y, &dx_plain].map(|t| t.to_vec().unwrap()).into()
+        };
+        let (tex, buf) = (outputs(KernelFlavor::Cpu), outputs(KernelFlavor::Gpu));
+        for (i, form) in forms.iter().enumerate() {
+            assert_close(&format!("{form} [{b},{t},{d}]"), &tex[i], &want[i]);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+            assert_eq!(bits(&tex[i]), bits(&buf[i]), "{form} [{b},{t},{d}]: the kernel families differ");
         }
     }
 }

@@ -33,12 +33,13 @@ const GATED_RESIDUAL: Kernel = Kernel::new(&NORM, "gated_residual", 3, 1);
 const GATE_GRAD: Kernel = Kernel::new(&NORM, "gate_grad", 2, 1);
 /// The gated residual reading base and v from flat textures (CPU adapters).
 const GATED_RESIDUAL_TEXTURE: Kernel = Kernel { shader: &NORM_TEXTURE, entry: "gated_residual", reads: 3, writes: 1, constants: &[], io: Io::TexturesIn(2) };
-/// Layer norm and its input gradient from flat textures of x (and dy), a row per workgroup (CPU
-/// adapters; rows of a multiple of 4 values).
+/// Layer norm and its input gradient from flat textures of x (and dy), the buffer kernels'
+/// arithmetic in workgroups of `ROW_GROUP` rows (CPU adapters; rows of a multiple of 4 values).
 const LAYER_NORM_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_rows", reads: 4, writes: 2, constants: &[], io: Io::TexturesIn(2) };
 const LAYER_NORM_BACKWARD_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_backward_rows", reads: 4, writes: 1, constants: &[], io: Io::TexturesIn(2) };
-/// Invocations sharing a row in the row kernels (`ROW_LANES` of layer_norm_texture.wgsl).
-const ROW_LANES: u32 = 8;
+/// Rows per workgroup of the row kernels (layer_norm_texture.wgsl): one SIMD batch of
+/// llvmpipe, so that one window's 25 rows are 4 workgroups.
+const ROW_GROUP: u32 = 8;
 
 /// `Params::affine` of the three layer-norm forms.
 const PLAIN: u32 = 0;
@@ -123,9 +124,10 @@ pub fn layer_norm_modulate_for(x: &Tensor, scale: &Tensor, shift: &Tensor, eps: 
     Ok(out)
 }
 
-/// Smallest tensor the layer norm's row kernels take: they also spread few rows over every core
-/// (one window's 25 rows of 512 at batch-1 sampling: 9 layer norms 7.1 -> 3.1 ms with the
-/// copies, on the 2-core VM), so they pay below the element-wise kernels' threshold.
+/// Smallest tensor the layer norm's row kernels take: their workgroups of 8 rows also spread few
+/// rows over every core, so they pay below the element-wise kernels' threshold (one window's 25
+/// rows of 512 at batch-1 d512 sampling: layer norms and texture copies 9.1 -> 7.0 ms median per
+/// step on the 2-core VM; at 25 rows of 128, d128, 5.2 -> 6.7 ms with textures, so not there).
 const MIN_ROW_TEXTURE_ELEMENTS: usize = 4096;
 
 /// Flat textures of `tensors` for the row kernels where the kernels of `flavor` read them and
@@ -151,7 +153,7 @@ fn launch_layer_norm(p: Params, x: &Tensor, modulation: [&wgpu::Buffer; 2], out:
             let cost = Cost { flops: None, bytes: x_t.bytes() + m1.size() + m2.size() + writes.iter().map(|w| w.size()).sum::<u64>() };
             let p = Params { texels_per_row: FLAT_TEXELS_PER_ROW, ..p };
             let writes = writes.map(wgpu::Buffer::as_entire_binding);
-            gpu.launch_bound(&LAYER_NORM_ROWS, &p, &reads, &writes, gpu.groups_1d(rows * ROW_LANES as usize, ROW_LANES), cost);
+            gpu.launch_bound(&LAYER_NORM_ROWS, &p, &reads, &writes, gpu.groups_1d(rows, ROW_GROUP), cost);
         }
         None => gpu.launch(&LAYER_NORM, &p, &[x.buffer(), m1, m2], &writes, gpu.groups_1d(rows, GROUP)),
     }
@@ -166,7 +168,7 @@ fn launch_layer_norm_backward(p: Params, x: &Tensor, stats: &Tensor, factor: &wg
             let reads = [textures[0].binding(), textures[1].binding(), factor.as_entire_binding(), stats.buffer().as_entire_binding()];
             let bytes = textures.iter().map(|t| t.bytes()).sum::<u64>() + factor.size() + stats.buffer().size() + dx.buffer().size();
             let p = Params { texels_per_row: FLAT_TEXELS_PER_ROW, ..p };
-            let groups = gpu.groups_1d(rows * ROW_LANES as usize, ROW_LANES);
+            let groups = gpu.groups_1d(rows, ROW_GROUP);
             gpu.launch_bound(&LAYER_NORM_BACKWARD_ROWS, &p, &reads, &[dx.buffer().as_entire_binding()], groups, Cost { flops: None, bytes });
         }
         None => gpu.launch(&LAYER_NORM_BACKWARD, &p, &[x.buffer(), stats.buffer(), factor, dy.buffer()], &[dx.buffer()], gpu.groups_1d(rows, GROUP)),
