@@ -1,5 +1,5 @@
-// Layer norm (plain, affine, or with the DiT's adaLN modulation) and its input gradient for CPU
-// adapters: norm.wgsl's kernels, one row per invocation with the same sums in the same order,
+// Layer norm (plain, affine, or with the DiT's adaLN modulation), its input gradient and the
+// modulation's gradients for CPU adapters: norm.wgsl's kernels with the same sums in the same order,
 // reading x (and dy) from flat textures (flat_texture.wgsl, appended; llvmpipe loads a texel as
 // one vector where it loads a storage buffer one value at a time), in workgroups of 8 so that
 // a few rows (one window's 25 at batch-1 sampling) still spread over every core. Rows of a
@@ -9,12 +9,12 @@
 @group(0) @binding(1) var x_tex: texture_2d<f32>;
 // The backward's dy; the forward binds x here again (unread).
 @group(0) @binding(2) var dy_tex: texture_2d<f32>;
-// gamma (affine 1) or scale (affine 2); unread when plain.
+// gamma (affine 1) or scale (affine 2), unread when plain; the modulation gradients' statistics.
 @group(0) @binding(3) var<storage, read> in3: array<f32>;
 // Forward: beta or shift. Backward: the (mean, rstd) statistics per row.
 @group(0) @binding(4) var<storage, read> in4: array<f32>;
 @group(0) @binding(8) var<storage, read_write> out0: array<f32>;
-// Forward: the statistics.
+// Forward: the statistics. Modulation gradients: dshift.
 @group(0) @binding(9) var<storage, read_write> out1: array<f32>;
 
 const ROW_GROUP: u32 = 8u;
@@ -121,4 +121,34 @@ fn layer_norm_backward_rows(@builtin(global_invocation_id) gid: vec3<u32>, @buil
         let xh = (flat_texel(x_tex, first + c, p.texels_per_row) - mean) * rstd;
         store4(4u * (first + c), rstd * (g - sum_g * inv_n - xh * sum_gx * inv_n));
     }
+}
+
+// One invocation per (batch item, texel of 4 features): out0 = dscale = sum_t dy * xhat and
+// out1 = dshift = sum_t dy over the item's tokens; x, dy from their textures, stats = in3.
+@compute @workgroup_size(64)
+fn layer_norm_param_grads_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let c = index(gid, groups);
+    let texels = p.dim / 4u;
+    let batch = p.rows / p.tokens;
+    if c >= batch * texels {
+        return;
+    }
+    let b = c / texels;
+    let jq = c % texels;
+    var ds = vec4<f32>(0.0);
+    var dh = vec4<f32>(0.0);
+    for (var t = 0u; t < p.tokens; t++) {
+        let r = b * p.tokens + t;
+        let q = r * texels + jq;
+        let g = flat_texel(dy_tex, q, p.texels_per_row);
+        let xh = (flat_texel(x_tex, q, p.texels_per_row) - in3[2u * r]) * in3[2u * r + 1u];
+        ds += g * xh;
+        dh += g;
+    }
+    let o = 4u * c;
+    store4(o, ds);
+    out1[o] = dh.x;
+    out1[o + 1u] = dh.y;
+    out1[o + 2u] = dh.z;
+    out1[o + 3u] = dh.w;
 }

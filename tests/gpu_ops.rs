@@ -479,8 +479,8 @@ fn layer_norm_dx_cpu(x: &HostTensor, dy: &HostTensor, factor: impl Fn(usize, usi
 }
 
 /// The layer norm's row kernels (CPU adapters: x and dy from flat textures, workgroups of 8
-/// rows) equal the per-row buffer kernels bit for bit (same sums in the same order) and the CPU
-/// in f64, forward and input gradient, in all three forms: one window of 512 features (batch-1
+/// rows) equal the per-row buffer kernels bit for bit (same sums in the same order) and the CPU,
+/// forward and input gradient in all three forms and the modulation's gradients: one window of 512 features (batch-1
 /// sampling: 4 workgroups, the last one partial), rows of 21 texels (rows straddle texture rows),
 /// and a row length that is no multiple of 4 and a tensor below the row kernels' size, which
 /// keep the buffer kernel.
@@ -495,28 +495,39 @@ fn layer_norm_row_kernels_match_the_buffer_kernels_and_cpu() {
         let (gamma, beta) = (rng.host(&[d]), rng.host(&[d]));
         let (gg, bg) = (gamma.to_gpu(g).unwrap(), beta.to_gpu(g).unwrap());
         let rows = HostTensor::new(&[b * t, d], x.data.clone()).unwrap();
+        // dscale = Σ_t dy · x̂ and dshift = Σ_t dy per (item, feature), x̂ from the CPU layer norm.
+        let xhat = norm::layer_norm_cpu(&x, None, 1e-6).unwrap();
+        let (mut dscale_want, mut dshift_want) = (vec![0.0f32; b * d], vec![0.0f32; b * d]);
+        for (i, (&g, &xh)) in dy.data.iter().zip(&xhat.data).enumerate() {
+            let c = (i / (t * d)) * d + i % d;
+            dscale_want[c] += g * xh;
+            dshift_want[c] += g;
+        }
         let want = [
             norm::modulate_cpu(&norm::layer_norm_cpu(&x, None, 1e-6).unwrap(), &scale, &shift).unwrap().data,
             layer_norm_dx_cpu(&x, &dy, |r, j| 1.0 + scale.data[(r / t) * d + j] as f64, 1e-6),
+            dscale_want,
+            dshift_want,
             norm::layer_norm_cpu(&rows, Some((&gamma, &beta)), 1e-5).unwrap().data,
             layer_norm_dx_cpu(&x, &dy, |_, j| gamma.data[j] as f64, 1e-5),
             norm::layer_norm_cpu(&rows, None, 1e-5).unwrap().data,
             layer_norm_dx_cpu(&x, &dy, |_, _| 1.0, 1e-5),
         ];
-        let forms = ["modulate", "modulate dx", "affine", "affine dx", "plain", "plain dx"];
+        let forms = ["modulate", "modulate dx", "dscale", "dshift", "affine", "affine dx", "plain", "plain dx"];
         let outputs = |flavor: KernelFlavor| -> Vec<Vec<f32>> {
             g.start_profile().unwrap();
             let modulated = norm::layer_norm_modulate_for(&xg, &sg, &hg, 1e-6, flavor).unwrap();
-            let (dx_mod, _, _) = norm::layer_norm_modulate_backward_for(&xg, &modulated.stats, &sg, &dyg, flavor).unwrap();
+            let (dx_mod, dscale, dshift) = norm::layer_norm_modulate_backward_for(&xg, &modulated.stats, &sg, &dyg, flavor).unwrap();
             let ran: Vec<&str> = g.finish_profile().unwrap().iter().map(|r| r.kernel).collect();
             let rows_kernels = flavor == KernelFlavor::Cpu && textured;
-            assert_eq!(ran.contains(&"layer_norm_rows") && ran.contains(&"layer_norm_backward_rows"), rows_kernels, "[{b},{t},{d}] {flavor:?}: ran {ran:?}");
+            let row_entries = ["layer_norm_rows", "layer_norm_backward_rows", "layer_norm_param_grads_rows"];
+            assert_eq!(row_entries.map(|e| ran.contains(&e)), [rows_kernels; 3], "[{b},{t},{d}] {flavor:?}: ran {ran:?}");
             let (x_rows, dy_rows) = (xg.reshape(&[b * t, d]).unwrap(), dyg.reshape(&[b * t, d]).unwrap());
             let affine = norm::layer_norm_for(&x_rows, Some((&gg, &bg)), 1e-5, flavor).unwrap();
             let dx_affine = norm::layer_norm_backward_for(&x_rows, &affine.stats, Some(&gg), &dy_rows, flavor).unwrap();
             let plain = norm::layer_norm_for(&x_rows, None, 1e-5, flavor).unwrap();
             let dx_plain = norm::layer_norm_backward_for(&x_rows, &plain.stats, None, &dy_rows, flavor).unwrap();
-            [&modulated.y, &dx_mod, &affine.y, &dx_affine, &plain.y, &dx_plain].map(|t| t.to_vec().unwrap()).into()
+            [&modulated.y, &dx_mod, &dscale, &dshift, &affine.y, &dx_affine, &plain.y, &dx_plain].map(|t| t.to_vec().unwrap()).into()
         };
         let (tex, buf) = (outputs(KernelFlavor::Cpu), outputs(KernelFlavor::Gpu));
         for (i, form) in forms.iter().enumerate() {

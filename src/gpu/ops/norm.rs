@@ -37,6 +37,7 @@ const GATED_RESIDUAL_TEXTURE: Kernel = Kernel { shader: &NORM_TEXTURE, entry: "g
 /// arithmetic in workgroups of `ROW_GROUP` rows (CPU adapters; rows of a multiple of 4 values).
 const LAYER_NORM_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_rows", reads: 4, writes: 2, constants: &[], io: Io::TexturesIn(2) };
 const LAYER_NORM_BACKWARD_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_backward_rows", reads: 4, writes: 1, constants: &[], io: Io::TexturesIn(2) };
+const LAYER_NORM_PARAM_GRADS_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_param_grads_rows", reads: 3, writes: 2, constants: &[], io: Io::TexturesIn(2) };
 /// Rows per workgroup of the row kernels (layer_norm_texture.wgsl): one SIMD batch of
 /// llvmpipe, so that one window's 25 rows are 4 workgroups.
 const ROW_GROUP: u32 = 8;
@@ -159,11 +160,12 @@ fn launch_layer_norm(p: Params, x: &Tensor, modulation: [&wgpu::Buffer; 2], out:
     }
 }
 
-/// dx of a layer norm of `x`'s rows: `factor` holds gamma or scale (any buffer when plain).
-fn launch_layer_norm_backward(p: Params, x: &Tensor, stats: &Tensor, factor: &wgpu::Buffer, dy: &Tensor, dx: &Tensor, flavor: KernelFlavor) {
+/// dx of a layer norm of `x`'s rows: `factor` holds gamma or scale (any buffer when plain);
+/// from `textures` of x and dy where given ([`row_textures`]).
+fn launch_layer_norm_backward(p: Params, x: &Tensor, stats: &Tensor, factor: &wgpu::Buffer, dy: &Tensor, dx: &Tensor, textures: Option<&[ScratchTexture]>) {
     let gpu = x.gpu();
     let rows = p.rows as usize;
-    match row_textures(x, p.dim, flavor, &[x, dy]) {
+    match textures {
         Some(textures) => {
             let reads = [textures[0].binding(), textures[1].binding(), factor.as_entire_binding(), stats.buffer().as_entire_binding()];
             let bytes = textures.iter().map(|t| t.bytes()).sum::<u64>() + factor.size() + stats.buffer().size() + dx.buffer().size();
@@ -187,9 +189,20 @@ pub fn layer_norm_modulate_backward_for(x: &Tensor, stats: &Tensor, scale: &Tens
     let gpu = x.gpu();
     let p = Params { affine: PER_ITEM_MODULATION, ..item_params(b, t, d) };
     let dx = Tensor::uninit(gpu, x.shape())?;
-    launch_layer_norm_backward(p, x, stats, scale.buffer(), dy, &dx, flavor);
+    let textures = row_textures(x, p.dim, flavor, &[x, dy]);
+    launch_layer_norm_backward(p, x, stats, scale.buffer(), dy, &dx, textures.as_deref());
     let (dscale, dshift) = (Tensor::uninit(gpu, &[b, d])?, Tensor::uninit(gpu, &[b, d])?);
-    gpu.launch(&LAYER_NORM_PARAM_GRADS, &p, &[x.buffer(), stats.buffer(), dy.buffer()], &[dscale.buffer(), dshift.buffer()], gpu.groups_1d(b * d, GROUP));
+    let writes = [dscale.buffer(), dshift.buffer()];
+    match textures {
+        Some(textures) => {
+            let reads = [textures[0].binding(), textures[1].binding(), stats.buffer().as_entire_binding()];
+            let bytes = textures.iter().map(|t| t.bytes()).sum::<u64>() + stats.buffer().size() + 2 * dscale.buffer().size();
+            let p = Params { texels_per_row: FLAT_TEXELS_PER_ROW, ..p };
+            let groups = gpu.groups_1d(b * d / 4, GROUP);
+            gpu.launch_bound(&LAYER_NORM_PARAM_GRADS_ROWS, &p, &reads, &writes.map(wgpu::Buffer::as_entire_binding), groups, Cost { flops: None, bytes });
+        }
+        None => gpu.launch(&LAYER_NORM_PARAM_GRADS, &p, &[x.buffer(), stats.buffer(), dy.buffer()], &writes, gpu.groups_1d(b * d, GROUP)),
+    }
     Ok((dx, dscale, dshift))
 }
 
@@ -206,7 +219,7 @@ pub fn layer_norm_backward_for(x: &Tensor, stats: &Tensor, gamma: Option<&Tensor
     let dx = Tensor::uninit(gpu, x.shape())?;
     let p = Params { affine: if gamma.is_some() { PER_FEATURE } else { PLAIN }, ..params(rows, dim) };
     let g = gamma.map(Tensor::buffer).unwrap_or(x.buffer());
-    launch_layer_norm_backward(p, x, stats, g, dy, &dx, flavor);
+    launch_layer_norm_backward(p, x, stats, g, dy, &dx, row_textures(x, p.dim, flavor, &[x, dy]).as_deref());
     Ok(dx)
 }
 
