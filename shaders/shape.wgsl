@@ -28,6 +28,12 @@ fn index(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
     return gid.x + gid.y * groups.x * 256u;
 }
 
+// Element e of a block of `len` entries along the axis as (o, j, i): its index before the axis,
+// along it and after it.
+fn block_position(e: u32) -> vec3<u32> {
+    return vec3<u32>(e / (p.inner * p.len), (e / p.inner) % p.len, e % p.inner);
+}
+
 // dst[o, dst_off + j, i] = src[o, src_off + j, i] for j < len; src = in0, dst = out0.
 @compute @workgroup_size(256)
 fn copy_block(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
@@ -35,10 +41,8 @@ fn copy_block(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     if e >= p.n {
         return;
     }
-    let i = e % p.inner;
-    let j = (e / p.inner) % p.len;
-    let o = e / (p.inner * p.len);
-    out0[(o * p.dst_axis + p.dst_off + j) * p.inner + i] = in0[(o * p.src_axis + p.src_off + j) * p.inner + i];
+    let b = block_position(e);
+    out0[(b.x * p.dst_axis + p.dst_off + b.y) * p.inner + b.z] = in0[(b.x * p.src_axis + p.src_off + b.y) * p.inner + b.z];
 }
 
 // Up to 6 equal parts of src along an axis in one dispatch: part k (out_k) holds
@@ -49,10 +53,8 @@ fn split_parts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
     if e >= p.n {
         return;
     }
-    let i = e % p.inner;
-    let j = (e / p.inner) % p.len;
-    let o = e / (p.inner * p.len);
-    let first = (o * p.src_axis + p.src_off + j) * p.inner + i;
+    let b = block_position(e);
+    let first = (b.x * p.src_axis + p.src_off + b.y) * p.inner + b.z;
     let part = p.len * p.inner;
     out0[e] = in0[first];
     if p.parts > 1u { out1[e] = in0[first + part]; }

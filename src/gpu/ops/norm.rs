@@ -134,7 +134,7 @@ const MIN_ROW_TEXTURE_ELEMENTS: usize = 4096;
 /// Flat textures of `tensors` for the row kernels where the kernels of `flavor` read them and
 /// rows of `dim` values start on a texel.
 fn row_textures(x: &Tensor, dim: u32, flavor: KernelFlavor, tensors: &[&Tensor]) -> Option<Vec<ScratchTexture>> {
-    if dim % 4 != 0 {
+    if !dim.is_multiple_of(4) {
         return None;
     }
     flat_textures_of_at_least(x.gpu(), flavor, tensors, MIN_ROW_TEXTURE_ELEMENTS)
