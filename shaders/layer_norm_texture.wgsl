@@ -1,10 +1,11 @@
 // Layer norm (plain, affine, or with the DiT's adaLN modulation), its input gradient and the
 // modulation's gradients for CPU adapters: norm.wgsl's kernels with the same sums in the same order,
 // reading x (and dy) from flat textures (flat_texture.wgsl, appended; llvmpipe loads a texel as
-// one vector where it loads a storage buffer one value at a time), in workgroups of 8 so that
-// a few rows (one window's 25 at batch-1 sampling) still spread over every core. Rows of a
-// multiple of 4 values only (a row starts on a texel). norm_common.wgsl (appended) has the
-// parameters.
+// one vector where it loads a storage buffer one value at a time). The row kernels run one row
+// per invocation in workgroups of ROW_GROUP (norm.rs has the same constant) so that a few rows
+// (one window's 25 at batch-1 sampling) still spread over every core; the modulation's gradients
+// one (batch item, texel of 4 features) per invocation in workgroups of 64. Rows of a multiple of
+// 4 values only (a row starts on a texel). norm_common.wgsl (appended) has the parameters.
 
 @group(0) @binding(1) var x_tex: texture_2d<f32>;
 // The backward's dy; the forward binds x here again (unread).
@@ -52,7 +53,7 @@ fn store4(o: u32, v: vec4<f32>) {
 
 // out0 = (x - mean) * rstd, then * gamma + beta (affine 1) or * (1 + scale) + shift of the
 // row's batch item (affine 2); out1 = (mean, rstd) per row.
-@compute @workgroup_size(8)
+@compute @workgroup_size(ROW_GROUP)
 fn layer_norm_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let r = row_of(gid, groups);
     if r >= p.rows {
@@ -94,7 +95,7 @@ fn layer_norm_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
 }
 
 // out0 = dx = rstd * (g - mean(g) - xhat * mean(g * xhat)), g = dy * the output factor.
-@compute @workgroup_size(8)
+@compute @workgroup_size(ROW_GROUP)
 fn layer_norm_backward_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let r = row_of(gid, groups);
     if r >= p.rows {

@@ -2,8 +2,8 @@
 // affine, or followed by the DiT's adaLN modulation y = LN(x) * (1 + scale) + shift with scale
 // and shift per batch item; and the DiT's gated residual y = base + v * gate (gate per item,
 // broadcast over the tokens); each with its backward. Invocation index = gid.x + gid.y * num_workgroups.x * 64.
-// norm_common.wgsl (appended) has the parameters; norm_texture.wgsl the gated residual for CPU
-// adapters.
+// norm_common.wgsl (appended) has the parameters; for CPU adapters norm_texture.wgsl has the
+// gated residual and layer_norm_texture.wgsl the layer norm, reading flat textures.
 
 @group(0) @binding(1) var<storage, read> in0: array<f32>;
 @group(0) @binding(2) var<storage, read> in1: array<f32>;

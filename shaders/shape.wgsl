@@ -1,14 +1,15 @@
-// Data movement: block copies along one axis (slice, concat and their backwards) and row
-// gathers (embedding lookup) with a deterministic scatter-add backward.
+// Data movement: block copies along one axis (slice, concat and their backwards, split into up
+// to six parts at once) and row gathers (embedding lookup) with a deterministic scatter-add
+// backward.
 // Invocation index = gid.x + gid.y * num_workgroups.x * 256.
 
 struct Params {
     n: u32,         // invocations that do work
-    inner: u32,     // copy_block: product of the dimensions after the axis; gather: row length
-    len: u32,       // copy_block: extent of the copied range along the axis
-    src_axis: u32,  // copy_block: extent of the axis in the source
+    inner: u32,     // copy_block, split_parts: product of the dimensions after the axis; gather: row length
+    len: u32,       // copy_block, split_parts: extent of the copied range (a part) along the axis
+    src_axis: u32,  // copy_block, split_parts: extent of the axis in the source
     dst_axis: u32,  // copy_block: extent of the axis in the destination
-    src_off: u32,   // copy_block: first copied index along the source axis
+    src_off: u32,   // copy_block, split_parts: first copied index along the source axis
     dst_off: u32,   // copy_block: first written index along the destination axis
     parts: u32,     // split_parts: parts written (the outputs past them are not)
 }

@@ -43,7 +43,7 @@ fn texture_matmul_at_every_transpose_and_ragged_shape() {
     // of the 32 (or 28) x 256 workgroup block (so the last block row and column are partial, and
     // the zero padding along K matters), and a batched A times a shared B folded into one
     // product. M = 70, 33 and 1 take the 28-row block, 64 and 128 the 32-row one (see
-    // `texture_row_blocks_pad_the_fewest_rows`).
+    // `texture_row_blocks_give_the_cpu_product`).
     // Operands whose rows are multiples of 64 floats are copied into their textures instead of
     // packed, into textures one texel wider and taller than that (no power-of-two sides):
     // (64, 128, 64) copies every operand at every transpose; with (128, 64, 70) the operands
@@ -73,13 +73,14 @@ fn texture_matmul_at_every_transpose_and_ragged_shape() {
 }
 
 #[test]
-fn texture_row_blocks_pad_the_fewest_rows() {
-    // One window's 25 tokens (batch-1 sampling) and 50 take the 28-row entry points, 800 rows (a
-    // batch of 32 windows) and 64 the 32-row ones; both blocks give the CPU's product, the
-    // 28-row one with its last workgroup row partial (M = 50, transposed A included).
+fn texture_row_blocks_give_the_cpu_product() {
+    // One window's 25 tokens (batch-1 sampling) and 50 take the 28-row entry points; 800 rows (a
+    // batch of 32 windows), 64 and 225 (9 workgroup rows of 28 against 8 of 32) the 32-row ones.
+    // Both blocks give the CPU's product, the 28-row one with its last workgroup row partial
+    // (M = 50, transposed A included).
     let g = &Gpu::new().unwrap();
     let mut rng = Rng::new(14);
-    for (m, suffix) in [(25, "_r28"), (50, "_r28"), (64, ""), (800, "")] {
+    for (m, suffix) in [(25, "_r28"), (50, "_r28"), (64, ""), (225, ""), (800, "")] {
         for (ta, tb) in [(false, true), (true, false)] {
             let (k, n) = (36, 72);
             let a = rng.host(&if ta { [k, m] } else { [m, k] });
@@ -518,15 +519,17 @@ fn layer_norm_row_kernels_match_the_buffer_kernels_and_cpu() {
             g.start_profile().unwrap();
             let modulated = norm::layer_norm_modulate_for(&xg, &sg, &hg, 1e-6, flavor).unwrap();
             let (dx_mod, dscale, dshift) = norm::layer_norm_modulate_backward_for(&xg, &modulated.stats, &sg, &dyg, flavor).unwrap();
-            let ran: Vec<&str> = g.finish_profile().unwrap().iter().map(|r| r.kernel).collect();
-            let rows_kernels = flavor == KernelFlavor::Cpu && textured;
-            let row_entries = ["layer_norm_rows", "layer_norm_backward_rows", "layer_norm_param_grads_rows"];
-            assert_eq!(row_entries.map(|e| ran.contains(&e)), [rows_kernels; 3], "[{b},{t},{d}] {flavor:?}: ran {ran:?}");
             let (x_rows, dy_rows) = (xg.reshape(&[b * t, d]).unwrap(), dyg.reshape(&[b * t, d]).unwrap());
             let affine = norm::layer_norm_for(&x_rows, Some((&gg, &bg)), 1e-5, flavor).unwrap();
             let dx_affine = norm::layer_norm_backward_for(&x_rows, &affine.stats, Some(&gg), &dy_rows, flavor).unwrap();
             let plain = norm::layer_norm_for(&x_rows, None, 1e-5, flavor).unwrap();
             let dx_plain = norm::layer_norm_backward_for(&x_rows, &plain.stats, None, &dy_rows, flavor).unwrap();
+            let ran: Vec<&str> = g.finish_profile().unwrap().iter().map(|r| r.kernel).collect();
+            // Three forms forward and backward, one modulation gradient: all on the row kernels
+            // or none.
+            let count = |entry: &str| ran.iter().filter(|k| **k == entry).count();
+            let want = if flavor == KernelFlavor::Cpu && textured { [3, 3, 1] } else { [0; 3] };
+            assert_eq!(["layer_norm_rows", "layer_norm_backward_rows", "layer_norm_param_grads_rows"].map(count), want, "[{b},{t},{d}] {flavor:?}: ran {ran:?}");
             [&modulated.y, &dx_mod, &dscale, &dshift, &affine.y, &dx_affine, &plain.y, &dx_plain].map(|t| t.to_vec().unwrap()).into()
         };
         let (tex, buf) = (outputs(KernelFlavor::Cpu), outputs(KernelFlavor::Gpu));
@@ -631,12 +634,17 @@ fn slice_concat_and_gather_match_cpu() {
 #[test]
 fn split_gives_each_part_as_its_slice() {
     // Up to six parts per dispatch: 6 (one dispatch), 2 (four outputs unwritten) and 8 (a second
-    // dispatch for the last two), along the first, a middle and the last axis.
-    let g = gpu();
+    // dispatch for the last two), along the first, a middle and the last axis. Its own context,
+    // so that the profile holds only its dispatches.
+    let g = &Gpu::new().unwrap();
     let mut rng = Rng::new(15);
     for (shape, axis, n) in [(vec![2, 3072], 1, 6), (vec![2, 1024], 1, 2), (vec![3, 16, 5], 1, 8), (vec![12, 2, 3], 0, 6), (vec![2, 3, 24], 2, 8)] {
-        let x = rng.host(&shape);
-        let parts = shape::split(&x.to_gpu(g).unwrap(), axis, n).unwrap();
+        let x = rng.host(&shape).to_gpu(g).unwrap();
+        g.start_profile().unwrap();
+        let parts = shape::split(&x, axis, n).unwrap();
+        let kernels: Vec<&str> = g.finish_profile().unwrap().iter().map(|r| r.kernel).collect();
+        assert_eq!(kernels, vec!["split_parts"; n.div_ceil(6)], "{shape:?} split {n}: dispatches");
+        let x = HostTensor::new(&shape, x.to_vec().unwrap()).unwrap();
         assert_eq!(parts.len(), n);
         let len = shape[axis] / n;
         for (k, part) in parts.iter().enumerate() {

@@ -99,14 +99,16 @@ const fn texture_kernels([nn, nt, tn, tt, bias, bias_gelu]: [&'static str; 6]) -
 
 /// Rows of C per invocation of the texture kernel's entry points (matmul_codegen.rs writes one
 /// set per block); the row block is the same for the whole workgroup, so llvmpipe loads A once
-/// for all its lanes. 32 rows load A least often; 28 pad fewer rows for some M (one window's 25
-/// tokens: 28 rows of work instead of 32, 12 % less; batch-1 sampling's products).
+/// for all its lanes. Each row of workgroups reads all of B: 32 rows read it least often; 28 pad
+/// fewer rows for some M (one window's 25 tokens: 28 rows of work instead of 32, 12 % less;
+/// batch-1 sampling's products).
 pub(crate) const TEXTURE_ROW_BLOCKS: [usize; 2] = [32, 28];
 
-/// Index into [`TEXTURE_ROW_BLOCKS`] of the block that pads M to the fewest rows (the first on
-/// a tie).
+/// Index into [`TEXTURE_ROW_BLOCKS`] of the block with the fewest rows of workgroups (each reads
+/// all of B), then the fewest padded rows; the first on a tie. So 28 rows only where they take
+/// no more workgroups than 32 (M = 25, 50, 75, 100 and the like).
 fn texture_row_block(m: usize) -> usize {
-    (0..TEXTURE_ROW_BLOCKS.len()).min_by_key(|&i| m.div_ceil(TEXTURE_ROW_BLOCKS[i]) * TEXTURE_ROW_BLOCKS[i]).expect("row blocks exist")
+    (0..TEXTURE_ROW_BLOCKS.len()).min_by_key(|&i| (m.div_ceil(TEXTURE_ROW_BLOCKS[i]), m.div_ceil(TEXTURE_ROW_BLOCKS[i]) * TEXTURE_ROW_BLOCKS[i])).expect("row blocks exist")
 }
 /// vec4 column groups of C per invocation, `TEXTURE_GROUP` groups apart so that neighbouring
 /// invocations read neighbouring texels of B.
@@ -362,4 +364,27 @@ pub(crate) fn grad_products(trans_a: bool, trans_b: bool) -> [(GradOperand, bool
     let da = if trans_a { (B, trans_b, DC, true) } else { (DC, false, B, !trans_b) };
     let db = if trans_b { (DC, true, A, trans_a) } else { (A, !trans_a, DC, false) };
     [da, db]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{texture_row_block, TEXTURE, TEXTURE_ROW_BLOCKS};
+
+    #[test]
+    fn texture_row_blocks_take_28_rows_only_without_more_workgroups() {
+        let rows = |m| TEXTURE_ROW_BLOCKS[texture_row_block(m)];
+        assert_eq!([25, 50, 100, 1].map(rows), [28, 28, 28, 28]);
+        // 225 rows: 9 workgroup rows of 28 against 8 of 32; 224 and 800: whole blocks of 32.
+        assert_eq!([225, 224, 800, 64].map(rows), [32, 32, 32, 32]);
+    }
+
+    #[test]
+    fn every_texture_kernel_is_a_generated_entry_point() {
+        let wgsl = super::super::matmul_codegen::matmul_texture_wgsl();
+        for kernels in &TEXTURE {
+            for kernel in kernels.plain.iter().chain([&kernels.bias, &kernels.bias_gelu]) {
+                assert!(wgsl.contains(&format!("fn {}(", kernel.entry)), "{} is not in matmul_texture.wgsl", kernel.entry);
+            }
+        }
+    }
 }

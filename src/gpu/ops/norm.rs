@@ -33,13 +33,13 @@ const GATED_RESIDUAL: Kernel = Kernel::new(&NORM, "gated_residual", 3, 1);
 const GATE_GRAD: Kernel = Kernel::new(&NORM, "gate_grad", 2, 1);
 /// The gated residual reading base and v from flat textures (CPU adapters).
 const GATED_RESIDUAL_TEXTURE: Kernel = Kernel { shader: &NORM_TEXTURE, entry: "gated_residual", reads: 3, writes: 1, constants: &[], io: Io::TexturesIn(2) };
-/// Layer norm and its input gradient from flat textures of x (and dy), the buffer kernels'
-/// arithmetic in workgroups of `ROW_GROUP` rows (CPU adapters; rows of a multiple of 4 values).
+/// Layer norm, its input gradient and the modulation's gradients from flat textures of x (and
+/// dy), the buffer kernels' arithmetic (CPU adapters; rows of a multiple of 4 values).
 const LAYER_NORM_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_rows", reads: 4, writes: 2, constants: &[], io: Io::TexturesIn(2) };
 const LAYER_NORM_BACKWARD_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_backward_rows", reads: 4, writes: 1, constants: &[], io: Io::TexturesIn(2) };
 const LAYER_NORM_PARAM_GRADS_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_param_grads_rows", reads: 3, writes: 2, constants: &[], io: Io::TexturesIn(2) };
-/// Rows per workgroup of the row kernels (layer_norm_texture.wgsl): one SIMD batch of
-/// llvmpipe, so that one window's 25 rows are 4 workgroups.
+/// Rows per workgroup of the row kernels (`ROW_GROUP` of layer_norm_texture.wgsl, kept equal by
+/// a test): one SIMD batch of llvmpipe, so that one window's 25 rows are 4 workgroups.
 const ROW_GROUP: u32 = 8;
 
 /// `Params::affine` of the three layer-norm forms.
@@ -352,4 +352,18 @@ pub fn modulate_cpu(x: &HostTensor, scale: &HostTensor, shift: &HostTensor) -> a
         *v = *v * (1.0 + scale.data[c]) + shift.data[c];
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ROW_GROUP;
+    use crate::gpu::shaders::LAYER_NORM_TEXTURE;
+
+    #[test]
+    fn row_kernels_dispatch_the_workgroup_size_their_shader_declares() {
+        // row_of in the shader and groups_1d here must agree on the rows per workgroup.
+        let declared = format!("const ROW_GROUP: u32 = {ROW_GROUP}u;");
+        assert!(LAYER_NORM_TEXTURE.source.contains(&declared), "layer_norm_texture.wgsl must declare {declared}");
+        assert_eq!(LAYER_NORM_TEXTURE.source.matches("@workgroup_size(ROW_GROUP)").count(), 2, "both row kernels run ROW_GROUP invocations");
+    }
 }
