@@ -165,6 +165,17 @@ pub struct TaskConfig {
     /// with 1.0 a pushed 20 kg table needs ~200 N. Configs written before it read as 1.0.
     #[serde(default = "default_object_floor_friction")]
     pub object_floor_friction: f32,
+    /// Grip welds (ours, not the method's; 0 = off): while the reference holds the object with
+    /// a hand, that hand is welded to the object once it touches it, and lets go when the
+    /// reference lets go or the weld pulls harder than this many newtons (`World::set_slot_grips`).
+    /// The hand blocks have no fingers to close around what they hold. Configs written before
+    /// this field read as 0 (off).
+    #[serde(default)]
+    pub grip_weld_max_force_n: f32,
+    /// How near the object (m) a holding hand must come to be welded: a hand closes around
+    /// what is within its fingers' reach, a flat block only touches faces.
+    #[serde(default)]
+    pub grip_weld_reach_m: f32,
 }
 
 fn default_object_floor_friction() -> f32 {
@@ -184,6 +195,8 @@ impl Default for TaskConfig {
             pd_target_lead_frames: 0,
             grip_curl_rad: 0.0,
             object_floor_friction: default_object_floor_friction(),
+            grip_weld_max_force_n: 0.0,
+            grip_weld_reach_m: 0.0,
         }
     }
 }
@@ -238,6 +251,16 @@ impl TaskConfig {
             self.grip_curl_rad
         );
         ensure!(
+            self.grip_weld_max_force_n.is_finite() && self.grip_weld_max_force_n >= 0.0,
+            "grip_weld_max_force_n = {} must be a finite number >= 0",
+            self.grip_weld_max_force_n
+        );
+        ensure!(
+            self.grip_weld_reach_m.is_finite() && (0.0..=0.1).contains(&self.grip_weld_reach_m),
+            "grip_weld_reach_m = {} must lie in [0, 0.1] (a hand's reach, m)",
+            self.grip_weld_reach_m
+        );
+        ensure!(
             self.object_floor_friction.is_finite() && (0.0..=2.0).contains(&self.object_floor_friction),
             "object_floor_friction = {} must lie in [0, 2]",
             self.object_floor_friction
@@ -281,6 +304,7 @@ mod tests {
         assert_eq!(c.reward.alpha, 0.7);
         assert_eq!(c.reward.human.pos, 0.5);
         assert!(c.guided_contacts.is_empty());
+        assert_eq!((c.grip_weld_max_force_n, c.grip_weld_reach_m), (0.0, 0.0), "configs from before grip welds have them off");
         assert!(serde_json::from_str::<TaskConfig>(r#"{"rewards": {}}"#).is_err());
     }
 
@@ -297,6 +321,14 @@ mod tests {
         for curl in [-0.1, 2.0, f32::NAN] {
             let c = TaskConfig { grip_curl_rad: curl, ..TaskConfig::default() };
             assert!(format!("{}", c.validate().expect_err("curl")).contains("grip_curl_rad"), "{curl}");
+        }
+        for force in [-1.0, f32::INFINITY, f32::NAN] {
+            let c = TaskConfig { grip_weld_max_force_n: force, ..TaskConfig::default() };
+            assert!(format!("{}", c.validate().expect_err("force")).contains("grip_weld_max_force_n"), "{force}");
+        }
+        for reach in [-0.01, 0.5, f32::NAN] {
+            let c = TaskConfig { grip_weld_reach_m: reach, ..TaskConfig::default() };
+            assert!(format!("{}", c.validate().expect_err("reach")).contains("grip_weld_reach_m"), "{reach}");
         }
     }
 }

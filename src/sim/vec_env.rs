@@ -450,6 +450,12 @@ impl Env {
         targets
     }
 
+    /// The hands the reference holds the object with at the frame this policy step leads to.
+    fn holding_hands(&self) -> [bool; 2] {
+        let next = &self.reference.states[(self.t + 1).min(self.reference.states.len() - 1)];
+        [next.contact[0] >= 0.5, next.contact[1] >= 0.5]
+    }
+
     /// After the physics of a policy step: the reward and, if the episode ended, how.
     fn finish_step(&mut self, cfg: &VecEnvConfig, world: &World, slot: usize, exploded: bool) -> (f32, Option<EpisodeEnd>) {
         self.t += 1;
@@ -499,9 +505,12 @@ fn step_group(cfg: &VecEnvConfig, world: &mut World, envs: &mut [Env], actions: 
         if !live(&exploded) {
             break;
         }
-        if cfg.pd == PdMode::Kinematic {
-            for (slot, env) in envs.iter().enumerate().filter(|(_, env)| !env.finished) {
+        for (slot, env) in envs.iter().enumerate().filter(|(_, env)| !env.finished) {
+            if cfg.pd == PdMode::Kinematic {
                 env.reference.drive_kinematic(world, slot, env.t, k);
+            }
+            if cfg.task.grip_weld_max_force_n > 0.0 {
+                world.set_slot_grips(slot, env.holding_hands(), cfg.task.grip_weld_reach_m, cfg.task.grip_weld_max_force_n);
             }
         }
         world.advance();

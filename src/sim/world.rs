@@ -135,6 +135,11 @@ struct Slot {
     object_collider: Option<ColliderHandle>,
     /// Local PD target of body j relative to its parent (index 0 unused).
     targets: Vec<Quat>,
+    /// The grip weld of each hand (contact labels 0 and 1) and the body it holds by, while one
+    /// holds the object.
+    grips: [Option<(ImpulseJointHandle, usize)>; 2],
+    /// Hands whose weld pulled too hard while the reference still held (see `set_slot_grips`).
+    grip_slipped: [bool; 2],
 }
 
 /// One rapier world holding one environment ([`World::new`]) or several ([`World::shared`]).
@@ -166,7 +171,7 @@ impl World {
             .map(|(i, (humanoid, object))| {
                 ensure!(humanoid.bodies.len() == NUM_JOINTS, "humanoid has {} bodies, expected {NUM_JOINTS}", humanoid.bodies.len());
                 let origin = Vec3::new(0.0, SLOT_SPACING_M * (i as f32 - (n - 1) as f32 / 2.0), 0.0);
-                Ok(Slot { humanoid, object, origin, bodies: Vec::new(), joints: Vec::new(), object_body: None, object_collider: None, targets: vec![Quat::IDENTITY; NUM_JOINTS] })
+                Ok(Slot { humanoid, object, origin, bodies: Vec::new(), joints: Vec::new(), object_body: None, object_collider: None, targets: vec![Quat::IDENTITY; NUM_JOINTS], grips: [None; 2], grip_slipped: [false; 2] })
             })
             .collect::<Result<Vec<_>>>()?;
         let mut w = World { pd, object_floor_friction: FRICTION, physics: PhysicsWorld::new(), floor_collider: ColliderHandle::invalid(), slots };
@@ -285,6 +290,69 @@ impl World {
         }
     }
 
+    /// Grip welds (`TaskConfig::grip_weld_max_force_n`): a hand whose `hold` is set and which
+    /// comes within `reach_m` of the object (the palm, else the wrist: the bodies of its contact
+    /// label) is welded to it where it is (a fixed joint keeping their relative pose). The weld
+    /// lets go when `hold` clears or when it pulled harder than `max_force_n` (N, the linear
+    /// impulse of its last sub-step over the sub-step's length); a hand that slipped so takes
+    /// hold again only after `hold` has cleared. The hand blocks have no fingers, so this stands
+    /// in for closing a hand around what it reaches, with a hand's strength as the limit.
+    /// Returns the hands welded after the call.
+    pub fn set_slot_grips(&mut self, slot: usize, hold: [bool; 2], reach_m: f32, max_force_n: f32) -> [bool; 2] {
+        for hand in 0..2 {
+            let Some((h, _)) = self.slots[slot].grips[hand] else { continue };
+            if !hold[hand] || self.weld_pull_n(h) > max_force_n {
+                self.physics.remove_impulse_joint(h);
+                self.slots[slot].grips[hand] = None;
+                self.slots[slot].grip_slipped[hand] = hold[hand];
+            }
+        }
+        let (Some(object), Some(object_collider)) = (self.slots[slot].object_body, self.slots[slot].object_collider) else { return [false; 2] };
+        for hand in 0..2 {
+            // A hand whose weld slipped takes hold again only after the reference lets go.
+            self.slots[slot].grip_slipped[hand] &= hold[hand];
+            if !hold[hand] || self.slots[slot].grips[hand].is_some() || self.slots[slot].grip_slipped[hand] {
+                continue;
+            }
+            // The palm before the wrist: the weld holds by the body that reaches the object.
+            let Some(&body) = CONTACT_LABEL_BODIES[hand].iter().rev().find(|&&b| self.within(self.slots[slot].bodies[b], object_collider, reach_m)) else { continue };
+            let hand_body = self.slots[slot].bodies[body];
+            let relative = self.physics.bodies[object].position().inverse() * *self.physics.bodies[hand_body].position();
+            // Contacts between the welded pair would fight the weld (the palm's contact margin
+            // pushes while the weld pulls); the contact labels count a welded hand as touching.
+            let weld = FixedJointBuilder::new().local_frame1(Pose::IDENTITY).local_frame2(relative).contacts_enabled(false);
+            self.slots[slot].grips[hand] = Some((self.physics.insert_impulse_joint(hand_body, object, weld), body));
+        }
+        self.slot_grips(slot)
+    }
+
+    /// The force (N) weld `h` pulled with in the last sub-step: its linear impulse over the
+    /// sub-step's length.
+    fn weld_pull_n(&self, h: ImpulseJointHandle) -> f32 {
+        self.physics.impulse_joints.get(h).map_or(0.0, |j| Vec3::from_slice(&j.impulses[..3]).length() / self.physics.integration_parameters.dt)
+    }
+
+    /// Whether a collider of `body` is at most `reach_m` from collider `other`, where their
+    /// bodies are now (a collider's own pose is only brought up to date by the next step).
+    fn within(&self, body: RigidBodyHandle, other: ColliderHandle, reach_m: f32) -> bool {
+        let pose = |c: &Collider| match (c.parent(), c.position_wrt_parent()) {
+            (Some(b), Some(local)) => *self.physics.bodies[b].position() * *local,
+            _ => *c.position(),
+        };
+        let other = &self.physics.colliders[other];
+        let other_pose = pose(other);
+        self.physics.bodies[body].colliders().iter().any(|&c| {
+            let c = &self.physics.colliders[c];
+            // Every pair of our primitives (and compounds of them) is supported by parry.
+            rapier3d::parry::query::distance(&pose(c), c.shape(), &other_pose, other.shape()).is_ok_and(|d| d.distance <= reach_m)
+        })
+    }
+
+    /// Which hands of slot `slot` are welded to its object ([`World::set_slot_grips`]).
+    pub fn slot_grips(&self, slot: usize) -> [bool; 2] {
+        self.slots[slot].grips.map(|g| g.is_some())
+    }
+
     /// Advances one 120 Hz physics step (several sub-steps for explicit PD) and tells whether
     /// slot 0 exploded.
     pub fn step(&mut self) -> StepOutcome {
@@ -350,10 +418,17 @@ impl World {
 
     /// Which bodies of slot `slot` touch its object and the floor, whether its object touches the
     /// floor, and the hands' normal forces on the object, from the narrow phase's contact pairs
-    /// of the last step.
+    /// of the last step; a welded hand ([`World::set_slot_grips`]) touches by the body it holds
+    /// with and adds its weld's pull to its force.
     pub fn slot_contacts(&self, slot: usize) -> Contacts {
         let floor = self.touching(self.floor_collider, slot);
-        let object = self.slots[slot].object_collider.map_or(Touching::default(), |o| self.touching(o, slot));
+        let mut object = self.slots[slot].object_collider.map_or(Touching::default(), |o| self.touching(o, slot));
+        for (hand, grip) in self.slots[slot].grips.iter().enumerate() {
+            if let Some((h, body)) = *grip {
+                object.bodies |= 1 << body;
+                object.hand_force_n[hand] += self.weld_pull_n(h);
+            }
+        }
         Contacts { object: object.bodies, floor: floor.bodies, object_floor: floor.other_prop, hand_force_n: object.hand_force_n }
     }
 
@@ -416,6 +491,8 @@ impl World {
         let s = &mut self.slots[slot];
         s.bodies.clear();
         s.joints.clear();
+        s.grips = [None; 2];
+        s.grip_slipped = [false; 2];
         let kinematic = self.pd == PdMode::Kinematic;
         // Kinematic bodies touch the fixed floor only when asked to: the contact labels need it.
         let collision_types = if kinematic { ActiveCollisionTypes::default() | ActiveCollisionTypes::KINEMATIC_FIXED } else { ActiveCollisionTypes::default() };
@@ -466,6 +543,8 @@ impl World {
             self.physics.remove_body(h);
         }
         s.joints.clear();
+        s.grips = [None; 2];
+        s.grip_slipped = [false; 2];
         s.object_collider = None;
     }
 
