@@ -299,37 +299,43 @@ impl World {
     /// in for closing a hand around what it reaches, with a hand's strength as the limit.
     /// Returns the hands welded after the call.
     pub fn set_slot_grips(&mut self, slot: usize, hold: [bool; 2], reach_m: f32, max_force_n: f32) -> [bool; 2] {
-        for hand in 0..2 {
-            let Some((h, _)) = self.slots[slot].grips[hand] else { continue };
-            if !hold[hand] || self.weld_pull_n(h) > max_force_n {
-                self.physics.remove_impulse_joint(h);
-                self.slots[slot].grips[hand] = None;
-                self.slots[slot].grip_slipped[hand] = hold[hand];
+        for (hand, &holds) in hold.iter().enumerate() {
+            self.release_grip_unless(slot, hand, holds, max_force_n);
+            if holds {
+                self.take_grip(slot, hand, reach_m);
             }
-        }
-        let (Some(object), Some(object_collider)) = (self.slots[slot].object_body, self.slots[slot].object_collider) else { return [false; 2] };
-        for hand in 0..2 {
-            // A hand whose weld slipped takes hold again only after the reference lets go.
-            self.slots[slot].grip_slipped[hand] &= hold[hand];
-            if !hold[hand] || self.slots[slot].grips[hand].is_some() || self.slots[slot].grip_slipped[hand] {
-                continue;
-            }
-            // The palm before the wrist: the weld holds by the body that reaches the object.
-            let Some(&body) = CONTACT_LABEL_BODIES[hand].iter().rev().find(|&&b| self.within(self.slots[slot].bodies[b], object_collider, reach_m)) else { continue };
-            let hand_body = self.slots[slot].bodies[body];
-            let relative = self.physics.bodies[object].position().inverse() * *self.physics.bodies[hand_body].position();
-            // Contacts between the welded pair would fight the weld (the palm's contact margin
-            // pushes while the weld pulls); the contact labels count a welded hand as touching.
-            let weld = FixedJointBuilder::new().local_frame1(Pose::IDENTITY).local_frame2(relative).contacts_enabled(false);
-            self.slots[slot].grips[hand] = Some((self.physics.insert_impulse_joint(hand_body, object, weld), body));
         }
         self.slot_grips(slot)
     }
 
-    /// The force (N) weld `h` pulled with in the last sub-step: its linear impulse over the
-    /// sub-step's length.
-    fn weld_pull_n(&self, h: ImpulseJointHandle) -> f32 {
-        self.physics.impulse_joints.get(h).map_or(0.0, |j| Vec3::from_slice(&j.impulses[..3]).length() / self.physics.integration_parameters.dt)
+    /// Removes hand `hand`'s weld unless the reference `holds` and it pulled at most
+    /// `max_force_n`; one that slipped while the reference held is marked so, and the mark
+    /// clears once the reference lets go.
+    fn release_grip_unless(&mut self, slot: usize, hand: usize, holds: bool, max_force_n: f32) {
+        let s = &mut self.slots[slot];
+        s.grip_slipped[hand] &= holds;
+        let Some((h, _)) = s.grips[hand] else { return };
+        let pull_n = weld_pull_n(&self.physics, h);
+        if !holds || pull_n > max_force_n {
+            self.physics.remove_impulse_joint(h);
+            s.grips[hand] = None;
+            s.grip_slipped[hand] = holds;
+        }
+    }
+
+    /// Welds hand `hand` to the object where it is if it has no weld, has not slipped, and its
+    /// palm (else its wrist) is within `reach_m` of the object.
+    fn take_grip(&mut self, slot: usize, hand: usize, reach_m: f32) {
+        let s = &self.slots[slot];
+        let (Some(object), Some(object_collider), None, false) = (s.object_body, s.object_collider, s.grips[hand], s.grip_slipped[hand]) else { return };
+        let Some(&body) = CONTACT_LABEL_BODIES[hand].iter().rev().find(|&&b| self.within(s.bodies[b], object_collider, reach_m)) else { return };
+        let hand_body = s.bodies[body];
+        let relative = self.physics.bodies[object].position().inverse() * *self.physics.bodies[hand_body].position();
+        // Contacts between the welded pair would fight the weld (the palm's contact margin
+        // pushes while the weld pulls); the contact labels count a welded hand as touching.
+        let weld = FixedJointBuilder::new().local_frame1(Pose::IDENTITY).local_frame2(relative).contacts_enabled(false);
+        let handle = self.physics.insert_impulse_joint(hand_body, object, weld);
+        self.slots[slot].grips[hand] = Some((handle, body));
     }
 
     /// Whether a collider of `body` is at most `reach_m` from collider `other`, where their
@@ -426,7 +432,7 @@ impl World {
         for (hand, grip) in self.slots[slot].grips.iter().enumerate() {
             if let Some((h, body)) = *grip {
                 object.bodies |= 1 << body;
-                object.hand_force_n[hand] += self.weld_pull_n(h);
+                object.hand_force_n[hand] += weld_pull_n(&self.physics, h);
             }
         }
         Contacts { object: object.bodies, floor: floor.bodies, object_floor: floor.other_prop, hand_force_n: object.hand_force_n }
@@ -600,6 +606,12 @@ struct Touching {
     bodies: u32,
     other_prop: bool,
     hand_force_n: [f32; 2],
+}
+
+/// The force (N) weld `h` pulled with in the last sub-step: its linear impulse over the
+/// sub-step's length.
+fn weld_pull_n(physics: &PhysicsWorld, h: ImpulseJointHandle) -> f32 {
+    physics.impulse_joints.get(h).map_or(0.0, |j| Vec3::from_slice(&j.impulses[..3]).length() / physics.integration_parameters.dt)
 }
 
 /// A body's inertia tensor about its centre of mass with its joint's armature added (kg·m²).
