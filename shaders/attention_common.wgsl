@@ -10,7 +10,7 @@ struct Params {
     scale: f32,     // softmax scale, 1 / sqrt(head_dim)
     has_mask: u32,
     causal: u32,
-    _pad0: u32,
+    write_probs: u32, // attention_forward_short: whether P goes to out1 (a backward needs it)
 }
 
 // Each source also declares `in1` (forward: the mask; backward: P [B, H, T, T]) and `in3`
@@ -83,6 +83,65 @@ fn attention_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
         var acc = vec4<f32>(0.0);
         for (var j = 0u; j < p.tokens; j++) {
             acc = fma(vec4<f32>(out1[prow + j]), qkv_at(b, j, 2u, h, d), acc);
+        }
+        out0[o + d] = acc;
+    }
+}
+
+// Most tokens attention_forward_short keeps one query row's scores for.
+const SHORT_TOKENS: u32 = 32u;
+
+// attention_forward for at most SHORT_TOKENS tokens: the row's scores and probabilities stay in
+// the invocation's own array instead of going through out1 (on llvmpipe every storage access is
+// a per-lane gather or scatter), and P is written only where a backward needs it. The same
+// arithmetic in the same order, so the same values.
+@compute @workgroup_size(64)
+fn attention_forward_short(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let row = row_index(gid, groups);
+    if row >= p.batch * p.heads * p.tokens {
+        return;
+    }
+    let t_h_b = token_head_item(row);
+    let i = t_h_b.x;
+    let h = t_h_b.y;
+    let b = t_h_b.z;
+    var e: array<f32, SHORT_TOKENS>;
+    var mx = -3.4e38;
+    for (var j = 0u; j < p.tokens; j++) {
+        var s = -3.4e38;
+        let visible = p.causal == 0u || j <= i;
+        if visible && (p.has_mask == 0u || in1[b * p.tokens + j] > 0.5) {
+            var acc = vec4<f32>(0.0);
+            for (var d = 0u; d < p.head_dim; d++) {
+                acc = fma(qkv_at(b, i, 0u, h, d), qkv_at(b, j, 1u, h, d), acc);
+            }
+            s = (acc.x + acc.y + acc.z + acc.w) * p.scale;
+            mx = max(mx, s);
+        }
+        e[j] = s;
+    }
+    var total = 0.0;
+    for (var j = 0u; j < p.tokens; j++) {
+        var x = 0.0;
+        if e[j] > -3.0e38 {
+            x = exp(e[j] - mx);
+        }
+        e[j] = x;
+        total += x;
+    }
+    let inv = select(0.0, 1.0 / total, total > 0.0);
+    let prow = row * p.tokens;
+    for (var j = 0u; j < p.tokens; j++) {
+        e[j] *= inv;
+        if p.write_probs != 0u {
+            out1[prow + j] = e[j];
+        }
+    }
+    let o = out_offset(b, i, h);
+    for (var d = 0u; d < p.head_dim; d++) {
+        var acc = vec4<f32>(0.0);
+        for (var j = 0u; j < p.tokens; j++) {
+            acc = fma(vec4<f32>(e[j]), qkv_at(b, j, 2u, h, d), acc);
         }
         out0[o + d] = acc;
     }

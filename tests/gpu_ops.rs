@@ -556,6 +556,11 @@ fn attention_with_and_without_mask_matches_cpu() {
         let got = attention::attention_for(&qg, heads, Some(&mg), false, flavor).unwrap();
         assert_close(&format!("{flavor:?} masked attention"), &got.y.to_vec().unwrap(), &attention::attention_cpu(&qkv, heads, Some(&mask)).unwrap().data);
     }
+    // Without the probabilities (sampling) the same output, bit for bit.
+    for flavor in [KernelFlavor::Cpu, KernelFlavor::Gpu] {
+        let with = attention::attention_for(&qg, heads, Some(&mg), false, flavor).unwrap().y.to_vec().unwrap();
+        assert_eq!(attention::attention_output_for(&qg, heads, Some(&mg), false, flavor).unwrap().to_vec().unwrap(), with, "{flavor:?}");
+    }
     // Same arithmetic in the same order: the two kernels agree bit for bit, probabilities too.
     let (tex, buf) = (attention::attention_for(&qg, heads, Some(&mg), false, KernelFlavor::Cpu).unwrap(), attention::attention_for(&qg, heads, Some(&mg), false, KernelFlavor::Gpu).unwrap());
     assert_eq!((tex.y.to_vec().unwrap(), tex.probs.to_vec().unwrap()), (buf.y.to_vec().unwrap(), buf.probs.to_vec().unwrap()));
@@ -566,6 +571,14 @@ fn attention_with_and_without_mask_matches_cpu() {
     let (tex_grad, buf_grad) = (grads(KernelFlavor::Cpu), grads(KernelFlavor::Gpu));
     assert!(tex_grad.iter().any(|v| *v != 0.0), "the backward wrote no gradient");
     assert_eq!(tex_grad, buf_grad, "the texture and buffer backward kernels differ");
+    // Beyond 32 tokens the general kernel, with and without the probabilities.
+    let long = rng.host(&[1, 40, 3 * d]).map(|v| v * 2.0);
+    let long_gpu = long.to_gpu(g).unwrap();
+    let want = attention::attention_cpu(&long, heads, None).unwrap().data;
+    for flavor in [KernelFlavor::Cpu, KernelFlavor::Gpu] {
+        assert_close(&format!("{flavor:?} attention over 40 tokens"), &attention::attention_for(&long_gpu, heads, None, false, flavor).unwrap().y.to_vec().unwrap(), &want);
+        assert_close(&format!("{flavor:?} attention output over 40 tokens"), &attention::attention_output_for(&long_gpu, heads, None, false, flavor).unwrap().to_vec().unwrap(), &want);
+    }
     assert!(attention::attention(&qg, 5, None).is_err(), "12 features do not split into 5 heads");
     assert!(attention::attention(&qg, 2, None).is_err(), "heads of 6 features are not a multiple of 4");
 }

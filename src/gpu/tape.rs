@@ -313,6 +313,9 @@ impl Tape {
 
     /// Attention with an optional causal mask; see [`attention::attention_with`].
     pub fn attention_with(&mut self, qkv: &Var, heads: usize, key_mask: Option<&Tensor>, causal: bool) -> anyhow::Result<Var> {
+        if !self.records(&[qkv]) {
+            return Ok(self.constant(&attention::attention_output_for(&qkv.value, heads, key_mask, causal, qkv.value.gpu().flavor())?));
+        }
         let out = attention::attention_with(&qkv.value, heads, key_mask, causal)?;
         Ok(self.record(out.y, &[qkv], || Op::Attention { qkv: qkv.value.clone(), probs: out.probs, heads }))
     }

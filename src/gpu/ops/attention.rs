@@ -23,13 +23,19 @@ struct Params {
     scale: f32,
     has_mask: u32,
     causal: u32,
-    _pad: u32,
+    write_probs: u32,
 }
 
 const FORWARD: Kernel = Kernel::new(&ATTENTION, "attention_forward", 2, 2);
-/// The forward reading qkv from a texture (CPU adapters, where texture loads are vectorised);
-/// its second input is dO's texture slot of the backward, unused (bound to qkv's texture).
+/// The forward for at most [`SHORT_TOKENS`] tokens (each query row's scores in the invocation's
+/// own array, P written only when asked).
+const FORWARD_SHORT: Kernel = Kernel::new(&ATTENTION, "attention_forward_short", 2, 2);
+/// The forwards reading qkv from a texture (CPU adapters, where texture loads are vectorised);
+/// their second input is dO's texture slot of the backward, unused (bound to qkv's texture).
 const FORWARD_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_forward", reads: 3, writes: 2, constants: &[], io: Io::TexturesIn(2) };
+const FORWARD_SHORT_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_forward_short", reads: 3, writes: 2, constants: &[], io: Io::TexturesIn(2) };
+/// Most tokens the short forward takes (`SHORT_TOKENS` of attention_common.wgsl).
+const SHORT_TOKENS: usize = 32;
 const BACKWARD_Q: Kernel = Kernel::new(&ATTENTION, "attention_backward_q", 3, 2);
 const BACKWARD_KV: Kernel = Kernel::new(&ATTENTION, "attention_backward_kv", 4, 1);
 /// The backward kernels reading qkv and dO from textures (CPU adapters), P and dS from buffers.
@@ -64,7 +70,7 @@ fn params(b: usize, t: usize, d: usize, heads: usize, has_mask: bool, causal: bo
         scale: 1.0 / (head_dim as f32).sqrt(),
         has_mask: has_mask as u32,
         causal: causal as u32,
-        _pad: 0,
+        write_probs: 1,
     }
 }
 
@@ -82,23 +88,45 @@ pub fn attention_with(qkv: &Tensor, heads: usize, mask: Option<&Tensor>, causal:
 /// adapters qkv is read from a texture (~27 % faster on lavapipe at the DiT's shapes), on GPUs
 /// from its buffer. Tests exercise both families on any adapter.
 pub fn attention_for(qkv: &Tensor, heads: usize, mask: Option<&Tensor>, causal: bool, flavor: KernelFlavor) -> anyhow::Result<AttentionOut> {
+    let (b, t, _) = dims(qkv.shape(), heads, mask.map(Tensor::shape))?;
+    let probs = Tensor::uninit(qkv.gpu(), &[b, heads, t, t])?;
+    let y = forward(qkv, heads, mask, causal, flavor, Some(&probs))?;
+    Ok(AttentionOut { y, probs })
+}
+
+/// The output of [`attention_for`] without the probabilities, for a forward no backward follows
+/// (sampling): up to [`SHORT_TOKENS`] tokens nothing is written but the output.
+pub fn attention_output_for(qkv: &Tensor, heads: usize, mask: Option<&Tensor>, causal: bool, flavor: KernelFlavor) -> anyhow::Result<Tensor> {
+    forward(qkv, heads, mask, causal, flavor, None)
+}
+
+/// The forward dispatch: the short kernel up to [`SHORT_TOKENS`] tokens (writing P only into
+/// `probs`, if given), else the general one (P into `probs` or into scratch).
+fn forward(qkv: &Tensor, heads: usize, mask: Option<&Tensor>, causal: bool, flavor: KernelFlavor, probs: Option<&Tensor>) -> anyhow::Result<Tensor> {
     let (b, t, d) = dims(qkv.shape(), heads, mask.map(Tensor::shape))?;
     let gpu = qkv.gpu();
     let y = Tensor::uninit(gpu, &[b, t, d])?;
-    let probs = Tensor::uninit(gpu, &[b, heads, t, t])?;
+    let short = t <= SHORT_TOKENS;
+    let scratch = match (probs, short) {
+        (None, false) => Some(Tensor::uninit(gpu, &[b, heads, t, t])?),
+        _ => None,
+    };
+    // Unwritten by the short kernel without `probs`: the output's buffer fills the binding.
+    let probs_out = probs.or(scratch.as_ref()).map_or(y.buffer(), Tensor::buffer);
     let m = mask.map(Tensor::buffer).unwrap_or(qkv.buffer());
-    let p = params(b, t, d, heads, mask.is_some(), causal);
+    let p = Params { write_probs: u32::from(probs.is_some()), ..params(b, t, d, heads, mask.is_some(), causal) };
     let groups = gpu.groups_1d(b * heads * t, 64);
     if reads_qkv_texture(gpu, flavor, b * t, d) {
         let texture = stored_texture(gpu, qkv, (b * t, 3 * d), b * t);
         let reads = [wgpu::BindingResource::TextureView(texture.view()), wgpu::BindingResource::TextureView(texture.view()), m.as_entire_binding()];
-        let writes = [y.buffer().as_entire_binding(), probs.buffer().as_entire_binding()];
-        let cost = Cost { flops: None, bytes: texture.bytes() + m.size() + y.buffer().size() + probs.buffer().size() };
-        gpu.launch_bound(&FORWARD_TEXTURE, &p, &reads, &writes, groups, cost);
+        let writes = [y.buffer().as_entire_binding(), probs_out.as_entire_binding()];
+        let p_bytes = if p.write_probs == 1 || !short { (b * heads * t * t * 4) as u64 } else { 0 };
+        let cost = Cost { flops: None, bytes: texture.bytes() + m.size() + y.buffer().size() + p_bytes };
+        gpu.launch_bound(if short { &FORWARD_SHORT_TEXTURE } else { &FORWARD_TEXTURE }, &p, &reads, &writes, groups, cost);
     } else {
-        gpu.launch(&FORWARD, &p, &[qkv.buffer(), m], &[y.buffer(), probs.buffer()], groups);
+        gpu.launch(if short { &FORWARD_SHORT } else { &FORWARD }, &p, &[qkv.buffer(), m], &[y.buffer(), probs_out], groups);
     }
-    Ok(AttentionOut { y, probs })
+    Ok(y)
 }
 
 /// Whether the kernels for `flavor` read the packed qkv of `rows` tokens from a texture: on CPU
