@@ -18,7 +18,7 @@ struct Params {
     a_batch_stride: u32,
     b_batch_stride: u32,
     c_batch_stride: u32,
-    _pad: u32,
+    gate_rows: u32, // `_bias_gated` entry points: rows of C per row of the gate
 }
 
 @group(0) @binding(0) var<uniform> p: Params;

@@ -4,7 +4,8 @@
 mod gpu_common;
 use gpu_common::{assert_close, assert_close_tol, gpu, Rng};
 use hoi_gpu::gpu::ops::elementwise::{self as ew, Binary, Unary};
-use hoi_gpu::gpu::ops::matmul::{linear_gelu, matmul, matmul_bias, matmul_cpu, matmul_using, matmul_with, MatmulKernel};
+use hoi_gpu::gpu::ops::matmul::{linear_gated_residual, linear_gelu, matmul, matmul_bias, matmul_cpu, matmul_using, matmul_with, MatmulKernel};
+use hoi_gpu::gpu::ops::norm::gated_residual;
 use hoi_gpu::gpu::optim::ema_update;
 use hoi_gpu::gpu::{AdamW, AdamWConfig, Gpu, HostTensor, KernelFlavor, Tolerance};
 use hoi_gpu::nn::dit::DitConfig;
@@ -191,6 +192,36 @@ fn linear_gelu_equals_the_layer_followed_by_gelu() {
     let (a, b) = (rng.host(&[3, 4]).to_gpu(g).unwrap(), rng.host(&[5, 4]).to_gpu(g).unwrap());
     let err = linear_gelu(&a, &b, &rng.host(&[4]).to_gpu(g).unwrap()).unwrap_err();
     assert!(err.to_string().contains("bias must have shape [5]"), "{err}");
+}
+
+#[test]
+fn linear_gated_residual_equals_the_layer_followed_by_the_gated_residual() {
+    // Fused into the texture kernel's store (>= 25 rows on lavapipe; 28- and 32-row blocks, a
+    // last partial column group) or run after the product: bit for bit x · Wᵀ + b followed by
+    // the gated residual kernel, and close to the CPU's base + (x · Wᵀ + b) · gate.
+    let g = gpu();
+    let mut rng = Rng::new(14);
+    for (sa, n) in [(vec![1, 25, 512], 512), (vec![2, 25, 64], 70), (vec![32, 25, 128], 128), (vec![2, 3, 64], 70)] {
+        let (b_items, rows) = (sa[0], sa[0] * sa[1]);
+        let (x, w, bias) = (rng.host(&sa), rng.host(&[n, sa[2]]), rng.host(&[n]));
+        let (base, gate) = (rng.host(&[sa[0], sa[1], n]), rng.host(&[b_items, n]));
+        let [xg, wg, biasg, baseg, gateg] = [&x, &w, &bias, &base, &gate].map(|t| t.to_gpu(g).unwrap());
+        let got = linear_gated_residual(&xg, &wg, &biasg, &baseg, &gateg).unwrap().to_vec().unwrap();
+        let separate = gated_residual(&baseg, &matmul_bias(&xg, &wg, false, true, &biasg).unwrap(), &gateg).unwrap().to_vec().unwrap();
+        assert!(got == separate, "{sa:?} x [{n}, ..]: the fused gated residual differs from layer + gated residual");
+        let product = matmul_cpu(&x, &w, false, true).unwrap();
+        let tokens = rows / b_items;
+        let want: Vec<f32> = (0..rows * n).map(|i| {
+            let (row, col) = (i / n, i % n);
+            base.data[i] + (product.data[i] + bias.data[col]) * gate.data[(row / tokens) * n + col]
+        }).collect();
+        assert_close(&format!("linear_gated_residual {sa:?} x [{n}, ..]"), &got, &want);
+    }
+    let (x, w, bias) = (rng.host(&[1, 3, 4]).to_gpu(g).unwrap(), rng.host(&[5, 4]).to_gpu(g).unwrap(), rng.host(&[5]).to_gpu(g).unwrap());
+    let err = linear_gated_residual(&x, &w, &bias, &rng.host(&[1, 3, 4]).to_gpu(g).unwrap(), &rng.host(&[1, 5]).to_gpu(g).unwrap()).unwrap_err();
+    assert!(err.to_string().contains("base [1, 3, 4] must have the product's shape [1, 3, 5]"), "{err}");
+    let err = linear_gated_residual(&x, &w, &bias, &rng.host(&[1, 3, 5]).to_gpu(g).unwrap(), &rng.host(&[2, 5]).to_gpu(g).unwrap()).unwrap_err();
+    assert!(err.to_string().contains("the gate [B, 5]"), "{err}");
 }
 
 #[test]

@@ -178,6 +178,18 @@ impl Tape {
         Ok(Var { node: None, value: matmul::linear_gelu(&x.value, &w.value, &bias.value)? })
     }
 
+    /// `base + (x · wᵀ + bias) · gate` (a DiT block's output projection and its gated residual).
+    /// Recorded for a backward it is the product and the gated residual, whose backward needs
+    /// the projection; otherwise one fused product where the kernel has it
+    /// ([`matmul::linear_gated_residual`]).
+    pub fn linear_gated_residual(&mut self, x: &Var, w: &Var, bias: &Var, base: &Var, gate: &Var) -> anyhow::Result<Var> {
+        if self.records(&[x, w, bias, base, gate]) {
+            let v = self.matmul_bias(x, w, false, true, bias)?;
+            return self.gated_residual(base, &v, gate);
+        }
+        Ok(Var { node: None, value: matmul::linear_gated_residual(&x.value, &w.value, &bias.value, &base.value, &gate.value)? })
+    }
+
     /// Broadcasting `a (op) b`.
     pub fn binary(&mut self, a: &Var, b: &Var, op: Binary) -> anyhow::Result<Var> {
         let y = ew::binary(&a.value, &b.value, op)?;

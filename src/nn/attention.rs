@@ -35,8 +35,20 @@ impl MultiHeadAttention {
     /// x [B, T, D] → [B, T, D]. `key_valid` [B, T] holds 1 for real tokens and 0 for padding;
     /// padded keys get no attention weight.
     pub fn forward(&self, g: &mut Graph, x: &Var, key_valid: Option<&Tensor>) -> Result<Var> {
-        let qkv = self.qkv.forward(g, x)?;
-        let heads = g.tape.attention_with(&qkv, self.n_heads, key_valid, self.causal)?;
+        let heads = self.heads(g, x, key_valid)?;
         self.proj.forward(g, &heads)
+    }
+
+    /// `base + forward(x) · gate` (a DiT block's gated residual), the projection and the residual
+    /// fused at inference ([`Linear::forward_gated_residual`]).
+    pub fn forward_gated_residual(&self, g: &mut Graph, x: &Var, key_valid: Option<&Tensor>, base: &Var, gate: &Var) -> Result<Var> {
+        let heads = self.heads(g, x, key_valid)?;
+        self.proj.forward_gated_residual(g, &heads, base, gate)
+    }
+
+    /// The heads' outputs, concatenated, before the output projection.
+    fn heads(&self, g: &mut Graph, x: &Var, key_valid: Option<&Tensor>) -> Result<Var> {
+        let qkv = self.qkv.forward(g, x)?;
+        g.tape.attention_with(&qkv, self.n_heads, key_valid, self.causal)
     }
 }

@@ -60,12 +60,10 @@ impl DitBlock {
         let [shift1, scale1, gate1, shift2, scale2, gate2]: [Var; 6] =
             g.tape.split(ada, 1, 6)?.try_into().expect("split into 6 gives 6 parts");
         let m1 = g.tape.layer_norm_modulate(x, &scale1, &shift1, ADALN_EPS)?;
-        let a = self.attn.forward(g, &m1, key_valid)?;
-        let h = g.tape.gated_residual(x, &a, &gate1)?;
+        let h = self.attn.forward_gated_residual(g, &m1, key_valid, x, &gate1)?;
 
         let m2 = g.tape.layer_norm_modulate(&h, &scale2, &shift2, ADALN_EPS)?;
-        let f = self.mlp.forward(g, &m2)?;
-        g.tape.gated_residual(&h, &f, &gate2)
+        self.mlp.forward_gated_residual(g, &m2, &h, &gate2)
     }
 }
 

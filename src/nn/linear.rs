@@ -50,6 +50,22 @@ impl Linear {
         }
     }
 
+    /// `base + layer(x) · gate` (a DiT block's gated residual, gate [B, out] per batch item),
+    /// fused into the product at inference.
+    pub fn forward_gated_residual(&self, g: &mut Graph, x: &Var, base: &Var, gate: &Var) -> Result<Var> {
+        match self.bias {
+            Some(b) => {
+                let w = self.weight_for(g, x)?;
+                let b = g.param(b);
+                g.tape.linear_gated_residual(x, &w, &b, base, gate)
+            }
+            None => {
+                let y = self.forward(g, x)?;
+                g.tape.gated_residual(base, &y, gate)
+            }
+        }
+    }
+
     /// The weight, once `x` is checked to have the layer's input features.
     fn weight_for(&self, g: &mut Graph, x: &Var) -> Result<Var> {
         ensure!(

@@ -23,12 +23,24 @@ impl Mlp {
     }
 
     pub fn forward(&self, g: &mut Graph, x: &Var) -> Result<Var> {
-        let h = if self.activation == Unary::Gelu {
-            self.fc1.forward_gelu(g, x)?
+        let h = self.hidden(g, x)?;
+        self.fc2.forward(g, &h)
+    }
+
+    /// `base + forward(x) · gate` (a DiT block's gated residual), fc2 and the residual fused at
+    /// inference ([`Linear::forward_gated_residual`]).
+    pub fn forward_gated_residual(&self, g: &mut Graph, x: &Var, base: &Var, gate: &Var) -> Result<Var> {
+        let h = self.hidden(g, x)?;
+        self.fc2.forward_gated_residual(g, &h, base, gate)
+    }
+
+    /// act(fc1(x)), GELU fused into the product at inference.
+    fn hidden(&self, g: &mut Graph, x: &Var) -> Result<Var> {
+        if self.activation == Unary::Gelu {
+            self.fc1.forward_gelu(g, x)
         } else {
             let h = self.fc1.forward(g, x)?;
-            g.tape.unary(&h, self.activation)?
-        };
-        self.fc2.forward(g, &h)
+            g.tape.unary(&h, self.activation)
+        }
     }
 }

@@ -20,7 +20,8 @@ struct Params {
     a_batch_stride: u32,
     b_batch_stride: u32,
     c_batch_stride: u32,
-    _pad: u32,
+    /// The `_bias_gated` texture kernels: rows of C per row of the gate (0 elsewhere).
+    gate_rows: u32,
 }
 
 /// Operand layout of a matmul: shapes resolved into batch, M, N, K and batch strides.
@@ -79,22 +80,32 @@ const fn kernels(shader: &'static crate::gpu::shaders::Shader, entry: &'static s
 struct TextureKernels {
     /// By transposes (index: 2·trans_a + trans_b).
     plain: [Kernel; 4],
-    /// x · Wᵀ + b (inputs: A's and B's textures, the bias buffer), and then GELU.
+    /// x · Wᵀ + b (inputs: A's and B's textures, the bias buffer), then GELU, or the gated
+    /// residual (two more inputs: the residual and the gate).
     bias: Kernel,
     bias_gelu: Kernel,
+    bias_gated: Kernel,
 }
 
 /// Per row block of [`TEXTURE_ROW_BLOCKS`], in that order.
 const TEXTURE: [TextureKernels; 2] = [
-    texture_kernels(["matmul_texture_nn", "matmul_texture_nt", "matmul_texture_tn", "matmul_texture_tt", "matmul_texture_nt_bias", "matmul_texture_nt_bias_gelu"]),
-    texture_kernels(["matmul_texture_nn_r28", "matmul_texture_nt_r28", "matmul_texture_tn_r28", "matmul_texture_tt_r28", "matmul_texture_nt_bias_r28", "matmul_texture_nt_bias_gelu_r28"]),
+    texture_kernels(["matmul_texture_nn", "matmul_texture_nt", "matmul_texture_tn", "matmul_texture_tt", "matmul_texture_nt_bias", "matmul_texture_nt_bias_gelu", "matmul_texture_nt_bias_gated"]),
+    texture_kernels([
+        "matmul_texture_nn_r28",
+        "matmul_texture_nt_r28",
+        "matmul_texture_tn_r28",
+        "matmul_texture_tt_r28",
+        "matmul_texture_nt_bias_r28",
+        "matmul_texture_nt_bias_gelu_r28",
+        "matmul_texture_nt_bias_gated_r28",
+    ]),
 ];
 
-const fn texture_kernels([nn, nt, tn, tt, bias, bias_gelu]: [&'static str; 6]) -> TextureKernels {
+const fn texture_kernels([nn, nt, tn, tt, bias, bias_gelu, bias_gated]: [&'static str; 7]) -> TextureKernels {
     const fn kernel(entry: &'static str, reads: u32) -> Kernel {
         Kernel { shader: &MATMUL_TEXTURE, entry, reads, writes: 1, constants: &[], io: Io::TexturesIn(2) }
     }
-    TextureKernels { plain: [kernel(nn, 2), kernel(nt, 2), kernel(tn, 2), kernel(tt, 2)], bias: kernel(bias, 3), bias_gelu: kernel(bias_gelu, 3) }
+    TextureKernels { plain: [kernel(nn, 2), kernel(nt, 2), kernel(tn, 2), kernel(tt, 2)], bias: kernel(bias, 3), bias_gelu: kernel(bias_gelu, 3), bias_gated: kernel(bias_gated, 5) }
 }
 
 /// Rows of C per invocation of the texture kernel's entry points (matmul_codegen.rs writes one
@@ -163,7 +174,7 @@ impl Folded {
             a_batch_stride: if self.a_batched { (s.m * s.k) as u32 } else { 0 },
             b_batch_stride: if s.b_batched { (s.k * s.n) as u32 } else { 0 },
             c_batch_stride: (self.m * s.n) as u32,
-            _pad: 0,
+            gate_rows: 0,
         }
     }
 
@@ -231,6 +242,28 @@ pub fn linear_gelu(x: &Tensor, w: &Tensor, bias: &Tensor) -> anyhow::Result<Tens
     run(x, w, false, true, f, kernel, Epilogue::BiasGelu(bias))
 }
 
+/// `base + (x · Wᵀ + bias) · gate`, x [B, T, K], W [N, K], bias [N], base [B, T, N], gate
+/// [B, N] broadcast over the T tokens: a DiT block's output projection (of attention or MLP) with
+/// its gated residual, where no backward needs the projection. The texture kernel does both as
+/// it stores the product, with the gated residual kernel's formula; other kernels add the bias,
+/// then run that kernel.
+pub fn linear_gated_residual(x: &Tensor, w: &Tensor, bias: &Tensor, base: &Tensor, gate: &Tensor) -> anyhow::Result<Tensor> {
+    let f = Folded::new(matmul_shape(x.shape(), w.shape(), false, true)?, false);
+    ensure!(bias.shape() == [f.s.n], "linear bias must have shape [{}] (the layer's outputs), got {:?}", f.s.n, bias.shape());
+    ensure!(base.shape() == f.s.out_shape.as_slice(), "gated residual: base {:?} must have the product's shape {:?}", base.shape(), f.s.out_shape);
+    let items = gate.shape().first().copied().unwrap_or(0);
+    ensure!(
+        x.shape().len() == 3 && gate.shape() == [x.shape()[0], f.s.n],
+        "gated residual: x must be [B, T, K] and the gate [B, {}], got x {:?}, gate {:?}",
+        f.s.n,
+        x.shape(),
+        gate.shape()
+    );
+    let kernel = f.choose(false, true, x.gpu(), x.gpu().flavor(), true);
+    let gate_rows = f.m / items.max(1);
+    run(x, w, false, true, f, kernel, Epilogue::BiasGated { bias, base, gate, gate_rows })
+}
+
 /// The kernel [`matmul`] runs for operands of these shapes on `gpu`, and the storage-buffer
 /// kernel it would run without the texture path (the two are the same on GPUs), for benchmarks.
 pub fn kernel_choice(gpu: &Gpu, a: &[usize], b: &[usize], trans_a: bool, trans_b: bool) -> anyhow::Result<(MatmulKernel, MatmulKernel)> {
@@ -248,19 +281,21 @@ pub fn matmul_using(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, kernel
     run(a, b, trans_a, trans_b, f, kernel, Epilogue::Store)
 }
 
-/// What follows the product: nothing, a bias [N] on every row, or the bias and then GELU.
+/// What follows the product: nothing, a bias [N] on every row, the bias and then GELU, or the
+/// bias and then a gated residual (`base + v · gate`, one gate row per `gate_rows` rows).
 #[derive(Clone, Copy)]
 enum Epilogue<'a> {
     Store,
     Bias(&'a Tensor),
     BiasGelu(&'a Tensor),
+    BiasGated { bias: &'a Tensor, base: &'a Tensor, gate: &'a Tensor, gate_rows: usize },
 }
 
 impl<'a> Epilogue<'a> {
     fn bias(self) -> Option<&'a Tensor> {
         match self {
             Epilogue::Store => None,
-            Epilogue::Bias(b) | Epilogue::BiasGelu(b) => Some(b),
+            Epilogue::Bias(b) | Epilogue::BiasGelu(b) | Epilogue::BiasGated { bias: b, .. } => Some(b),
         }
     }
 }
@@ -294,13 +329,14 @@ fn finish(out: Tensor, epilogue: Epilogue) -> anyhow::Result<Tensor> {
         Epilogue::Store => Ok(out),
         Epilogue::Bias(bias) => add(&out, bias),
         Epilogue::BiasGelu(bias) => unary(&add(&out, bias)?, Unary::Gelu),
+        Epilogue::BiasGated { bias, base, gate, .. } => crate::gpu::ops::norm::gated_residual(base, &add(&out, bias)?, gate),
     }
 }
 
 /// [`MatmulKernel::Texture`]: A and B as stored, in textures (copies where their rows allow),
-/// then one product; the kernel reads whichever texel holds each op(A), op(B) value. The `bias`
-/// and GELU of the `epilogue` are applied as C is stored when A is as is and B transposed (the
-/// biased entry points); the return value says whether they were.
+/// then one product; the kernel reads whichever texel holds each op(A), op(B) value. The
+/// `epilogue` (bias, then GELU or the gated residual) is applied as C is stored when A is as is
+/// and B transposed (the biased entry points); the return value says whether it was.
 fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Folded, out: &Tensor, epilogue: Epilogue) -> bool {
     let gpu = a.gpu();
     let bias = epilogue.bias().filter(|_| !trans_a && trans_b);
@@ -314,15 +350,25 @@ fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Fold
     let kernels = &TEXTURE[block];
     let mut reads = vec![wgpu::BindingResource::TextureView(a_tex.view()), wgpu::BindingResource::TextureView(b_tex.view())];
     let mut cost = Cost { flops: Some(f.flops()), bytes: a_tex.bytes() + b_tex.bytes() + out.buffer().size() };
+    let mut params = f.params();
     let kernel = match bias {
         Some(bias) => {
             reads.push(bias.buffer().as_entire_binding());
             cost.bytes += bias.buffer().size();
-            if let Epilogue::BiasGelu(_) = epilogue { &kernels.bias_gelu } else { &kernels.bias }
+            match epilogue {
+                Epilogue::BiasGelu(_) => &kernels.bias_gelu,
+                Epilogue::BiasGated { base, gate, gate_rows, .. } => {
+                    reads.extend([base.buffer().as_entire_binding(), gate.buffer().as_entire_binding()]);
+                    cost.bytes += base.buffer().size() + gate.buffer().size();
+                    params.gate_rows = gate_rows as u32;
+                    &kernels.bias_gated
+                }
+                _ => &kernels.bias,
+            }
         }
         None => &kernels.plain[2 * trans_a as usize + trans_b as usize],
     };
-    gpu.launch_bound(kernel, &f.params(), &reads, &[out.buffer().as_entire_binding()], groups, cost);
+    gpu.launch_bound(kernel, &params, &reads, &[out.buffer().as_entire_binding()], groups, cost);
     bias.is_some()
 }
 
@@ -382,7 +428,7 @@ mod tests {
     fn every_texture_kernel_is_a_generated_entry_point() {
         let wgsl = super::super::matmul_codegen::matmul_texture_wgsl();
         for kernels in &TEXTURE {
-            for kernel in kernels.plain.iter().chain([&kernels.bias, &kernels.bias_gelu]) {
+            for kernel in kernels.plain.iter().chain([&kernels.bias, &kernels.bias_gelu, &kernels.bias_gated]) {
                 assert!(wgsl.contains(&format!("fn {}(", kernel.entry)), "{} is not in matmul_texture.wgsl", kernel.entry);
             }
         }

@@ -41,7 +41,7 @@ struct Params {
     a_batch_stride: u32,
     b_batch_stride: u32,
     c_batch_stride: u32,
-    _pad: u32,
+    gate_rows: u32, // `_bias_gated` entry points: rows of C per row of the gate
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -211,12 +211,30 @@ const TEXTURE_BINDINGS: &str = "\
 // Only the `_bias` entry points read it: C = op(A) . op(B) + bias, bias [N] added to every row
 // (`_bias_gelu`: then GELU, tanh form, as the element-wise kernel computes it).
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
+// Only the `_bias_gated` entry points read them: C = residual + (op(A) . op(B) + bias) * gate,
+// residual [M, N], gate [M / gate_rows, N] (a DiT block's gated residual, gate per batch item).
+@group(0) @binding(4) var<storage, read> residual: array<f32>;
+@group(0) @binding(5) var<storage, read> gate: array<f32>;
 @group(0) @binding(8) var<storage, read_write> c: array<f32>;
 
 // bias[col .. col + 3], clamped to the last column (clamped lanes are never stored).
 fn bias_at(col: u32) -> vec4<f32> {
     let last = p.n - 1u;
     return vec4<f32>(bias[min(col, last)], bias[min(col + 1u, last)], bias[min(col + 2u, last)], bias[min(col + 3u, last)]);
+}
+
+// residual[row, col .. col + 3], clamped to the matrix (clamped lanes are never stored).
+fn residual_at(row: u32, col: u32) -> vec4<f32> {
+    let start = min(row, p.m - 1u) * p.n;
+    let last = p.n - 1u;
+    return vec4<f32>(residual[start + min(col, last)], residual[start + min(col + 1u, last)], residual[start + min(col + 2u, last)], residual[start + min(col + 3u, last)]);
+}
+
+// gate[row / gate_rows, col .. col + 3], clamped likewise.
+fn gate_at(row: u32, col: u32) -> vec4<f32> {
+    let start = (min(row, p.m - 1u) / p.gate_rows) * p.n;
+    let last = p.n - 1u;
+    return vec4<f32>(gate[start + min(col, last)], gate[start + min(col + 1u, last)], gate[start + min(col + 2u, last)], gate[start + min(col + 3u, last)]);
 }
 
 // GELU (tanh form) of each component, with elementwise.wgsl's constants and clamp.
@@ -232,6 +250,7 @@ enum Epilogue {
     Store,
     Bias,
     BiasGelu,
+    BiasGated,
 }
 
 /// The complete text of shaders/matmul_texture.wgsl.
@@ -245,11 +264,14 @@ pub(crate) fn matmul_texture_wgsl() -> String {
         // followed by GELU (an MLP's first layer at inference, where no backward needs x · Wᵀ + b).
         texture_entry_point(&mut w, false, true, Epilogue::Bias, rows);
         texture_entry_point(&mut w, false, true, Epilogue::BiasGelu, rows);
+        // A DiT block's last layer of attention or MLP with its gated residual, at inference.
+        texture_entry_point(&mut w, false, true, Epilogue::BiasGated, rows);
     }
     w
 }
 
-/// The entry point `matmul_texture_<a><b>` (`..._bias`, `..._bias_gelu` with those epilogues;
+/// The entry point `matmul_texture_<a><b>` (`..._bias`, `..._bias_gelu`, `..._bias_gated` with
+/// those epilogues;
 /// then the row block's suffix) for one pair of transposes, `rows` rows of C per invocation.
 fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, epilogue: Epilogue, rows: usize) {
     let biased = epilogue != Epilogue::Store;
@@ -262,6 +284,7 @@ fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, epilogue: E
         Epilogue::Store => "",
         Epilogue::Bias => "_bias",
         Epilogue::BiasGelu => "_bias_gelu",
+        Epilogue::BiasGated => "_bias_gated",
     };
     let rows_suffix = texture_entry_suffix(rows);
     line(w, format!("fn matmul_texture_{}{}{suffix}{rows_suffix}(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {{", letter(trans_a), letter(trans_b)));
@@ -347,6 +370,8 @@ fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, epilogue: E
                 Epilogue::Store => format!("c{i}_{j}"),
                 Epilogue::Bias => format!("c{i}_{j} + bias{j}"),
                 Epilogue::BiasGelu => format!("gelu_tanh4(c{i}_{j} + bias{j})"),
+                // As the gated residual kernel: base + v * gate, v the biased product.
+                Epilogue::BiasGated => format!("residual_at(row0 + {i}u, 4u * cq{j}) + (c{i}_{j} + bias{j}) * gate_at(row0 + {i}u, 4u * cq{j})"),
             };
             line(w, format!("    store(0u, row0 + {i}u, 4u * cq{j}, {value});"));
         }
