@@ -40,6 +40,20 @@ fn out_offset(b: u32, t: u32, h: u32) -> u32 {
     return (b * p.tokens + t) * p.heads * p.head_dim + h * p.head_dim;
 }
 
+// The scaled score q_i . k_j of head h in batch item b, or -3.4e38 (below every real score, so
+// it never raises the maximum) where the mask hides key j.
+fn score(b: u32, i: u32, h: u32, j: u32) -> f32 {
+    let visible = p.causal == 0u || j <= i;
+    if !(visible && (p.has_mask == 0u || in1[b * p.tokens + j] > 0.5)) {
+        return -3.4e38;
+    }
+    var acc = vec4<f32>(0.0);
+    for (var d = 0u; d < p.head_dim; d++) {
+        acc = fma(qkv_at(b, i, 0u, h, d), qkv_at(b, j, 1u, h, d), acc);
+    }
+    return (acc.x + acc.y + acc.z + acc.w) * p.scale;
+}
+
 @compute @workgroup_size(64)
 fn attention_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let row = row_index(gid, groups);
@@ -53,16 +67,8 @@ fn attention_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
     let prow = row * p.tokens;
     var mx = -3.4e38;
     for (var j = 0u; j < p.tokens; j++) {
-        var s = -3.4e38;
-        let visible = p.causal == 0u || j <= i;
-        if visible && (p.has_mask == 0u || in1[b * p.tokens + j] > 0.5) {
-            var acc = vec4<f32>(0.0);
-            for (var d = 0u; d < p.head_dim; d++) {
-                acc = fma(qkv_at(b, i, 0u, h, d), qkv_at(b, j, 1u, h, d), acc);
-            }
-            s = (acc.x + acc.y + acc.z + acc.w) * p.scale;
-            mx = max(mx, s);
-        }
+        let s = score(b, i, h, j);
+        mx = max(mx, s);
         out1[prow + j] = s;
     }
     var total = 0.0;
@@ -108,16 +114,8 @@ fn attention_forward_short(@builtin(global_invocation_id) gid: vec3<u32>, @built
     var e: array<f32, SHORT_TOKENS>;
     var mx = -3.4e38;
     for (var j = 0u; j < p.tokens; j++) {
-        var s = -3.4e38;
-        let visible = p.causal == 0u || j <= i;
-        if visible && (p.has_mask == 0u || in1[b * p.tokens + j] > 0.5) {
-            var acc = vec4<f32>(0.0);
-            for (var d = 0u; d < p.head_dim; d++) {
-                acc = fma(qkv_at(b, i, 0u, h, d), qkv_at(b, j, 1u, h, d), acc);
-            }
-            s = (acc.x + acc.y + acc.z + acc.w) * p.scale;
-            mx = max(mx, s);
-        }
+        let s = score(b, i, h, j);
+        mx = max(mx, s);
         e[j] = s;
     }
     var total = 0.0;
