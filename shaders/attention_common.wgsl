@@ -208,3 +208,78 @@ fn attention_backward_kv(@builtin(global_invocation_id) gid: vec3<u32>, @builtin
         out0[dv + d] = acc_v;
     }
 }
+
+// attention_backward_q for at most SHORT_TOKENS tokens: the row of P and of dP stay in the
+// invocation's own arrays, dS is written once. Same arithmetic in the same order.
+@compute @workgroup_size(64)
+fn attention_backward_q_short(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let row = row_index(gid, groups);
+    if row >= p.batch * p.heads * p.tokens {
+        return;
+    }
+    let t_h_b = token_head_item(row);
+    let i = t_h_b.x;
+    let h = t_h_b.y;
+    let b = t_h_b.z;
+    let prow = row * p.tokens;
+    var probs: array<f32, SHORT_TOKENS>;
+    var ds: array<f32, SHORT_TOKENS>;
+    var weighted = 0.0;
+    for (var j = 0u; j < p.tokens; j++) {
+        var acc = vec4<f32>(0.0);
+        for (var d = 0u; d < p.head_dim; d++) {
+            acc = fma(do_at(b, i, h, d), qkv_at(b, j, 2u, h, d), acc);
+        }
+        let dp = acc.x + acc.y + acc.z + acc.w;
+        probs[j] = in1[prow + j];
+        ds[j] = dp;
+        weighted += probs[j] * dp;
+    }
+    for (var j = 0u; j < p.tokens; j++) {
+        ds[j] = probs[j] * (ds[j] - weighted);
+        out1[prow + j] = ds[j];
+    }
+    let dq = qkv_offset(b, i, 0u, h);
+    for (var d = 0u; d < p.head_dim; d++) {
+        var acc = vec4<f32>(0.0);
+        for (var j = 0u; j < p.tokens; j++) {
+            acc = fma(vec4<f32>(ds[j]), qkv_at(b, j, 1u, h, d), acc);
+        }
+        out0[dq + d] = acc * p.scale;
+    }
+}
+
+// attention_backward_kv for at most SHORT_TOKENS tokens: column j of P and of dS is gathered
+// once into the invocation's own arrays instead of once per feature group. Same arithmetic in
+// the same order.
+@compute @workgroup_size(64)
+fn attention_backward_kv_short(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
+    let row = row_index(gid, groups);
+    if row >= p.batch * p.heads * p.tokens {
+        return;
+    }
+    let t_h_b = token_head_item(row);
+    let j = t_h_b.x;
+    let h = t_h_b.y;
+    let b = t_h_b.z;
+    let head_rows = (b * p.heads + h) * p.tokens;
+    var probs: array<f32, SHORT_TOKENS>;
+    var ds: array<f32, SHORT_TOKENS>;
+    for (var i = 0u; i < p.tokens; i++) {
+        let pij = (head_rows + i) * p.tokens + j;
+        probs[i] = in1[pij];
+        ds[i] = in3[pij];
+    }
+    let dk = qkv_offset(b, j, 1u, h);
+    let dv = qkv_offset(b, j, 2u, h);
+    for (var d = 0u; d < p.head_dim; d++) {
+        var acc_k = vec4<f32>(0.0);
+        var acc_v = vec4<f32>(0.0);
+        for (var i = 0u; i < p.tokens; i++) {
+            acc_k = fma(vec4<f32>(ds[i]), qkv_at(b, i, 0u, h, d), acc_k);
+            acc_v = fma(vec4<f32>(probs[i]), do_at(b, i, h, d), acc_v);
+        }
+        out0[dk + d] = acc_k * p.scale;
+        out0[dv + d] = acc_v;
+    }
+}

@@ -614,6 +614,59 @@ fn attention_with_and_without_mask_matches_cpu() {
     assert!(attention::attention(&qg, 2, None).is_err(), "heads of 6 features are not a multiple of 4");
 }
 
+/// dqkv of attention (no mask) in f64: dV = Pᵀ·dO, dP = dO·Vᵀ, dS = P ∘ (dP − rowsum(P ∘ dP)),
+/// dQ = scale·dS·K, dK = scale·dSᵀ·Q, per batch item and head.
+fn attention_backward_f64(qkv: &HostTensor, dy: &HostTensor, heads: usize) -> Vec<f32> {
+    let (b, t, d) = (qkv.shape[0], qkv.shape[1], qkv.shape[2] / 3);
+    let hd = d / heads;
+    let scale = 1.0 / (hd as f64).sqrt();
+    let at = |bi: usize, ti: usize, part: usize, h: usize, c: usize| qkv.data[(bi * t + ti) * 3 * d + part * d + h * hd + c] as f64;
+    let mut out = vec![0.0f64; qkv.data.len()];
+    for bi in 0..b {
+        for h in 0..heads {
+            let dot = |i: usize, pa: usize, j: usize, pb: usize| (0..hd).map(|c| at(bi, i, pa, h, c) * at(bi, j, pb, h, c)).sum::<f64>();
+            let dout = |i: usize, c: usize| dy.data[(bi * t + i) * d + h * hd + c] as f64;
+            for i in 0..t {
+                let s: Vec<f64> = (0..t).map(|j| dot(i, 0, j, 1) * scale).collect();
+                let mx = s.iter().cloned().fold(f64::MIN, f64::max);
+                let e: Vec<f64> = s.iter().map(|x| (x - mx).exp()).collect();
+                let total: f64 = e.iter().sum();
+                let p: Vec<f64> = e.iter().map(|x| x / total).collect();
+                let dp: Vec<f64> = (0..t).map(|j| (0..hd).map(|c| dout(i, c) * at(bi, j, 2, h, c)).sum()).collect();
+                let weighted: f64 = p.iter().zip(&dp).map(|(a, b)| a * b).sum();
+                for j in 0..t {
+                    let ds = p[j] * (dp[j] - weighted);
+                    for c in 0..hd {
+                        out[(bi * t + i) * 3 * d + h * hd + c] += scale * ds * at(bi, j, 1, h, c);
+                        out[(bi * t + j) * 3 * d + d + h * hd + c] += scale * ds * at(bi, i, 0, h, c);
+                        out[(bi * t + j) * 3 * d + 2 * d + h * hd + c] += p[j] * dout(i, c);
+                    }
+                }
+            }
+        }
+    }
+    out.into_iter().map(|v| v as f32).collect()
+}
+
+#[test]
+fn attention_backward_matches_an_f64_reference_short_and_long() {
+    // Up to 32 tokens the short kernels (rows of P and dS in the invocation), beyond them the
+    // general ones, each in both kernel families.
+    let g = gpu();
+    let mut rng = Rng::new(15);
+    for (b, t, d, heads) in [(2, 5, 16, 2), (1, 40, 16, 2)] {
+        let qkv = rng.host(&[b, t, 3 * d]);
+        let dy = rng.host(&[b, t, d]);
+        let (qg, dyg) = (qkv.to_gpu(g).unwrap(), dy.to_gpu(g).unwrap());
+        let want = attention_backward_f64(&qkv, &dy, heads);
+        for flavor in [KernelFlavor::Cpu, KernelFlavor::Gpu] {
+            let probs = attention::attention_for(&qg, heads, None, false, flavor).unwrap().probs;
+            let got = attention::attention_backward_for(&qg, &probs, &dyg, heads, flavor).unwrap().to_vec().unwrap();
+            assert_close(&format!("{flavor:?} attention backward, {t} tokens"), &got, &want);
+        }
+    }
+}
+
 #[test]
 fn causal_attention_matches_cpu_and_ignores_later_tokens() {
     let g = gpu();

@@ -32,15 +32,22 @@ const FORWARD: Kernel = Kernel::new(&ATTENTION, "attention_forward", 2, 2);
 const FORWARD_SHORT: Kernel = Kernel::new(&ATTENTION, "attention_forward_short", 2, 2);
 /// The forwards reading qkv from a texture (CPU adapters, where texture loads are vectorised);
 /// their second input is dO's texture slot of the backward, unused (bound to qkv's texture).
-const FORWARD_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_forward", reads: 3, writes: 2, constants: &[], io: Io::TexturesIn(2) };
-const FORWARD_SHORT_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_forward_short", reads: 3, writes: 2, constants: &[], io: Io::TexturesIn(2) };
+const FORWARD_TEXTURE: Kernel = texture_kernel("attention_forward", 3, 2);
+const FORWARD_SHORT_TEXTURE: Kernel = texture_kernel("attention_forward_short", 3, 2);
 /// Most tokens the short forward takes (`SHORT_TOKENS` of attention_common.wgsl).
 const SHORT_TOKENS: usize = 32;
-const BACKWARD_Q: Kernel = Kernel::new(&ATTENTION, "attention_backward_q", 3, 2);
-const BACKWARD_KV: Kernel = Kernel::new(&ATTENTION, "attention_backward_kv", 4, 1);
+/// The backward kernels (dq and dS, then dk and dv), general and for at most [`SHORT_TOKENS`]
+/// tokens (rows of P and dS in the invocation's own arrays), indexed by `short as usize`.
+const BACKWARD_Q: [Kernel; 2] = [Kernel::new(&ATTENTION, "attention_backward_q", 3, 2), Kernel::new(&ATTENTION, "attention_backward_q_short", 3, 2)];
+const BACKWARD_KV: [Kernel; 2] = [Kernel::new(&ATTENTION, "attention_backward_kv", 4, 1), Kernel::new(&ATTENTION, "attention_backward_kv_short", 4, 1)];
 /// The backward kernels reading qkv and dO from textures (CPU adapters), P and dS from buffers.
-const BACKWARD_Q_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_backward_q", reads: 3, writes: 2, constants: &[], io: Io::TexturesIn(2) };
-const BACKWARD_KV_TEXTURE: Kernel = Kernel { shader: &ATTENTION_TEXTURE, entry: "attention_backward_kv", reads: 4, writes: 1, constants: &[], io: Io::TexturesIn(2) };
+const BACKWARD_Q_TEXTURE: [Kernel; 2] = [texture_kernel("attention_backward_q", 3, 2), texture_kernel("attention_backward_q_short", 3, 2)];
+const BACKWARD_KV_TEXTURE: [Kernel; 2] = [texture_kernel("attention_backward_kv", 4, 1), texture_kernel("attention_backward_kv_short", 4, 1)];
+
+/// An attention kernel reading qkv and dO from textures (its first two inputs).
+const fn texture_kernel(entry: &'static str, reads: u32, writes: u32) -> Kernel {
+    Kernel { shader: &ATTENTION_TEXTURE, entry, reads, writes, constants: &[], io: Io::TexturesIn(2) }
+}
 
 /// Attention output and the probabilities `[B, H, T, T]` its backward needs.
 pub struct AttentionOut {
@@ -153,6 +160,7 @@ pub fn attention_backward_for(qkv: &Tensor, probs: &Tensor, dy: &Tensor, heads: 
     let ds = Tensor::uninit(gpu, probs.shape())?;
     let p = params(b, t, d, heads, false, false);
     let groups = gpu.groups_1d(b * heads * t, 64);
+    let short = usize::from(t <= SHORT_TOKENS);
     if reads_qkv_texture(gpu, flavor, b * t, d) {
         let texture = stored_texture(gpu, qkv, (b * t, 3 * d), b * t);
         let dy_texture = stored_texture(gpu, dy, (b * t, d), b * t);
@@ -160,13 +168,13 @@ pub fn attention_backward_for(qkv: &Tensor, probs: &Tensor, dy: &Tensor, heads: 
         let q_reads = [qkv_view(), dy_view(), probs.buffer().as_entire_binding()];
         let q_writes = [dqkv.buffer().as_entire_binding(), ds.buffer().as_entire_binding()];
         let bytes = texture.bytes() + dy_texture.bytes() + probs.buffer().size();
-        gpu.launch_bound(&BACKWARD_Q_TEXTURE, &p, &q_reads, &q_writes, groups, Cost { flops: None, bytes: bytes + dqkv.buffer().size() + ds.buffer().size() });
+        gpu.launch_bound(&BACKWARD_Q_TEXTURE[short], &p, &q_reads, &q_writes, groups, Cost { flops: None, bytes: bytes + dqkv.buffer().size() + ds.buffer().size() });
         let kv_reads = [qkv_view(), dy_view(), probs.buffer().as_entire_binding(), ds.buffer().as_entire_binding()];
         let kv_writes = [dqkv.buffer().as_entire_binding()];
-        gpu.launch_bound(&BACKWARD_KV_TEXTURE, &p, &kv_reads, &kv_writes, groups, Cost { flops: None, bytes: bytes + ds.buffer().size() + dqkv.buffer().size() });
+        gpu.launch_bound(&BACKWARD_KV_TEXTURE[short], &p, &kv_reads, &kv_writes, groups, Cost { flops: None, bytes: bytes + ds.buffer().size() + dqkv.buffer().size() });
     } else {
-        gpu.launch(&BACKWARD_Q, &p, &[qkv.buffer(), probs.buffer(), dy.buffer()], &[dqkv.buffer(), ds.buffer()], groups);
-        gpu.launch(&BACKWARD_KV, &p, &[qkv.buffer(), probs.buffer(), dy.buffer(), ds.buffer()], &[dqkv.buffer()], groups);
+        gpu.launch(&BACKWARD_Q[short], &p, &[qkv.buffer(), probs.buffer(), dy.buffer()], &[dqkv.buffer(), ds.buffer()], groups);
+        gpu.launch(&BACKWARD_KV[short], &p, &[qkv.buffer(), probs.buffer(), dy.buffer(), ds.buffer()], &[dqkv.buffer()], groups);
     }
     Ok(dqkv)
 }
