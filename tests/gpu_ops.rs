@@ -668,6 +668,28 @@ fn attention_backward_matches_an_f64_reference_short_and_long() {
 }
 
 #[test]
+fn sum_rows_from_the_operand_texture_equals_sum_to() {
+    // A bias gradient: from x's operand texture on CPU adapters (the packed one where a row is
+    // not whole texels: 221 columns), sum_to elsewhere and below 24 rows; bit for bit the same.
+    let g = gpu();
+    let mut rng = Rng::new(16);
+    for shape in [vec![800, 221], vec![32, 25, 512], vec![5, 12]] {
+        let x = rng.host(&shape);
+        let n = shape[shape.len() - 1];
+        let xg = x.to_gpu(g).unwrap();
+        let want = reduce::sum_to_cpu(&x, &[n]).unwrap().data;
+        let via_sum_to = reduce::sum_to(&xg, &[n]).unwrap().to_vec().unwrap();
+        for flavor in [KernelFlavor::Cpu, KernelFlavor::Gpu] {
+            let got = reduce::sum_rows_for(&xg, flavor).unwrap();
+            assert_eq!(got.shape(), [n]);
+            let got = got.to_vec().unwrap();
+            assert_close(&format!("{flavor:?} sum_rows {shape:?}"), &got, &want);
+            assert_eq!(got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), via_sum_to.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "{flavor:?} {shape:?}: sums differ from sum_to");
+        }
+    }
+}
+
+#[test]
 fn causal_attention_matches_cpu_and_ignores_later_tokens() {
     let g = gpu();
     let mut rng = Rng::new(14);

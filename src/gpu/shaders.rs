@@ -34,6 +34,7 @@ shader!(MATMUL_VEC4, "matmul_vec4.wgsl");
 shader!(ELEMENTWISE, "elementwise.wgsl" + "elementwise_common.wgsl");
 shader!(ELEMENTWISE_TEXTURE, "elementwise_texture.wgsl" + "elementwise_common.wgsl" + "flat_texture.wgsl");
 shader!(REDUCE, "reduce.wgsl");
+shader!(REDUCE_TEXTURE, "reduce_texture.wgsl");
 shader!(NORM, "norm.wgsl" + "norm_common.wgsl");
 shader!(NORM_TEXTURE, "norm_texture.wgsl" + "norm_common.wgsl" + "flat_texture.wgsl");
 shader!(LAYER_NORM_TEXTURE, "layer_norm_texture.wgsl" + "norm_common.wgsl" + "flat_texture.wgsl");
@@ -49,7 +50,7 @@ shader!(ATTENTION_TEXTURE, "attention_texture.wgsl" + "attention_common.wgsl");
 
 /// Every shader file, for validation.
 #[cfg(test)]
-pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &ELEMENTWISE_TEXTURE, &REDUCE, &NORM, &NORM_TEXTURE, &LAYER_NORM_TEXTURE, &SHAPE, &ATTENTION, &RNG, &OPTIM, &OPTIM_TEXTURE, &MATMUL_TEXTURE, &MATMUL_PACK, &PPO_LOSS, &ATTENTION_TEXTURE];
+pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &ELEMENTWISE_TEXTURE, &REDUCE, &REDUCE_TEXTURE, &NORM, &NORM_TEXTURE, &LAYER_NORM_TEXTURE, &SHAPE, &ATTENTION, &RNG, &OPTIM, &OPTIM_TEXTURE, &MATMUL_TEXTURE, &MATMUL_PACK, &PPO_LOSS, &ATTENTION_TEXTURE];
 
 /// What a kernel's inputs and outputs are bound as.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -438,8 +438,7 @@ fn node_backward(node: &Node, g: &Tensor) -> anyhow::Result<Vec<Option<Tensor>>>
                 out.push(if wants(k) { Some(matmul_grad(pick(l), tl, pick(r), tr, target.shape())?) } else { None });
             }
             if *biased {
-                let columns = g.shape()[g.shape().len() - 1];
-                out.push(if wants(2) { Some(unbroadcast(g.clone(), &[columns])?) } else { None });
+                out.push(if wants(2) { Some(reduce::sum_rows(g)?) } else { None });
             }
             out
         }

@@ -1,10 +1,13 @@
 //! Reductions: `sum_to` (sum over the dimensions where a target shape has 1s; the backward of
 //! broadcasting), sum/mean along one axis, and sum/mean of a whole tensor.
 
+use crate::gpu::device::{Cost, KernelFlavor};
 use crate::gpu::host::HostTensor;
 use crate::gpu::ops::elementwise::{broadcast_shape, MAX_RANK};
-use crate::gpu::shaders::{Kernel, REDUCE};
+use crate::gpu::ops::matmul::TEXTURE_MIN_ROWS;
+use crate::gpu::shaders::{Io, Kernel, REDUCE, REDUCE_TEXTURE};
 use crate::gpu::tensor::{numel, Tensor};
+use crate::gpu::texture::stored_texture;
 use anyhow::ensure;
 
 #[repr(C)]
@@ -22,6 +25,17 @@ struct Params {
 }
 
 const SUM_TO: Kernel = Kernel::new(&REDUCE, "sum_to", 1, 1);
+const SUM_ROWS_TEXTURE: Kernel = Kernel { shader: &REDUCE_TEXTURE, entry: "sum_rows_texture", reads: 1, writes: 1, constants: &[], io: Io::TexturesIn(1) };
+
+/// Uniforms of reduce_texture.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct RowsParams {
+    rows: u32,
+    cols: u32,
+    scale: f32,
+    _pad: u32,
+}
 const SUM_ALL_PARTIAL: Kernel = Kernel::new(&REDUCE, "sum_all_partial", 1, 1);
 
 /// Workgroups of the first pass of a full reduction (the second pass reduces their partials).
@@ -96,6 +110,32 @@ fn sum_all_scaled(x: &Tensor, scale: f32) -> anyhow::Result<Tensor> {
 /// Sums `x` down to `target` (the backward of broadcasting `target` up to `x`'s shape).
 pub fn sum_to(x: &Tensor, target: &[usize]) -> anyhow::Result<Tensor> {
     sum_to_scaled(x, target, 1.0)
+}
+
+/// Column sums of `x` [.., N] over all its rows: [N] (a linear layer's bias gradient).
+pub fn sum_rows(x: &Tensor) -> anyhow::Result<Tensor> {
+    sum_rows_for(x, x.gpu().flavor())
+}
+
+/// [`sum_rows`] with the kernel of adapter family `flavor` (tests run both on any adapter): on
+/// CPU adapters, from at least as many rows as the texture matmul takes, x is read from its
+/// operand texture (the one the weight-gradient product of the same layer keeps, so usually no
+/// copy), 4 columns per invocation; otherwise `sum_to`. The same sums in the same order.
+pub fn sum_rows_for(x: &Tensor, flavor: KernelFlavor) -> anyhow::Result<Tensor> {
+    ensure!(!x.shape().is_empty(), "sum_rows needs a tensor of at least one axis");
+    let cols = x.shape()[x.shape().len() - 1];
+    let rows = x.numel() / cols.max(1);
+    let gpu = x.gpu();
+    let max_side = gpu.limits().max_texture_dimension_2d as usize;
+    if flavor != KernelFlavor::Cpu || rows < TEXTURE_MIN_ROWS || rows > max_side || cols.div_ceil(4) > max_side {
+        return sum_to(x, &[cols]);
+    }
+    let texture = stored_texture(gpu, x, (rows, cols), rows);
+    let out = Tensor::uninit(gpu, &[cols])?;
+    let p = RowsParams { rows: rows as u32, cols: cols as u32, scale: 1.0, _pad: 0 };
+    let cost = Cost { flops: None, bytes: texture.bytes() + out.buffer().size() };
+    gpu.launch_bound(&SUM_ROWS_TEXTURE, &p, &[wgpu::BindingResource::TextureView(texture.view())], &[out.buffer().as_entire_binding()], gpu.groups_1d(cols.div_ceil(4), 64), cost);
+    Ok(out)
 }
 
 /// Shape with `axis` set to 1 (keepdim) or removed.
