@@ -145,6 +145,15 @@ fn attention_forward_short(@builtin(global_invocation_id) gid: vec3<u32>, @built
     }
 }
 
+// dP_ij = dO_i . v_j of head h in batch item b (both backward_q kernels).
+fn d_prob(b: u32, i: u32, h: u32, j: u32) -> f32 {
+    var acc = vec4<f32>(0.0);
+    for (var d = 0u; d < p.head_dim; d++) {
+        acc = fma(do_at(b, i, h, d), qkv_at(b, j, 2u, h, d), acc);
+    }
+    return acc.x + acc.y + acc.z + acc.w;
+}
+
 // Per query row i: dP_ij = dO_i . v_j, dS_ij = P_ij (dP_ij - sum_j P_ij dP_ij) (saved to out1),
 // dq_i = scale * sum_j dS_ij k_j (written into the q part of dqkv = out0). P = in1, dO = do_at.
 @compute @workgroup_size(64)
@@ -160,11 +169,7 @@ fn attention_backward_q(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(
     let prow = row * p.tokens;
     var weighted = 0.0;
     for (var j = 0u; j < p.tokens; j++) {
-        var acc = vec4<f32>(0.0);
-        for (var d = 0u; d < p.head_dim; d++) {
-            acc = fma(do_at(b, i, h, d), qkv_at(b, j, 2u, h, d), acc);
-        }
-        let dp = acc.x + acc.y + acc.z + acc.w;
+        let dp = d_prob(b, i, h, j);
         out1[prow + j] = dp;
         weighted += in1[prow + j] * dp;
     }
@@ -226,11 +231,7 @@ fn attention_backward_q_short(@builtin(global_invocation_id) gid: vec3<u32>, @bu
     var ds: array<f32, SHORT_TOKENS>;
     var weighted = 0.0;
     for (var j = 0u; j < p.tokens; j++) {
-        var acc = vec4<f32>(0.0);
-        for (var d = 0u; d < p.head_dim; d++) {
-            acc = fma(do_at(b, i, h, d), qkv_at(b, j, 2u, h, d), acc);
-        }
-        let dp = acc.x + acc.y + acc.z + acc.w;
+        let dp = d_prob(b, i, h, j);
         probs[j] = in1[prow + j];
         ds[j] = dp;
         weighted += probs[j] * dp;

@@ -251,7 +251,6 @@ pub fn linear_gated_residual(x: &Tensor, w: &Tensor, bias: &Tensor, base: &Tenso
     let f = Folded::new(matmul_shape(x.shape(), w.shape(), false, true)?, false);
     ensure!(bias.shape() == [f.s.n], "linear bias must have shape [{}] (the layer's outputs), got {:?}", f.s.n, bias.shape());
     ensure!(base.shape() == f.s.out_shape.as_slice(), "gated residual: base {:?} must have the product's shape {:?}", base.shape(), f.s.out_shape);
-    let items = gate.shape().first().copied().unwrap_or(0);
     ensure!(
         x.shape().len() == 3 && gate.shape() == [x.shape()[0], f.s.n],
         "gated residual: x must be [B, T, K] and the gate [B, {}], got x {:?}, gate {:?}",
@@ -260,7 +259,7 @@ pub fn linear_gated_residual(x: &Tensor, w: &Tensor, bias: &Tensor, base: &Tenso
         gate.shape()
     );
     let kernel = f.choose(false, true, x.gpu(), x.gpu().flavor(), true);
-    let gate_rows = f.m / items.max(1);
+    let gate_rows = f.m / x.shape()[0].max(1);
     run(x, w, false, true, f, kernel, Epilogue::BiasGated { bias, base, gate, gate_rows })
 }
 
