@@ -3,8 +3,8 @@
 // invocation. Binary ops only for operands of the output's shape. elementwise_common.wgsl
 // (appended) has the arithmetic, so the values are those of the buffer kernels.
 
-@group(0) @binding(1) var in0: texture_2d<f32>;
-@group(0) @binding(2) var in1: texture_2d<f32>;
+@group(0) @binding(1) var in0: texture_storage_2d<rgba32float, read>;
+@group(0) @binding(2) var in1: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(8) var<storage, read_write> out0: array<f32>;
 
 // Elements 4q .. 4q + 3 of the output, those that exist (straight-line when all 4 do).

@@ -7,9 +7,9 @@
 // one (batch item, texel of 4 features) per invocation in workgroups of 64. Rows of a multiple of
 // 4 values only (a row starts on a texel). norm_common.wgsl (appended) has the parameters.
 
-@group(0) @binding(1) var x_tex: texture_2d<f32>;
+@group(0) @binding(1) var x_tex: texture_storage_2d<rgba32float, read>;
 // The backward's dy; the forward binds x here again (unread).
-@group(0) @binding(2) var dy_tex: texture_2d<f32>;
+@group(0) @binding(2) var dy_tex: texture_storage_2d<rgba32float, read>;
 // gamma (affine 1) or scale (affine 2), unread when plain; the modulation gradients' statistics.
 @group(0) @binding(3) var<storage, read> in3: array<f32>;
 // Forward: beta or shift. Backward: the (mean, rstd) statistics per row.

@@ -2,8 +2,8 @@
 // (flat_texture.wgsl, appended), the per-item gate from its buffer; same arithmetic, so the same
 // values. norm_common.wgsl (appended) has the parameters and index helpers.
 
-@group(0) @binding(1) var in0: texture_2d<f32>;
-@group(0) @binding(2) var in1: texture_2d<f32>;
+@group(0) @binding(1) var in0: texture_storage_2d<rgba32float, read>;
+@group(0) @binding(2) var in1: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(3) var<storage, read> in2: array<f32>;
 @group(0) @binding(8) var<storage, read_write> out0: array<f32>;
 

@@ -2,10 +2,10 @@
 // textures (flat_texture.wgsl, appended) and write storage buffers. optim_common.wgsl (appended)
 // has the shared arithmetic. Lanes past a tensor's n elements are never stored or summed.
 
-@group(0) @binding(1) var in0: texture_2d<f32>;
-@group(0) @binding(2) var in1: texture_2d<f32>;
-@group(0) @binding(3) var in2: texture_2d<f32>;
-@group(0) @binding(4) var in3: texture_2d<f32>;
+@group(0) @binding(1) var in0: texture_storage_2d<rgba32float, read>;
+@group(0) @binding(2) var in1: texture_storage_2d<rgba32float, read>;
+@group(0) @binding(3) var in2: texture_storage_2d<rgba32float, read>;
+@group(0) @binding(4) var in3: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(5) var<storage, read> clip: array<f32>;
 @group(0) @binding(8) var<storage, read_write> out0: array<f32>;
 @group(0) @binding(9) var<storage, read_write> out1: array<f32>;
@@ -15,7 +15,7 @@
 // neighbouring texels).
 const SUM_TEXELS_PER_INVOCATION: u32 = 16u;
 
-fn texel(t: texture_2d<f32>, q: u32) -> vec4<f32> {
+fn texel(t: texture_storage_2d<rgba32float, read>, q: u32) -> vec4<f32> {
     return flat_texel(t, q, p.texels_per_row);
 }
 

@@ -12,7 +12,7 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var x: texture_2d<f32>;
+@group(0) @binding(1) var x: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(8) var<storage, read_write> y: array<f32>;
 
 @compute @workgroup_size(64)
@@ -24,7 +24,7 @@ fn sum_rows_texture(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     var acc = vec4<f32>(0.0);
     for (var r = 0u; r < p.rows; r++) {
-        acc += textureLoad(x, vec2<i32>(i32(q), i32(r)), 0);
+        acc += textureLoad(x, vec2<i32>(i32(q), i32(r)));
     }
     let sums = acc * p.scale;
     for (var k = 0u; k < 4u && first + k < p.cols; k++) {

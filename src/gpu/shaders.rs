@@ -57,8 +57,9 @@ pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &ELEME
 pub(crate) enum Io {
     /// Storage buffers in and out (almost every kernel).
     Buffers,
-    /// The first `n` inputs are rgba32float textures read with `textureLoad`, the others and the
-    /// outputs storage buffers.
+    /// The first `n` inputs are read-only rgba32float storage textures read with `textureLoad`
+    /// (llvmpipe inlines their loads, where a sampled texture's fetch is a call), the others and
+    /// the outputs storage buffers.
     TexturesIn(u32),
     /// Inputs are storage buffers, outputs write-only rgba32float storage textures.
     TexturesOut,
@@ -138,10 +139,10 @@ impl PipelineCache {
             .or_insert_with(|| {
                 let entry = |binding: u32, ty: wgpu::BindingType| wgpu::BindGroupLayoutEntry { binding, visibility: wgpu::ShaderStages::COMPUTE, ty, count: None };
                 let buffer = |ty| wgpu::BindingType::Buffer { ty, has_dynamic_offset: false, min_binding_size: None };
-                let texture = wgpu::BindingType::Texture {
-                    sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                let texture = wgpu::BindingType::StorageTexture {
+                    access: wgpu::StorageTextureAccess::ReadOnly,
+                    format: wgpu::TextureFormat::Rgba32Float,
                     view_dimension: wgpu::TextureViewDimension::D2,
-                    multisampled: false,
                 };
                 let read = |i: u32| match io {
                     Io::TexturesIn(n) if i < n => texture,

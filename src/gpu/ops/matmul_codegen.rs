@@ -189,6 +189,9 @@ const TEXTURE_COMMENT: &str = "\
 //
 // Matmul C = op(A) . op(B) for CPU adapters (lavapipe) from rgba32float textures, which llvmpipe
 // loads as whole vectors where it loads storage buffers one lane and one component at a time.
+// They are bound as read-only storage textures: llvmpipe 22.3 inlines an image load, where a
+// sampled texture's textureLoad is a call into a generic fetch that looks up the mip level's
+// size and offset per lane (~130 instructions per load); 29-31 -> 39-45 GFLOPS at d512's shapes.
 // Each texture holds its operand as stored (row-major), 4 consecutive values of a row per texel,
 // so it is a plain copy of the tensor when rows are 256-byte aligned (else matmul_pack.wgsl
 // writes it, zero-padded); either way the axis K runs to a multiple of 4 with zeros past K:
@@ -206,8 +209,8 @@ const TEXTURE_COMMENT: &str = "\
 ";
 
 const TEXTURE_BINDINGS: &str = "\
-@group(0) @binding(1) var a: texture_2d<f32>;
-@group(0) @binding(2) var b: texture_2d<f32>;
+@group(0) @binding(1) var a: texture_storage_2d<rgba32float, read>;
+@group(0) @binding(2) var b: texture_storage_2d<rgba32float, read>;
 // Only the `_bias` entry points read it: C = op(A) . op(B) + bias, bias [N] added to every row
 // (`_bias_gelu`: then GELU, tanh form, as the element-wise kernel computes it).
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
@@ -323,7 +326,7 @@ fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, epilogue: E
     if trans_a {
         for g in 0..rows / 4 {
             for t in 0..4 {
-                line(w, format!("        let at{g}_{t} = textureLoad(a, vec2<i32>(ra{g}, 4 * kq + {t}), 0);"));
+                line(w, format!("        let at{g}_{t} = textureLoad(a, vec2<i32>(ra{g}, 4 * kq + {t}));"));
             }
             for (r, comp) in xyzw.iter().enumerate() {
                 let parts: Vec<String> = (0..4).map(|t| format!("at{g}_{t}.{comp}")).collect();
@@ -332,14 +335,14 @@ fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, epilogue: E
         }
     } else {
         for i in 0..rows {
-            line(w, format!("        let x{i} = textureLoad(a, vec2<i32>(kq, ra{i}), 0);"));
+            line(w, format!("        let x{i} = textureLoad(a, vec2<i32>(kq, ra{i}));"));
         }
     }
     line(w, "        // y{t}_{j} = op(B)[4 kq + t, the 4 columns of group j]".into());
     for j in 0..col4 {
         if trans_b {
             for q in 0..4 {
-                line(w, format!("        let bt{j}_{q} = textureLoad(b, vec2<i32>(kq, cb{j}_{q}), 0);"));
+                line(w, format!("        let bt{j}_{q} = textureLoad(b, vec2<i32>(kq, cb{j}_{q}));"));
             }
             for (t, comp) in xyzw.iter().enumerate() {
                 let parts: Vec<String> = (0..4).map(|q| format!("bt{j}_{q}.{comp}")).collect();
@@ -347,7 +350,7 @@ fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, epilogue: E
             }
         } else {
             for t in 0..4 {
-                line(w, format!("        let y{t}_{j} = textureLoad(b, vec2<i32>(cb{j}, 4 * kq + {t}), 0);"));
+                line(w, format!("        let y{t}_{j} = textureLoad(b, vec2<i32>(cb{j}, 4 * kq + {t}));"));
             }
         }
     }
