@@ -38,6 +38,11 @@ fn matmul_all_transposes_both_variants_batched_and_shared() {
     }
 }
 
+/// The values' bit patterns (so that NaN and signed zeros compare too).
+fn bits(values: &[f32]) -> Vec<u32> {
+    values.iter().map(|v| v.to_bits()).collect()
+}
+
 #[test]
 fn texture_matmul_at_every_transpose_and_ragged_shape() {
     // The texture kernel takes any shape of one product: K, M and N neither multiples of 4 nor
@@ -51,6 +56,9 @@ fn texture_matmul_at_every_transpose_and_ragged_shape() {
     // stored with K as their row axis still need the packing kernel for their zero rows. Rows of
     // whole texels that are not whole 256-byte texture rows (516 and 300 floats) go in a copy per
     // row.
+    // Both texture kernels where the adapter has subgroups (A's texels broadcast between lanes,
+    // rows and row groups past M clamped in the lane that loads them): the same values bit for
+    // bit.
     let g = gpu();
     let mut rng = Rng::new(11);
     for (m, n, k) in [(70, 261, 221), (33, 5, 3), (1, 1, 1), (64, 300, 516), (64, 128, 64), (128, 64, 70)] {
@@ -60,7 +68,12 @@ fn texture_matmul_at_every_transpose_and_ragged_shape() {
             let want = matmul_cpu(&a, &b, ta, tb).unwrap();
             let got = matmul_using(&a.to_gpu(g).unwrap(), &b.to_gpu(g).unwrap(), ta, tb, MatmulKernel::Texture).unwrap();
             assert_eq!(got.shape(), &want.shape[..]);
-            assert_close(&format!("texture {m}x{n}x{k} ta={ta} tb={tb}"), &got.to_vec().unwrap(), &want.data);
+            let got = got.to_vec().unwrap();
+            assert_close(&format!("texture {m}x{n}x{k} ta={ta} tb={tb}"), &got, &want.data);
+            if g.subgroup_broadcast() {
+                let broadcast = matmul_using(&a.to_gpu(g).unwrap(), &b.to_gpu(g).unwrap(), ta, tb, MatmulKernel::TextureSubgroup).unwrap().to_vec().unwrap();
+                assert!(bits(&broadcast) == bits(&got), "texture {m}x{n}x{k} ta={ta} tb={tb}: the subgroup kernel differs");
+            }
         }
     }
     let (a, b) = (rng.host(&[3, 25, 221]), rng.host(&[512, 221]));
@@ -79,19 +92,24 @@ fn texture_row_blocks_give_the_cpu_product() {
     // batch of 32 windows), 64 and 225 (9 workgroup rows of 28 against 8 of 32) the 32-row ones.
     // Both blocks give the CPU's product, the 28-row one with its last workgroup row partial
     // (M = 50, transposed A included).
+    // Both kernels of the adapter (the subgroup one broadcasts from lanes 0-6 of 28 rows or 7
+    // row groups).
     let g = &Gpu::new().unwrap();
     let mut rng = Rng::new(14);
+    let kernels: &[MatmulKernel] = if g.subgroup_broadcast() { &[MatmulKernel::Texture, MatmulKernel::TextureSubgroup] } else { &[MatmulKernel::Texture] };
     for (m, suffix) in [(25, "_r28"), (50, "_r28"), (64, ""), (225, ""), (800, "")] {
         for (ta, tb) in [(false, true), (true, false)] {
             let (k, n) = (36, 72);
             let a = rng.host(&if ta { [k, m] } else { [m, k] });
             let b = rng.host(&if tb { [n, k] } else { [k, n] });
-            g.start_profile().unwrap();
-            let got = matmul_using(&a.to_gpu(g).unwrap(), &b.to_gpu(g).unwrap(), ta, tb, MatmulKernel::Texture).unwrap().to_vec().unwrap();
-            let records = g.finish_profile().unwrap();
-            let entry = format!("matmul_texture_{}{}{suffix}", if ta { 't' } else { 'n' }, if tb { 't' } else { 'n' });
-            assert!(records.iter().any(|r| r.kernel == entry), "M = {m}: {entry} expected, ran {:?}", records.iter().map(|r| &r.kernel).collect::<Vec<_>>());
-            assert_close(&format!("{entry} M = {m}"), &got, &matmul_cpu(&a, &b, ta, tb).unwrap().data);
+            for &kernel in kernels {
+                g.start_profile().unwrap();
+                let got = matmul_using(&a.to_gpu(g).unwrap(), &b.to_gpu(g).unwrap(), ta, tb, kernel).unwrap().to_vec().unwrap();
+                let records = g.finish_profile().unwrap();
+                let entry = format!("matmul_texture_{}{}{suffix}", if ta { 't' } else { 'n' }, if tb { 't' } else { 'n' });
+                assert!(records.iter().any(|r| r.kernel == entry), "M = {m}: {entry} expected, ran {:?}", records.iter().map(|r| &r.kernel).collect::<Vec<_>>());
+                assert_close(&format!("{kernel:?} {entry} M = {m}"), &got, &matmul_cpu(&a, &b, ta, tb).unwrap().data);
+            }
         }
     }
 }

@@ -53,6 +53,10 @@ pub(crate) struct GpuInner {
     pub(crate) info: wgpu::AdapterInfo,
     pub(crate) limits: wgpu::Limits,
     pub(crate) flavor: KernelFlavor,
+    /// A CPU adapter whose subgroups have at least 8 lanes (lavapipe's have 8), opened with
+    /// subgroup operations: the texture matmul broadcasts A's texels instead of loading them in
+    /// every lane.
+    pub(crate) subgroup_broadcast: bool,
     pub(crate) pipelines: PipelineCache,
     pub(crate) pool: Arc<Mutex<BufferPool>>,
     pub(crate) textures: Arc<Mutex<TexturePool>>,
@@ -74,19 +78,20 @@ impl Gpu {
         let adapter = choose_adapter(enumerate(), name_substring)?;
         let info = adapter.get_info();
         let limits = wanted_limits(&adapter.limits());
+        let flavor = match info.device_type {
+            wgpu::DeviceType::Cpu | wgpu::DeviceType::Other => KernelFlavor::Cpu,
+            _ => KernelFlavor::Gpu,
+        };
+        let subgroup_broadcast = flavor == KernelFlavor::Cpu && adapter.features().contains(wgpu::Features::SUBGROUP) && info.subgroup_min_size >= 8;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("hoi-gpu"),
-            required_features: wgpu::Features::empty(),
+            required_features: if subgroup_broadcast { wgpu::Features::SUBGROUP } else { wgpu::Features::empty() },
             required_limits: limits.clone(),
             experimental_features: wgpu::ExperimentalFeatures::disabled(),
             memory_hints: wgpu::MemoryHints::Performance,
             trace: wgpu::Trace::Off,
         }))
         .with_context(|| format!("cannot open a device on adapter {:?}", info.name))?;
-        let flavor = match info.device_type {
-            wgpu::DeviceType::Cpu | wgpu::DeviceType::Other => KernelFlavor::Cpu,
-            _ => KernelFlavor::Gpu,
-        };
         let recorder = Recorder::new(limits.min_uniform_buffer_offset_alignment as u64);
         Ok(Gpu {
             inner: Arc::new(GpuInner {
@@ -95,6 +100,7 @@ impl Gpu {
                 info,
                 limits,
                 flavor,
+                subgroup_broadcast,
                 pipelines: PipelineCache::default(),
                 pool: Arc::new(Mutex::new(BufferPool::default())),
                 textures: Arc::new(Mutex::new(TexturePool::default())),
@@ -107,6 +113,12 @@ impl Gpu {
     /// The kernel family chosen for this adapter.
     pub fn flavor(&self) -> KernelFlavor {
         self.inner.flavor
+    }
+
+    /// Whether the texture matmul can hand A's texels between lanes with subgroup broadcasts
+    /// ([`crate::gpu::ops::matmul::MatmulKernel::TextureSubgroup`]).
+    pub fn subgroup_broadcast(&self) -> bool {
+        self.inner.subgroup_broadcast
     }
 
     /// wgpu's description of the adapter in use.

@@ -44,13 +44,14 @@ shader!(RNG, "rng.wgsl");
 shader!(OPTIM, "optim.wgsl" + "optim_common.wgsl");
 shader!(OPTIM_TEXTURE, "optim_texture.wgsl" + "optim_common.wgsl" + "flat_texture.wgsl");
 shader!(MATMUL_TEXTURE, "matmul_texture.wgsl");
+shader!(MATMUL_TEXTURE_SUBGROUP, "matmul_texture_subgroup.wgsl");
 shader!(MATMUL_PACK, "matmul_pack.wgsl");
 shader!(PPO_LOSS, "ppo_loss.wgsl");
 shader!(ATTENTION_TEXTURE, "attention_texture.wgsl" + "attention_common.wgsl");
 
 /// Every shader file, for validation.
 #[cfg(test)]
-pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &ELEMENTWISE_TEXTURE, &REDUCE, &REDUCE_TEXTURE, &NORM, &NORM_TEXTURE, &LAYER_NORM_TEXTURE, &SHAPE, &ATTENTION, &RNG, &OPTIM, &OPTIM_TEXTURE, &MATMUL_TEXTURE, &MATMUL_PACK, &PPO_LOSS, &ATTENTION_TEXTURE];
+pub(crate) const ALL: &[&Shader] = &[&MATMUL, &MATMUL_VEC4, &ELEMENTWISE, &ELEMENTWISE_TEXTURE, &REDUCE, &REDUCE_TEXTURE, &NORM, &NORM_TEXTURE, &LAYER_NORM_TEXTURE, &SHAPE, &ATTENTION, &RNG, &OPTIM, &OPTIM_TEXTURE, &MATMUL_TEXTURE, &MATMUL_TEXTURE_SUBGROUP, &MATMUL_PACK, &PPO_LOSS, &ATTENTION_TEXTURE];
 
 /// What a kernel's inputs and outputs are bound as.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -173,9 +174,10 @@ impl PipelineCache {
 
 #[cfg(test)]
 mod tests {
-    use super::ALL;
+    use super::{ALL, MATMUL_TEXTURE_SUBGROUP};
 
-    /// Parses and validates every WGSL file with naga (no device), naming file and line on error.
+    /// Parses and validates every WGSL file with naga (no device), naming file and line on error;
+    /// subgroup operations are allowed only in the shader that needs them.
     #[test]
     fn every_shader_parses_and_validates() {
         let mut failures = Vec::new();
@@ -187,7 +189,12 @@ mod tests {
                     continue;
                 }
             };
-            let mut validator = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::default());
+            let subgroups = std::ptr::eq(*shader, &MATMUL_TEXTURE_SUBGROUP);
+            let capabilities = if subgroups { naga::valid::Capabilities::default() | naga::valid::Capabilities::SUBGROUP } else { naga::valid::Capabilities::default() };
+            let mut validator = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), capabilities);
+            if subgroups {
+                validator.subgroup_stages(naga::valid::ShaderStages::COMPUTE).subgroup_operations(naga::valid::SubgroupOperationSet::all());
+            }
             if let Err(e) = validator.validate(&module) {
                 failures.push(format!("{}: {}", shader.name, e.emit_to_string_with_path(shader.source, shader.name)));
             }

@@ -5,7 +5,7 @@
 
 use crate::gpu::device::{Cost, Gpu, KernelFlavor};
 use crate::gpu::host::HostTensor;
-use crate::gpu::shaders::{Io, Kernel, MATMUL, MATMUL_TEXTURE, MATMUL_VEC4};
+use crate::gpu::shaders::{Io, Kernel, Shader, MATMUL, MATMUL_TEXTURE, MATMUL_TEXTURE_SUBGROUP, MATMUL_VEC4};
 use crate::gpu::tensor::{numel, Tensor};
 use crate::gpu::texture::stored_texture;
 use anyhow::{bail, ensure};
@@ -87,10 +87,11 @@ struct TextureKernels {
     bias_gated: Kernel,
 }
 
-/// Per row block of [`TEXTURE_ROW_BLOCKS`], in that order.
-const TEXTURE: [TextureKernels; 2] = [
-    texture_kernels(["matmul_texture_nn", "matmul_texture_nt", "matmul_texture_tn", "matmul_texture_tt", "matmul_texture_nt_bias", "matmul_texture_nt_bias_gelu", "matmul_texture_nt_bias_gated"]),
-    texture_kernels([
+/// Entry points per row block of [`TEXTURE_ROW_BLOCKS`], in that order (both texture shaders
+/// have the same ones).
+const TEXTURE_ENTRIES: [[&str; 7]; 2] = [
+    ["matmul_texture_nn", "matmul_texture_nt", "matmul_texture_tn", "matmul_texture_tt", "matmul_texture_nt_bias", "matmul_texture_nt_bias_gelu", "matmul_texture_nt_bias_gated"],
+    [
         "matmul_texture_nn_r28",
         "matmul_texture_nt_r28",
         "matmul_texture_tn_r28",
@@ -98,14 +99,25 @@ const TEXTURE: [TextureKernels; 2] = [
         "matmul_texture_nt_bias_r28",
         "matmul_texture_nt_bias_gelu_r28",
         "matmul_texture_nt_bias_gated_r28",
-    ]),
+    ],
 ];
 
-const fn texture_kernels([nn, nt, tn, tt, bias, bias_gelu, bias_gated]: [&'static str; 7]) -> TextureKernels {
-    const fn kernel(entry: &'static str, reads: u32) -> Kernel {
-        Kernel { shader: &MATMUL_TEXTURE, entry, reads, writes: 1, constants: &[], io: Io::TexturesIn(2) }
+/// [`MatmulKernel::Texture`]'s kernels per row block, then [`MatmulKernel::TextureSubgroup`]'s.
+const TEXTURE: [[TextureKernels; 2]; 2] = [
+    [texture_kernels(&MATMUL_TEXTURE, TEXTURE_ENTRIES[0]), texture_kernels(&MATMUL_TEXTURE, TEXTURE_ENTRIES[1])],
+    [texture_kernels(&MATMUL_TEXTURE_SUBGROUP, TEXTURE_ENTRIES[0]), texture_kernels(&MATMUL_TEXTURE_SUBGROUP, TEXTURE_ENTRIES[1])],
+];
+
+const fn texture_kernels(shader: &'static Shader, [nn, nt, tn, tt, bias, bias_gelu, bias_gated]: [&'static str; 7]) -> TextureKernels {
+    const fn kernel(shader: &'static Shader, entry: &'static str, reads: u32) -> Kernel {
+        Kernel { shader, entry, reads, writes: 1, constants: &[], io: Io::TexturesIn(2) }
     }
-    TextureKernels { plain: [kernel(nn, 2), kernel(nt, 2), kernel(tn, 2), kernel(tt, 2)], bias: kernel(bias, 3), bias_gelu: kernel(bias_gelu, 3), bias_gated: kernel(bias_gated, 5) }
+    TextureKernels {
+        plain: [kernel(shader, nn, 2), kernel(shader, nt, 2), kernel(shader, tn, 2), kernel(shader, tt, 2)],
+        bias: kernel(shader, bias, 3),
+        bias_gelu: kernel(shader, bias_gelu, 3),
+        bias_gated: kernel(shader, bias_gated, 5),
+    }
 }
 
 /// Rows of C per invocation of the texture kernel's entry points (matmul_codegen.rs writes one
@@ -138,6 +150,9 @@ pub enum MatmulKernel {
     /// CPU adapters: operands read from rgba32float textures (any shape of one matrix product;
     /// batched products only when they fold into one).
     Texture,
+    /// As `Texture`, with A's texels loaded once per subgroup and broadcast to its lanes (the
+    /// same values; adapters with subgroups of at least 8 lanes, as lavapipe's).
+    TextureSubgroup,
     /// CPU adapters: 16x16 register blocks from storage buffers (K % 4 == 0, and M % 4 == 0
     /// when A is transposed, N % 4 == 0 when B is not).
     Vec4,
@@ -189,6 +204,7 @@ impl Folded {
         let max = gpu.limits().max_texture_dimension_2d as usize;
         match kernel {
             MatmulKernel::Texture => self.batch == 1 && m.max(n).max(4 * k.div_ceil(4)) <= max,
+            MatmulKernel::TextureSubgroup => gpu.subgroup_broadcast() && self.fits(MatmulKernel::Texture, trans_a, trans_b, gpu),
             MatmulKernel::Vec4 | MatmulKernel::Vec4Rows4 => vec4_aligned,
             MatmulKernel::Blocked | MatmulKernel::Tiled => true,
         }
@@ -200,6 +216,7 @@ impl Folded {
         let fits = |k| self.fits(k, trans_a, trans_b, gpu);
         match flavor {
             KernelFlavor::Gpu => MatmulKernel::Tiled,
+            KernelFlavor::Cpu if textures && self.m >= TEXTURE_MIN_ROWS && fits(MatmulKernel::TextureSubgroup) => MatmulKernel::TextureSubgroup,
             KernelFlavor::Cpu if textures && self.m >= TEXTURE_MIN_ROWS && fits(MatmulKernel::Texture) => MatmulKernel::Texture,
             // Few rows (one window's conditioning vector): 4-row blocks waste less.
             KernelFlavor::Cpu if self.m <= 8 && fits(MatmulKernel::Vec4Rows4) => MatmulKernel::Vec4Rows4,
@@ -308,8 +325,8 @@ fn run(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: Folded, kernel: 
     let (m, n, batch) = (f.m, f.s.n, f.batch as u32);
     let which = 2 * trans_a as usize + trans_b as usize;
     let (kernel, groups) = match kernel {
-        MatmulKernel::Texture => {
-            let fused = texture_matmul(a, b, trans_a, trans_b, &f, &out, epilogue);
+        MatmulKernel::Texture | MatmulKernel::TextureSubgroup => {
+            let fused = texture_matmul(a, b, trans_a, trans_b, &f, &out, epilogue, kernel == MatmulKernel::TextureSubgroup);
             return if fused { Ok(out) } else { finish(out, epilogue) };
         }
         MatmulKernel::Vec4Rows4 => (&VEC4_ROWS4[which], [n.div_ceil(16 * 16) as u32, m.div_ceil(4 * 2) as u32, batch]),
@@ -335,8 +352,10 @@ fn finish(out: Tensor, epilogue: Epilogue) -> anyhow::Result<Tensor> {
 /// [`MatmulKernel::Texture`]: A and B as stored, in textures (copies where their rows allow),
 /// then one product; the kernel reads whichever texel holds each op(A), op(B) value. The
 /// `epilogue` (bias, then GELU or the gated residual) is applied as C is stored when A is as is
-/// and B transposed (the biased entry points); the return value says whether it was.
-fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Folded, out: &Tensor, epilogue: Epilogue) -> bool {
+/// and B transposed (the biased entry points); the return value says whether it was. A's texels
+/// come through subgroup broadcasts with `subgroup`.
+#[allow(clippy::too_many_arguments)]
+fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Folded, out: &Tensor, epilogue: Epilogue, subgroup: bool) -> bool {
     let gpu = a.gpu();
     let bias = epilogue.bias().filter(|_| !trans_a && trans_b);
     let (m, n, k) = (f.m, f.s.n, f.s.k);
@@ -346,7 +365,7 @@ fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Fold
     let b_tex = if trans_b { stored_texture(gpu, b, (n, k), n) } else { stored_texture(gpu, b, (k, n), k_rows) };
     let block = texture_row_block(m);
     let groups = [n.div_ceil(4 * TEXTURE_COL4 * TEXTURE_GROUP) as u32, m.div_ceil(TEXTURE_ROW_BLOCKS[block]) as u32, 1];
-    let kernels = &TEXTURE[block];
+    let kernels = &TEXTURE[subgroup as usize][block];
     let mut reads = vec![wgpu::BindingResource::TextureView(a_tex.view()), wgpu::BindingResource::TextureView(b_tex.view())];
     let mut cost = Cost { flops: Some(f.flops()), bytes: a_tex.bytes() + b_tex.bytes() + out.buffer().size() };
     let mut params = f.params();
@@ -425,10 +444,11 @@ mod tests {
 
     #[test]
     fn every_texture_kernel_is_a_generated_entry_point() {
-        let wgsl = super::super::matmul_codegen::matmul_texture_wgsl();
-        for kernels in &TEXTURE {
-            for kernel in kernels.plain.iter().chain([&kernels.bias, &kernels.bias_gelu, &kernels.bias_gated]) {
-                assert!(wgsl.contains(&format!("fn {}(", kernel.entry)), "{} is not in matmul_texture.wgsl", kernel.entry);
+        use super::super::matmul_codegen::{matmul_texture_wgsl, ALoads};
+        for (kernels, a_loads) in TEXTURE.iter().zip([ALoads::EveryLane, ALoads::SubgroupBroadcast]) {
+            let wgsl = matmul_texture_wgsl(a_loads);
+            for kernel in kernels.iter().flat_map(|k| k.plain.iter().chain([&k.bias, &k.bias_gelu, &k.bias_gated])) {
+                assert!(wgsl.contains(&format!("fn {}(", kernel.entry)), "{} is not in {}", kernel.entry, kernel.shader.name);
             }
         }
     }

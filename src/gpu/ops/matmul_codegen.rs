@@ -1,5 +1,5 @@
-//! Generators of shaders/matmul_vec4.wgsl and shaders/matmul_texture.wgsl, the register-blocked
-//! matmuls for CPU adapters.
+//! Generators of shaders/matmul_vec4.wgsl, shaders/matmul_texture.wgsl and
+//! shaders/matmul_texture_subgroup.wgsl, the register-blocked matmuls for CPU adapters.
 //!
 //! On lavapipe every storage load is a per-lane gather and private arrays live in memory, so the
 //! fast kernel is one where each invocation keeps a 16x16 block of C in named registers and
@@ -256,19 +256,43 @@ enum Epilogue {
     BiasGated,
 }
 
-/// The complete text of shaders/matmul_texture.wgsl.
-pub(crate) fn matmul_texture_wgsl() -> String {
-    let mut w = [TEXTURE_COMMENT, PARAMS, TEXTURE_BINDINGS, STORE].concat();
+/// How an invocation gets the texels of A its rows need (the same for every lane of the
+/// workgroup).
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(crate) enum ALoads {
+    /// Every lane loads every texel (shaders/matmul_texture.wgsl).
+    EveryLane,
+    /// Each lane of a subgroup of at least 8 loads one texel of every 8, and `subgroupBroadcast`
+    /// hands it to the others (shaders/matmul_texture_subgroup.wgsl): a texel load is ~40
+    /// instructions on llvmpipe (8 lane addresses, 8 loads, the transpose), a broadcast of a
+    /// lane known at compile time ~1 per component.
+    SubgroupBroadcast,
+}
+
+const SUBGROUP_COMMENT: &str = "\
+// This file: A's texels are loaded once per subgroup (at least 8 lanes; lavapipe's are 8) and
+// handed to every lane with subgroupBroadcast from a lane fixed at compile time: lane l loads
+// rows row0 + 8 g + l (A as is) or row group row0 / 4 + l (A transposed), which cuts a step of K
+// from ~8,600 to ~7,100 instructions per 8 lanes on llvmpipe 22.3 (32 loads of A become 4). The
+// values are those of matmul_texture.wgsl bit for bit: a broadcast only moves them.
+
+";
+
+/// The complete text of shaders/matmul_texture.wgsl or, broadcasting A,
+/// shaders/matmul_texture_subgroup.wgsl.
+pub(crate) fn matmul_texture_wgsl(a_loads: ALoads) -> String {
+    let subgroup_comment = if a_loads == ALoads::SubgroupBroadcast { SUBGROUP_COMMENT } else { "" };
+    let mut w = [TEXTURE_COMMENT, subgroup_comment, PARAMS, TEXTURE_BINDINGS, STORE].concat();
     for rows in TEXTURE_ROW_BLOCKS {
         for (trans_a, trans_b) in [(false, false), (false, true), (true, false), (true, true)] {
-            texture_entry_point(&mut w, trans_a, trans_b, Epilogue::Store, rows);
+            texture_entry_point(&mut w, trans_a, trans_b, Epilogue::Store, rows, a_loads);
         }
         // A linear layer's forward, x · Wᵀ + b, with the bias added as C is stored, and the same
         // followed by GELU (an MLP's first layer at inference, where no backward needs x · Wᵀ + b).
-        texture_entry_point(&mut w, false, true, Epilogue::Bias, rows);
-        texture_entry_point(&mut w, false, true, Epilogue::BiasGelu, rows);
+        texture_entry_point(&mut w, false, true, Epilogue::Bias, rows, a_loads);
+        texture_entry_point(&mut w, false, true, Epilogue::BiasGelu, rows, a_loads);
         // A DiT block's last layer of attention or MLP with its gated residual, at inference.
-        texture_entry_point(&mut w, false, true, Epilogue::BiasGated, rows);
+        texture_entry_point(&mut w, false, true, Epilogue::BiasGated, rows, a_loads);
     }
     w
 }
@@ -276,7 +300,8 @@ pub(crate) fn matmul_texture_wgsl() -> String {
 /// The entry point `matmul_texture_<a><b>` (`..._bias`, `..._bias_gelu`, `..._bias_gated` with
 /// those epilogues;
 /// then the row block's suffix) for one pair of transposes, `rows` rows of C per invocation.
-fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, epilogue: Epilogue, rows: usize) {
+fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, epilogue: Epilogue, rows: usize, a_loads: ALoads) {
+    let broadcast = a_loads == ALoads::SubgroupBroadcast;
     let biased = epilogue != Epilogue::Store;
     let (col4, group) = (TEXTURE_COL4, TEXTURE_GROUP);
     let xyzw = ['x', 'y', 'z', 'w'];
@@ -290,20 +315,18 @@ fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, epilogue: E
         Epilogue::BiasGated => "_bias_gated",
     };
     let rows_suffix = texture_entry_suffix(rows);
-    line(w, format!("fn matmul_texture_{}{}{suffix}{rows_suffix}(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {{", letter(trans_a), letter(trans_b)));
+    line(w, format!("fn matmul_texture_{}{}{suffix}{rows_suffix}(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>{}) {{", letter(trans_a), letter(trans_b), if broadcast { ", @builtin(subgroup_invocation_id) lane: u32" } else { "" }));
     line(w, format!("    let row0 = wg.y * {rows}u;"));
     line(w, format!("    let first_cq = wg.x * {}u + lid.x;", group * col4));
     line(w, "    let m4 = (p.m + 3u) / 4u;\n    let n4 = (p.n + 3u) / 4u;\n    let k4 = i32((p.k + 3u) / 4u);".into());
     line(w, "    // Where C's rows and columns are in the textures, clamped to the matrix: texel rows of A".into());
     line(w, "    // (or texel columns, transposed) and texel columns of B (or rows of single columns).".into());
-    if trans_a {
-        for g in 0..rows / 4 {
-            line(w, format!("    let ra{g} = i32(min(row0 / 4u + {g}u, m4 - 1u));"));
-        }
-    } else {
-        for i in 0..rows {
-            line(w, format!("    let ra{i} = i32(min(row0 + {i}u, p.m - 1u));"));
-        }
+    match (trans_a, broadcast) {
+        (true, false) => (0..rows / 4).for_each(|g| line(w, format!("    let ra{g} = i32(min(row0 / 4u + {g}u, m4 - 1u));"))),
+        (false, false) => (0..rows).for_each(|i| line(w, format!("    let ra{i} = i32(min(row0 + {i}u, p.m - 1u));"))),
+        // This lane's share of the loads: row group `lane`, or row `8 g + lane` of every 8.
+        (true, true) => line(w, "    let ra_lane = i32(min(row0 / 4u + lane, m4 - 1u));".into()),
+        (false, true) => (0..rows.div_ceil(8)).for_each(|g| line(w, format!("    let ra_lane{g} = i32(min(row0 + {}u + lane, p.m - 1u));", 8 * g))),
     }
     for j in 0..col4 {
         line(w, format!("    let cq{j} = first_cq + {}u;", j * group));
@@ -324,9 +347,13 @@ fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, epilogue: E
     line(w, "    for (var kq = 0; kq < k4; kq++) {".into());
     line(w, "        // x{i} = op(A)[row0 + i, 4 kq .. 4 kq + 3]".into());
     if trans_a {
+        if broadcast {
+            (0..4).for_each(|t| line(w, format!("        let at_lane_{t} = textureLoad(a, vec2<i32>(ra_lane, 4 * kq + {t}));")));
+        }
         for g in 0..rows / 4 {
             for t in 0..4 {
-                line(w, format!("        let at{g}_{t} = textureLoad(a, vec2<i32>(ra{g}, 4 * kq + {t}));"));
+                let texel = if broadcast { format!("subgroupBroadcast(at_lane_{t}, {g}u)") } else { format!("textureLoad(a, vec2<i32>(ra{g}, 4 * kq + {t}))") };
+                line(w, format!("        let at{g}_{t} = {texel};"));
             }
             for (r, comp) in xyzw.iter().enumerate() {
                 let parts: Vec<String> = (0..4).map(|t| format!("at{g}_{t}.{comp}")).collect();
@@ -334,8 +361,12 @@ fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, epilogue: E
             }
         }
     } else {
+        if broadcast {
+            (0..rows.div_ceil(8)).for_each(|g| line(w, format!("        let x_lane{g} = textureLoad(a, vec2<i32>(kq, ra_lane{g}));")));
+        }
         for i in 0..rows {
-            line(w, format!("        let x{i} = textureLoad(a, vec2<i32>(kq, ra{i}));"));
+            let texel = if broadcast { format!("subgroupBroadcast(x_lane{}, {}u)", i / 8, i % 8) } else { format!("textureLoad(a, vec2<i32>(kq, ra{i}))") };
+            line(w, format!("        let x{i} = {texel};"));
         }
     }
     line(w, "        // y{t}_{j} = op(B)[4 kq + t, the 4 columns of group j]".into());
@@ -384,7 +415,7 @@ fn texture_entry_point(w: &mut String, trans_a: bool, trans_b: bool, epilogue: E
 
 #[cfg(test)]
 mod tests {
-    use super::{matmul_texture_wgsl, matmul_vec4_wgsl};
+    use super::{matmul_texture_wgsl, matmul_vec4_wgsl, ALoads};
 
     /// Compares (or, with HOI_REGENERATE_SHADERS set, rewrites) one generated shader file.
     fn check_generated(file: &str, want: &str) {
@@ -403,6 +434,7 @@ mod tests {
 
     #[test]
     fn matmul_texture_wgsl_is_up_to_date_with_its_generator() {
-        check_generated("matmul_texture.wgsl", &matmul_texture_wgsl());
+        check_generated("matmul_texture.wgsl", &matmul_texture_wgsl(ALoads::EveryLane));
+        check_generated("matmul_texture_subgroup.wgsl", &matmul_texture_wgsl(ALoads::SubgroupBroadcast));
     }
 }
