@@ -63,13 +63,16 @@ impl KernelBenchOptions {
     fn train_steps(&self) -> usize {
         if self.quick { 1 } else { 2 }
     }
-    /// Timed sampling steps at `batch` (scaled to SAMPLE_STEPS).
+    /// Timed sampling steps at `batch` (scaled to SAMPLE_STEPS): the whole loop at batch 1, as
+    /// the PyTorch peer times it (a loop's set-up, its weights' texture copies and the first
+    /// chunk's modulations, is then counted once, not once per 20 steps), 20 steps at batch 32.
+    /// Steps are submitted as `generate` submits them (`sampler::STEPS_PER_SUBMIT`).
     fn sample_steps(&self, batch: usize) -> usize {
         match (self.quick, batch) {
             (true, 1) => 10,
             (true, _) => 1,
-            (false, 1) => 20,
-            (false, _) => 2,
+            (false, 1) => SAMPLE_STEPS,
+            (false, _) => 20,
         }
     }
 }
@@ -226,7 +229,7 @@ pub fn bench_dit_sample(gpu: &Gpu, name: &str, cfg: DitConfig, batch: usize, opt
     let schedule = NoiseSchedule::new(BetaKind::Cosine, SAMPLE_STEPS)?;
     let timed = opts.sample_steps(batch);
     let run = |steps: usize| -> Result<()> {
-        let x = ddpm::sample(&model, &schedule, gpu, SampleOptions { batch, seed: 5, steps_per_submit: usize::MAX, steps: Some(steps) })?;
+        let x = ddpm::sample(&model, &schedule, gpu, SampleOptions { batch, seed: 5, steps_per_submit: crate::diffusion::sampler::STEPS_PER_SUBMIT, steps: Some(steps) })?;
         x.to_vec().map(|_| ())
     };
     run(1)?;
