@@ -688,7 +688,7 @@ fn attention_backward_matches_an_f64_reference_short_and_long() {
 #[test]
 fn sum_rows_from_the_operand_texture_equals_sum_to() {
     // A bias gradient: from x's operand texture on CPU adapters (the packed one where a row is
-    // not whole texels: 221 columns), sum_to elsewhere and below 24 rows; bit for bit the same.
+    // not whole texels: 221 columns), sum_to elsewhere and below 16 rows; bit for bit the same.
     let g = gpu();
     let mut rng = Rng::new(16);
     for shape in [vec![800, 221], vec![32, 25, 512], vec![5, 12]] {

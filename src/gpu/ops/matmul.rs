@@ -141,8 +141,9 @@ pub(crate) const TEXTURE_GROUP: usize = 16;
 
 /// Fewest rows of C for which lavapipe takes the texture kernel. Measured on the 2-core VM with
 /// weight textures kept between products: a batch-1 DiT sampling step (25 rows) is ~25 % faster
-/// on it than on the vec4 kernel, a 16-environment PPO rollout step (16 rows) no faster.
-pub(crate) const TEXTURE_MIN_ROWS: usize = 24;
+/// on it than on the vec4 kernel; since the storage-texture loads and the broadcast of A, a
+/// 16-environment PPO rollout (16 rows) is too (1,126-1,242 -> 1,796-2,129 policy steps/s).
+pub(crate) const TEXTURE_MIN_ROWS: usize = 16;
 
 /// The matmul kernels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
