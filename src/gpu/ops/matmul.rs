@@ -217,8 +217,9 @@ impl Folded {
         let fits = |k| self.fits(k, trans_a, trans_b, gpu);
         match flavor {
             KernelFlavor::Gpu => MatmulKernel::Tiled,
-            KernelFlavor::Cpu if textures && self.m >= TEXTURE_MIN_ROWS && fits(MatmulKernel::TextureSubgroup) => MatmulKernel::TextureSubgroup,
-            KernelFlavor::Cpu if textures && self.m >= TEXTURE_MIN_ROWS && fits(MatmulKernel::Texture) => MatmulKernel::Texture,
+            KernelFlavor::Cpu if textures && self.m >= TEXTURE_MIN_ROWS && fits(MatmulKernel::Texture) => {
+                if gpu.subgroup_broadcast() { MatmulKernel::TextureSubgroup } else { MatmulKernel::Texture }
+            }
             // Few rows (one window's conditioning vector): 4-row blocks waste less.
             KernelFlavor::Cpu if self.m <= 8 && fits(MatmulKernel::Vec4Rows4) => MatmulKernel::Vec4Rows4,
             KernelFlavor::Cpu if fits(MatmulKernel::Vec4) => MatmulKernel::Vec4,

@@ -26,6 +26,7 @@ struct Params {
 
 const SUM_TO: Kernel = Kernel::new(&REDUCE, "sum_to", 1, 1);
 const SUM_ROWS_TEXTURE: Kernel = Kernel { shader: &REDUCE_TEXTURE, entry: "sum_rows_texture", reads: 1, writes: 1, constants: &[], io: Io::TexturesIn(1) };
+const SUM_ALL_PARTIAL: Kernel = Kernel::new(&REDUCE, "sum_all_partial", 1, 1);
 
 /// Uniforms of reduce_texture.wgsl.
 #[repr(C)]
@@ -33,10 +34,8 @@ const SUM_ROWS_TEXTURE: Kernel = Kernel { shader: &REDUCE_TEXTURE, entry: "sum_r
 struct RowsParams {
     rows: u32,
     cols: u32,
-    scale: f32,
-    _pad: u32,
+    _pad: [u32; 2],
 }
-const SUM_ALL_PARTIAL: Kernel = Kernel::new(&REDUCE, "sum_all_partial", 1, 1);
 
 /// Workgroups of the first pass of a full reduction (the second pass reduces their partials).
 const PARTIAL_GROUPS: usize = 256;
@@ -132,7 +131,7 @@ pub fn sum_rows_for(x: &Tensor, flavor: KernelFlavor) -> anyhow::Result<Tensor> 
     }
     let texture = stored_texture(gpu, x, (rows, cols), rows);
     let out = Tensor::uninit(gpu, &[cols])?;
-    let p = RowsParams { rows: rows as u32, cols: cols as u32, scale: 1.0, _pad: 0 };
+    let p = RowsParams { rows: rows as u32, cols: cols as u32, _pad: [0; 2] };
     let cost = Cost { flops: None, bytes: texture.bytes() + out.buffer().size() };
     gpu.launch_bound(&SUM_ROWS_TEXTURE, &p, &[wgpu::BindingResource::TextureView(texture.view())], &[out.buffer().as_entire_binding()], gpu.groups_1d(cols.div_ceil(4), 64), cost);
     Ok(out)
