@@ -1,25 +1,17 @@
 // The element-wise kernels of elementwise.wgsl for CPU adapters, reading flat textures
 // (flat_texture.wgsl, appended) and writing a storage buffer: one texel, 4 elements, per
-// invocation. Binary ops only for operands of the output's shape. elementwise_common.wgsl
+// invocation, stored as one vec4 (llvmpipe stores a vec4 about twice as fast as four scalars; a
+// tensor's buffer is a whole number of texels, so the last texel's spare lanes land in its
+// padding). Binary ops only for operands of the output's shape. elementwise_common.wgsl
 // (appended) has the arithmetic, so the values are those of the buffer kernels.
 
 @group(0) @binding(1) var in0: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(2) var in1: texture_storage_2d<rgba32float, read>;
-@group(0) @binding(8) var<storage, read_write> out0: array<f32>;
+@group(0) @binding(8) var<storage, read_write> out0: array<vec4<f32>>;
 
-// Elements 4q .. 4q + 3 of the output, those that exist (straight-line when all 4 do).
+// Elements 4q .. 4q + 3 of the output (those past n are padding).
 fn store_texel(q: u32, v: vec4<f32>) {
-    let first = 4u * q;
-    if first + 3u < p.n {
-        out0[first] = v.x;
-        out0[first + 1u] = v.y;
-        out0[first + 2u] = v.z;
-        out0[first + 3u] = v.w;
-        return;
-    }
-    for (var c = 0u; first + c < p.n; c++) {
-        out0[first + c] = v[c];
-    }
+    out0[q] = v;
 }
 
 // out0 = op(in0).

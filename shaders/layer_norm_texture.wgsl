@@ -1,20 +1,25 @@
 // Layer norm (plain, affine, or with the DiT's adaLN modulation), its input gradient and the
 // modulation's gradients for CPU adapters: norm.wgsl's kernels with the same sums in the same order,
-// reading x (and dy) from flat textures (flat_texture.wgsl, appended; llvmpipe loads a texel as
-// one vector where it loads a storage buffer one value at a time). The row kernels run one row
-// per invocation in workgroups of ROW_GROUP (norm.rs has the same constant) so that a few rows
-// (one window's 25 at batch-1 sampling) still spread over every core; the modulation's gradients
-// one (batch item, texel of 4 features) per invocation in workgroups of 64. Rows of a multiple of
-// 4 values only (a row starts on a texel). norm_common.wgsl (appended) has the parameters.
+// reading x, dy and the per-feature or per-item vectors from flat textures (flat_texture.wgsl,
+// appended; llvmpipe loads a texel as one vector where it loads a storage buffer one value at a
+// time, ~8x slower). The row kernels run one row per invocation in workgroups of ROW_GROUP
+// (norm.rs has the same constant) so that a few rows (one window's 25 at batch-1 sampling) still
+// spread over every core; the modulation's gradients one (batch item, texel of 4 features) per
+// invocation in workgroups of 64. Rows of a multiple of 4 values only (a row starts on a texel).
+// norm_common.wgsl (appended) has the parameters.
 
 @group(0) @binding(1) var x_tex: texture_storage_2d<rgba32float, read>;
 // The backward's dy; the forward binds x here again (unread).
 @group(0) @binding(2) var dy_tex: texture_storage_2d<rgba32float, read>;
-// gamma (affine 1) or scale (affine 2), unread when plain; the modulation gradients' statistics.
-@group(0) @binding(3) var<storage, read> in3: array<f32>;
-// Forward: beta or shift. Backward: the (mean, rstd) statistics per row.
-@group(0) @binding(4) var<storage, read> in4: array<f32>;
-@group(0) @binding(8) var<storage, read_write> out0: array<f32>;
+// gamma (affine 1) or scale (affine 2); x again (unread) when plain or for the modulation's
+// gradients.
+@group(0) @binding(3) var factor_tex: texture_storage_2d<rgba32float, read>;
+// The forward's beta or shift.
+@group(0) @binding(4) var shift_tex: texture_storage_2d<rgba32float, read>;
+// The backward kernels' (mean, rstd) statistics per row, at the forward's shift binding.
+@group(0) @binding(4) var<storage, read> stats: array<f32>;
+// Texels, as vec4s (llvmpipe stores a vec4 about twice as fast as four scalars).
+@group(0) @binding(8) var<storage, read_write> out0: array<vec4<f32>>;
 // Forward: the statistics. Modulation gradients: dshift.
 @group(0) @binding(9) var<storage, read_write> out1: array<f32>;
 
@@ -24,31 +29,29 @@ fn row_of(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
     return gid.x + gid.y * groups.x * ROW_GROUP;
 }
 
-// Values i .. i + 3 of in3 and of in4.
-fn in3_four(i: u32) -> vec4<f32> {
-    return vec4<f32>(in3[i], in3[i + 1u], in3[i + 2u], in3[i + 3u]);
+// Values i .. i + 3 (i a multiple of 4) of the factor and of the shift.
+fn factor_four(i: u32) -> vec4<f32> {
+    return flat_texel(factor_tex, i / 4u, p.texels_per_row);
 }
 
-fn in4_four(i: u32) -> vec4<f32> {
-    return vec4<f32>(in4[i], in4[i + 1u], in4[i + 2u], in4[i + 3u]);
+fn shift_four(i: u32) -> vec4<f32> {
+    return flat_texel(shift_tex, i / 4u, p.texels_per_row);
 }
 
 // The factor between normalised values j .. j + 3 of a row of `item` and the output.
 fn output_factor4(item: u32, j: u32) -> vec4<f32> {
     if p.affine == 1u {
-        return in3_four(j);
+        return factor_four(j);
     }
     if p.affine == 2u {
-        return 1.0 + in3_four(item + j);
+        return 1.0 + factor_four(item + j);
     }
     return vec4<f32>(1.0);
 }
 
+// Values o .. o + 3 of out0 (o a multiple of 4).
 fn store4(o: u32, v: vec4<f32>) {
-    out0[o] = v.x;
-    out0[o + 1u] = v.y;
-    out0[o + 2u] = v.z;
-    out0[o + 3u] = v.w;
+    out0[o / 4u] = v;
 }
 
 // out0 = (x - mean) * rstd, then * gamma + beta (affine 1) or * (1 + scale) + shift of the
@@ -84,9 +87,9 @@ fn layer_norm_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
         let j = 4u * c;
         var y = (flat_texel(x_tex, first + c, p.texels_per_row) - mean) * rstd;
         if p.affine == 1u {
-            y = y * in3_four(j) + in4_four(j);
+            y = y * factor_four(j) + shift_four(j);
         } else if p.affine == 2u {
-            y = y * (1.0 + in3_four(item + j)) + in4_four(item + j);
+            y = y * (1.0 + factor_four(item + j)) + shift_four(item + j);
         }
         store4(4u * (first + c), y);
     }
@@ -103,8 +106,8 @@ fn layer_norm_backward_rows(@builtin(global_invocation_id) gid: vec3<u32>, @buil
     }
     let texels = p.dim / 4u;
     let first = r * texels;
-    let mean = in4[2u * r];
-    let rstd = in4[2u * r + 1u];
+    let mean = stats[2u * r];
+    let rstd = stats[2u * r + 1u];
     let item = item_base(r);
     var sum_g = 0.0;
     var sum_gx = 0.0;
@@ -125,7 +128,7 @@ fn layer_norm_backward_rows(@builtin(global_invocation_id) gid: vec3<u32>, @buil
 }
 
 // One invocation per (batch item, texel of 4 features): out0 = dscale = sum_t dy * xhat and
-// out1 = dshift = sum_t dy over the item's tokens; x, dy from their textures, stats = in3.
+// out1 = dshift = sum_t dy over the item's tokens; x, dy from their textures.
 @compute @workgroup_size(64)
 fn layer_norm_param_grads_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let c = index(gid, groups);
@@ -142,7 +145,7 @@ fn layer_norm_param_grads_rows(@builtin(global_invocation_id) gid: vec3<u32>, @b
         let r = b * p.tokens + t;
         let q = r * texels + jq;
         let g = flat_texel(dy_tex, q, p.texels_per_row);
-        let xh = (flat_texel(x_tex, q, p.texels_per_row) - in3[2u * r]) * in3[2u * r + 1u];
+        let xh = (flat_texel(x_tex, q, p.texels_per_row) - stats[2u * r]) * stats[2u * r + 1u];
         ds += g * xh;
         dh += g;
     }

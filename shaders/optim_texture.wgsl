@@ -1,15 +1,19 @@
 // The optimiser kernels of optim.wgsl for CPU adapters: they read their tensors from flat
-// textures (flat_texture.wgsl, appended) and write storage buffers. optim_common.wgsl (appended)
-// has the shared arithmetic. Lanes past a tensor's n elements are never stored or summed.
+// textures (flat_texture.wgsl, appended) and write storage buffers, a texel's 4 values as one
+// vec4 (llvmpipe stores a vec4 about twice as fast as four scalars; a tensor's buffer is a whole
+// number of texels, so the last texel's values past the tensor's n elements land in its padding).
+// optim_common.wgsl (appended) has the shared arithmetic. Values past n are never summed.
 
 @group(0) @binding(1) var in0: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(2) var in1: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(3) var in2: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(4) var in3: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(5) var<storage, read> clip: array<f32>;
+// sum_squares' partial sums; the other kernels write texels to the same binding.
 @group(0) @binding(8) var<storage, read_write> out0: array<f32>;
-@group(0) @binding(9) var<storage, read_write> out1: array<f32>;
-@group(0) @binding(10) var<storage, read_write> out2: array<f32>;
+@group(0) @binding(8) var<storage, read_write> texels0: array<vec4<f32>>;
+@group(0) @binding(9) var<storage, read_write> texels1: array<vec4<f32>>;
+@group(0) @binding(10) var<storage, read_write> texels2: array<vec4<f32>>;
 
 // Texels each invocation of sum_squares adds up (256 apart, so neighbouring lanes read
 // neighbouring texels).
@@ -41,13 +45,12 @@ fn sum_squares(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_
     }
 }
 
-// AdamW of texel q: g = in0 (times the clip factor clip[1]), param = in1 -> out0,
-// m = in2 -> out1, v = in3 -> out2.
+// AdamW of texel q: g = in0 (times the clip factor clip[1]), param = in1 -> texels0,
+// m = in2 -> texels1, v = in3 -> texels2.
 @compute @workgroup_size(256)
 fn adamw(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let q = invocation(gid, groups);
-    let first = 4u * q;
-    if first >= p.n {
+    if 4u * q >= p.n {
         return;
     }
     let factor = select(1.0, clip[1], p.use_clip == 1u);
@@ -55,29 +58,23 @@ fn adamw(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
     let param = texel(in1, q);
     let m = texel(in2, q);
     let v = texel(in3, q);
-    for (var c = 0u; c < 4u; c++) {
-        if first + c < p.n {
-            let s = adamw1(g[c], param[c], m[c], v[c]);
-            out0[first + c] = s.x;
-            out1[first + c] = s.y;
-            out2[first + c] = s.z;
-        }
-    }
+    let s0 = adamw1(g.x, param.x, m.x, v.x);
+    let s1 = adamw1(g.y, param.y, m.y, v.y);
+    let s2 = adamw1(g.z, param.z, m.z, v.z);
+    let s3 = adamw1(g.w, param.w, m.w, v.w);
+    texels0[q] = vec4<f32>(s0.x, s1.x, s2.x, s3.x);
+    texels1[q] = vec4<f32>(s0.y, s1.y, s2.y, s3.y);
+    texels2[q] = vec4<f32>(s0.z, s1.z, s2.z, s3.z);
 }
 
-// EMA of texel q: out0 = ema (in1) moved towards the parameters (in0).
+// EMA of texel q: texels0 = ema (in1) moved towards the parameters (in0).
 @compute @workgroup_size(256)
 fn ema(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let q = invocation(gid, groups);
-    let first = 4u * q;
-    if first >= p.n {
+    if 4u * q >= p.n {
         return;
     }
     let param = texel(in0, q);
     let ema = texel(in1, q);
-    for (var c = 0u; c < 4u; c++) {
-        if first + c < p.n {
-            out0[first + c] = ema1(ema[c], param[c]);
-        }
-    }
+    texels0[q] = vec4<f32>(ema1(ema.x, param.x), ema1(ema.y, param.y), ema1(ema.z, param.z), ema1(ema.w, param.w));
 }

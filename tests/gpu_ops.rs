@@ -504,10 +504,17 @@ fn gated_residual_texture_and_buffer_kernels_agree() {
         let [tex, buf] = [KernelFlavor::Cpu, KernelFlavor::Gpu].map(|f| norm::gated_residual_for(&xg, &vg, &gg, f).unwrap());
         assert_close(&format!("gated residual [{b},{t},{d}]"), &tex.to_vec().unwrap(), &norm::gated_residual_cpu(&x, &v, &gate).unwrap().data);
         assert_eq!(bits(&tex), bits(&buf), "gated residual [{b},{t},{d}]: the kernel families differ");
-        let [tex, buf] = [KernelFlavor::Cpu, KernelFlavor::Gpu].map(|f| norm::gated_residual_backward_for(&vg, &gg, &dyg, f).unwrap().0);
+        let [(tex, tex_dgate), (buf, buf_dgate)] = [KernelFlavor::Cpu, KernelFlavor::Gpu].map(|f| norm::gated_residual_backward_for(&vg, &gg, &dyg, f).unwrap());
         let zeros = HostTensor::zeros(&[b, t, d]);
         assert_close(&format!("dv [{b},{t},{d}]"), &tex.to_vec().unwrap(), &norm::gated_residual_cpu(&zeros, &dy, &gate).unwrap().data);
         assert_eq!(bits(&tex), bits(&buf), "dv [{b},{t},{d}]: the kernel families differ");
+        // dgate = Σ_t dy · v per (item, feature).
+        let mut dgate_want = vec![0.0f32; b * d];
+        for (i, (&dyi, &vi)) in dy.data.iter().zip(&v.data).enumerate() {
+            dgate_want[(i / (t * d)) * d + i % d] += dyi * vi;
+        }
+        assert_close(&format!("dgate [{b},{t},{d}]"), &tex_dgate.to_vec().unwrap(), &dgate_want);
+        assert_eq!(bits(&tex_dgate), bits(&buf_dgate), "dgate [{b},{t},{d}]: the kernel families differ");
     }
 }
 

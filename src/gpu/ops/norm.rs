@@ -31,13 +31,16 @@ const LAYER_NORM_BACKWARD: Kernel = Kernel::new(&NORM, "layer_norm_backward", 4,
 const LAYER_NORM_PARAM_GRADS: Kernel = Kernel::new(&NORM, "layer_norm_param_grads", 3, 2);
 const GATED_RESIDUAL: Kernel = Kernel::new(&NORM, "gated_residual", 3, 1);
 const GATE_GRAD: Kernel = Kernel::new(&NORM, "gate_grad", 2, 1);
-/// The gated residual reading base and v from flat textures (CPU adapters).
-const GATED_RESIDUAL_TEXTURE: Kernel = Kernel { shader: &NORM_TEXTURE, entry: "gated_residual", reads: 3, writes: 1, constants: &[], io: Io::TexturesIn(2) };
+/// The gated residual reading base, v and the gate from flat textures (CPU adapters).
+const GATED_RESIDUAL_TEXTURE: Kernel = Kernel { shader: &NORM_TEXTURE, entry: "gated_residual", reads: 3, writes: 1, constants: &[], io: Io::TexturesIn(3) };
+/// The gate's gradient from flat textures of v and dy (CPU adapters).
+const GATE_GRAD_TEXTURE: Kernel = Kernel { shader: &NORM_TEXTURE, entry: "gate_grad", reads: 2, writes: 1, constants: &[], io: Io::TexturesIn(2) };
 /// Layer norm, its input gradient and the modulation's gradients from flat textures of x (and
-/// dy), the buffer kernels' arithmetic (CPU adapters; rows of a multiple of 4 values).
-const LAYER_NORM_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_rows", reads: 4, writes: 2, constants: &[], io: Io::TexturesIn(2) };
-const LAYER_NORM_BACKWARD_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_backward_rows", reads: 4, writes: 1, constants: &[], io: Io::TexturesIn(2) };
-const LAYER_NORM_PARAM_GRADS_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_param_grads_rows", reads: 3, writes: 2, constants: &[], io: Io::TexturesIn(2) };
+/// dy) and of the per-feature or per-item vectors, the buffer kernels' arithmetic (CPU adapters;
+/// rows of a multiple of 4 values). The backward kernels read the row statistics from a buffer.
+const LAYER_NORM_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_rows", reads: 4, writes: 2, constants: &[], io: Io::TexturesIn(4) };
+const LAYER_NORM_BACKWARD_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_backward_rows", reads: 4, writes: 1, constants: &[], io: Io::TexturesIn(3) };
+const LAYER_NORM_PARAM_GRADS_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_param_grads_rows", reads: 4, writes: 2, constants: &[], io: Io::TexturesIn(3) };
 /// Rows per workgroup of the row kernels (`ROW_GROUP` of layer_norm_texture.wgsl, kept equal by
 /// a test): one SIMD batch of llvmpipe, so that one window's 25 rows are 4 workgroups.
 const ROW_GROUP: u32 = 8;
@@ -102,10 +105,9 @@ pub fn layer_norm_for(x: &Tensor, affine: Option<(&Tensor, &Tensor)>, eps: f32, 
     let gpu = x.gpu();
     let y = Tensor::uninit(gpu, x.shape())?;
     let stats = Tensor::uninit(gpu, &[rows, 2])?;
-    let (g, b) = affine.map(|(g, b)| (g.buffer(), b.buffer())).unwrap_or((x.buffer(), x.buffer()));
     let form = if affine.is_some() { PER_FEATURE } else { PLAIN };
     let out = LayerNormOut { y, stats };
-    launch_layer_norm(Params { eps, affine: form, ..params(rows, dim) }, x, [g, b], &out, flavor);
+    launch_layer_norm(Params { eps, affine: form, ..params(rows, dim) }, x, affine.map(|(g, b)| [g, b]), &out, flavor);
     Ok(out)
 }
 
@@ -121,7 +123,7 @@ pub fn layer_norm_modulate_for(x: &Tensor, scale: &Tensor, shift: &Tensor, eps: 
     let gpu = x.gpu();
     let out = LayerNormOut { y: Tensor::uninit(gpu, x.shape())?, stats: Tensor::uninit(gpu, &[b * t, 2])? };
     let p = Params { eps, affine: PER_ITEM_MODULATION, ..item_params(b, t, d) };
-    launch_layer_norm(p, x, [scale.buffer(), shift.buffer()], &out, flavor);
+    launch_layer_norm(p, x, Some([scale, shift]), &out, flavor);
     Ok(out)
 }
 
@@ -131,49 +133,65 @@ pub fn layer_norm_modulate_for(x: &Tensor, scale: &Tensor, shift: &Tensor, eps: 
 /// step on the 2-core VM; at 25 rows of 128, d128, 5.2 -> 6.7 ms with textures, so not there).
 const MIN_ROW_TEXTURE_ELEMENTS: usize = 4096;
 
-/// Flat textures of `tensors` for the row kernels where the kernels of `flavor` read them and
-/// rows of `dim` values start on a texel.
-fn row_textures(x: &Tensor, dim: u32, flavor: KernelFlavor, tensors: &[&Tensor]) -> Option<Vec<ScratchTexture>> {
+/// Flat textures for the row kernels where the kernels of `flavor` read them and rows of `dim`
+/// values start on a texel: of the row tensors `rows` (x, dy: when large enough to pay) and then
+/// of the per-feature or per-item `vectors` (any size: they are read once per row).
+fn row_textures(x: &Tensor, dim: u32, flavor: KernelFlavor, rows: &[&Tensor], vectors: &[&Tensor]) -> Option<Vec<ScratchTexture>> {
     if !dim.is_multiple_of(4) {
         return None;
     }
-    flat_textures_of_at_least(x.gpu(), flavor, tensors, MIN_ROW_TEXTURE_ELEMENTS)
+    let mut textures = flat_textures_of_at_least(x.gpu(), flavor, rows, MIN_ROW_TEXTURE_ELEMENTS)?;
+    textures.extend(flat_textures_of_at_least(x.gpu(), flavor, vectors, 1)?);
+    Some(textures)
 }
 
 /// The layer norm of `x`'s rows into `out`: `modulation` holds gamma and beta, or scale and
-/// shift (any buffers when plain, unread).
-fn launch_layer_norm(p: Params, x: &Tensor, modulation: [&wgpu::Buffer; 2], out: &LayerNormOut, flavor: KernelFlavor) {
+/// shift (None when plain).
+fn launch_layer_norm(p: Params, x: &Tensor, modulation: Option<[&Tensor; 2]>, out: &LayerNormOut, flavor: KernelFlavor) {
     let gpu = x.gpu();
     let rows = p.rows as usize;
-    let [m1, m2] = modulation;
     let writes = [out.y.buffer(), out.stats.buffer()];
-    match row_textures(x, p.dim, flavor, &[x]) {
+    let vectors: &[&Tensor] = match &modulation {
+        Some(m) => m,
+        None => &[],
+    };
+    match row_textures(x, p.dim, flavor, &[x], vectors) {
         Some(textures) => {
+            // Plain: x's texture stands in for the unread vectors.
             let x_t = &textures[0];
-            let reads = [x_t.binding(), x_t.binding(), m1.as_entire_binding(), m2.as_entire_binding()];
-            let cost = Cost { flops: None, bytes: x_t.bytes() + m1.size() + m2.size() + writes.iter().map(|w| w.size()).sum::<u64>() };
+            let (m1, m2) = (textures.get(1).unwrap_or(x_t), textures.get(2).unwrap_or(x_t));
+            let reads = [x_t.binding(), x_t.binding(), m1.binding(), m2.binding()];
+            let cost = Cost { flops: None, bytes: textures.iter().map(|t| t.bytes()).sum::<u64>() + writes.iter().map(|w| w.size()).sum::<u64>() };
             let p = Params { texels_per_row: FLAT_TEXELS_PER_ROW, ..p };
             let writes = writes.map(wgpu::Buffer::as_entire_binding);
             gpu.launch_bound(&LAYER_NORM_ROWS, &p, &reads, &writes, gpu.groups_1d(rows, ROW_GROUP), cost);
         }
-        None => gpu.launch(&LAYER_NORM, &p, &[x.buffer(), m1, m2], &writes, gpu.groups_1d(rows, GROUP)),
+        None => {
+            let [m1, m2] = modulation.map_or([x.buffer(), x.buffer()], |[a, b]| [a.buffer(), b.buffer()]);
+            gpu.launch(&LAYER_NORM, &p, &[x.buffer(), m1, m2], &writes, gpu.groups_1d(rows, GROUP));
+        }
     }
 }
 
-/// dx of a layer norm of `x`'s rows: `factor` holds gamma or scale (any buffer when plain);
-/// from `textures` of x and dy where given ([`row_textures`]).
-fn launch_layer_norm_backward(p: Params, x: &Tensor, stats: &Tensor, factor: &wgpu::Buffer, dy: &Tensor, dx: &Tensor, textures: Option<&[ScratchTexture]>) {
+/// dx of a layer norm of `x`'s rows: `factor` holds gamma or scale (None when plain); from
+/// `textures` of x, dy and the factor (when there is one) where given ([`row_textures`]).
+fn launch_layer_norm_backward(p: Params, x: &Tensor, stats: &Tensor, factor: Option<&Tensor>, dy: &Tensor, dx: &Tensor, textures: Option<&[ScratchTexture]>) {
     let gpu = x.gpu();
     let rows = p.rows as usize;
     match textures {
         Some(textures) => {
-            let reads = [textures[0].binding(), textures[1].binding(), factor.as_entire_binding(), stats.buffer().as_entire_binding()];
-            let bytes = textures.iter().map(|t| t.bytes()).sum::<u64>() + factor.size() + stats.buffer().size() + dx.buffer().size();
+            // Plain: x's texture stands in for the unread factor.
+            let factor_t = textures.get(2).unwrap_or(&textures[0]);
+            let reads = [textures[0].binding(), textures[1].binding(), factor_t.binding(), stats.buffer().as_entire_binding()];
+            let bytes = textures.iter().map(|t| t.bytes()).sum::<u64>() + stats.buffer().size() + dx.buffer().size();
             let p = Params { texels_per_row: FLAT_TEXELS_PER_ROW, ..p };
             let groups = gpu.groups_1d(rows, ROW_GROUP);
             gpu.launch_bound(&LAYER_NORM_BACKWARD_ROWS, &p, &reads, &[dx.buffer().as_entire_binding()], groups, Cost { flops: None, bytes });
         }
-        None => gpu.launch(&LAYER_NORM_BACKWARD, &p, &[x.buffer(), stats.buffer(), factor, dy.buffer()], &[dx.buffer()], gpu.groups_1d(rows, GROUP)),
+        None => {
+            let factor = factor.unwrap_or(x).buffer();
+            gpu.launch(&LAYER_NORM_BACKWARD, &p, &[x.buffer(), stats.buffer(), factor, dy.buffer()], &[dx.buffer()], gpu.groups_1d(rows, GROUP));
+        }
     }
 }
 
@@ -189,14 +207,14 @@ pub fn layer_norm_modulate_backward_for(x: &Tensor, stats: &Tensor, scale: &Tens
     let gpu = x.gpu();
     let p = Params { affine: PER_ITEM_MODULATION, ..item_params(b, t, d) };
     let dx = Tensor::uninit(gpu, x.shape())?;
-    let textures = row_textures(x, p.dim, flavor, &[x, dy]);
-    launch_layer_norm_backward(p, x, stats, scale.buffer(), dy, &dx, textures.as_deref());
+    let textures = row_textures(x, p.dim, flavor, &[x, dy], &[scale]);
+    launch_layer_norm_backward(p, x, stats, Some(scale), dy, &dx, textures.as_deref());
     let (dscale, dshift) = (Tensor::uninit(gpu, &[b, d])?, Tensor::uninit(gpu, &[b, d])?);
     let writes = [dscale.buffer(), dshift.buffer()];
     match textures {
         Some(textures) => {
-            let reads = [textures[0].binding(), textures[1].binding(), stats.buffer().as_entire_binding()];
-            let bytes = textures.iter().map(|t| t.bytes()).sum::<u64>() + stats.buffer().size() + 2 * dscale.buffer().size();
+            let reads = [textures[0].binding(), textures[1].binding(), textures[0].binding(), stats.buffer().as_entire_binding()];
+            let bytes = textures[..2].iter().map(|t| t.bytes()).sum::<u64>() + stats.buffer().size() + 2 * dscale.buffer().size();
             let p = Params { texels_per_row: FLAT_TEXELS_PER_ROW, ..p };
             let groups = gpu.groups_1d(b * d / 4, GROUP);
             gpu.launch_bound(&LAYER_NORM_PARAM_GRADS_ROWS, &p, &reads, &writes.map(wgpu::Buffer::as_entire_binding), groups, Cost { flops: None, bytes });
@@ -218,8 +236,11 @@ pub fn layer_norm_backward_for(x: &Tensor, stats: &Tensor, gamma: Option<&Tensor
     let gpu = x.gpu();
     let dx = Tensor::uninit(gpu, x.shape())?;
     let p = Params { affine: if gamma.is_some() { PER_FEATURE } else { PLAIN }, ..params(rows, dim) };
-    let g = gamma.map(Tensor::buffer).unwrap_or(x.buffer());
-    launch_layer_norm_backward(p, x, stats, g, dy, &dx, row_textures(x, p.dim, flavor, &[x, dy]).as_deref());
+    let vectors: &[&Tensor] = match &gamma {
+        Some(g) => std::slice::from_ref(g),
+        None => &[],
+    };
+    launch_layer_norm_backward(p, x, stats, gamma, dy, &dx, row_textures(x, p.dim, flavor, &[x, dy], vectors).as_deref());
     Ok(dx)
 }
 
@@ -261,24 +282,38 @@ pub fn gated_residual_for(base: &Tensor, v: &Tensor, gate: &Tensor, flavor: Kern
     Ok(y)
 }
 
-/// `y = base + v·gate` (or `v·gate` without `with_base`), from flat textures of base and v where
-/// the kernels of `flavor` read them.
+/// `y = base + v·gate` (or `v·gate` without `with_base`), from flat textures of base, v and the
+/// gate where the kernels of `flavor` read them.
 fn launch_gated(p: Params, base: &Tensor, v: &Tensor, gate: &Tensor, y: &Tensor, flavor: KernelFlavor) {
     let gpu = v.gpu();
-    let groups = gpu.groups_1d(v.numel().div_ceil(4), GROUP);
     // The backward passes dy as both: one texture serves.
     let same = base.buffer() == v.buffer();
     let inputs: &[&Tensor] = if same { &[v] } else { &[base, v] };
-    match flat_textures_for(gpu, flavor, inputs) {
-        Some(textures) => {
-            let (base_t, v_t) = (&textures[0], &textures[textures.len() - 1]);
-            let reads = [base_t.binding(), v_t.binding(), gate.buffer().as_entire_binding()];
-            let cost = Cost { flops: None, bytes: textures.iter().map(|t| t.bytes()).sum::<u64>() + gate.buffer().size() + y.buffer().size() };
-            let p = Params { texels_per_row: FLAT_TEXELS_PER_ROW, ..p };
-            gpu.launch_bound(&GATED_RESIDUAL_TEXTURE, &p, &reads, &[y.buffer().as_entire_binding()], groups, cost);
-        }
-        None => gpu.launch(&GATED_RESIDUAL, &p, &[base.buffer(), v.buffer(), gate.buffer()], &[y.buffer()], groups),
+    match gated_textures(v, flavor, inputs, gate) {
+        Some((textures, gate_t)) => launch_gated_textures(p, [&textures[0], &textures[textures.len() - 1], &gate_t], y),
+        None => gpu.launch(&GATED_RESIDUAL, &p, &[base.buffer(), v.buffer(), gate.buffer()], &[y.buffer()], gated_groups(y)),
     }
+}
+
+/// Flat textures of `rows` ([B, T, D] tensors large enough to pay) and of the per-item `gate`
+/// (any size) where the kernels of `flavor` read them.
+fn gated_textures(v: &Tensor, flavor: KernelFlavor, rows: &[&Tensor], gate: &Tensor) -> Option<(Vec<ScratchTexture>, ScratchTexture)> {
+    let textures = flat_textures_for(v.gpu(), flavor, rows)?;
+    let gate_t = flat_textures_of_at_least(v.gpu(), flavor, &[gate], 1)?.pop()?;
+    Some((textures, gate_t))
+}
+
+fn gated_groups(y: &Tensor) -> [u32; 3] {
+    y.gpu().groups_1d(y.numel().div_ceil(4), GROUP)
+}
+
+/// The texture kernel of [`launch_gated`] from the textures of base, v and the gate.
+fn launch_gated_textures(p: Params, [base, v, gate]: [&ScratchTexture; 3], y: &Tensor) {
+    let gpu = y.gpu();
+    let reads = [base.binding(), v.binding(), gate.binding()];
+    let cost = Cost { flops: None, bytes: base.bytes() + v.bytes() + gate.bytes() + y.buffer().size() };
+    let p = Params { texels_per_row: FLAT_TEXELS_PER_ROW, ..p };
+    gpu.launch_bound(&GATED_RESIDUAL_TEXTURE, &p, &reads, &[y.buffer().as_entire_binding()], gated_groups(y), cost);
 }
 
 /// Gradients (dv, dgate) of [`gated_residual`] (dbase is dy itself).
@@ -286,16 +321,29 @@ pub fn gated_residual_backward(v: &Tensor, gate: &Tensor, dy: &Tensor) -> anyhow
     gated_residual_backward_for(v, gate, dy, v.gpu().flavor())
 }
 
-/// [`gated_residual_backward`] with the kernels of adapter family `flavor`.
+/// [`gated_residual_backward`] with the kernels of adapter family `flavor`: on CPU adapters both
+/// kernels read one set of textures (dy's serves as base and v of dv = dy·gate).
 pub fn gated_residual_backward_for(v: &Tensor, gate: &Tensor, dy: &Tensor, flavor: KernelFlavor) -> anyhow::Result<(Tensor, Tensor)> {
     let (b, t, d) = item_dims(v.shape(), gate.shape(), gate.shape())?;
     ensure!(dy.shape() == v.shape(), "gated residual backward: dy {:?} vs v {:?}", dy.shape(), v.shape());
     let gpu = v.gpu();
     let p = item_params(b, t, d);
     let dv = Tensor::uninit(gpu, v.shape())?;
-    launch_gated(p, dy, dy, gate, &dv, flavor);
     let dgate = Tensor::uninit(gpu, &[b, d])?;
-    gpu.launch(&GATE_GRAD, &p, &[v.buffer(), dy.buffer()], &[dgate.buffer()], gpu.groups_1d(b * d, GROUP));
+    match gated_textures(v, flavor, &[dy, v], gate).filter(|_| d % 4 == 0) {
+        Some((textures, gate_t)) => {
+            let (dy_t, v_t) = (&textures[0], &textures[1]);
+            launch_gated_textures(p, [dy_t, dy_t, &gate_t], &dv);
+            let cost = Cost { flops: None, bytes: dy_t.bytes() + v_t.bytes() + dgate.buffer().size() };
+            let p = Params { texels_per_row: FLAT_TEXELS_PER_ROW, ..p };
+            let groups = gpu.groups_1d(b * d / 4, GROUP);
+            gpu.launch_bound(&GATE_GRAD_TEXTURE, &p, &[v_t.binding(), dy_t.binding()], &[dgate.buffer().as_entire_binding()], groups, cost);
+        }
+        None => {
+            gpu.launch(&GATED_RESIDUAL, &p, &[dy.buffer(), dy.buffer(), gate.buffer()], &[dv.buffer()], gated_groups(&dv));
+            gpu.launch(&GATE_GRAD, &p, &[v.buffer(), dy.buffer()], &[dgate.buffer()], gpu.groups_1d(b * d, GROUP));
+        }
+    }
     Ok((dv, dgate))
 }
 
