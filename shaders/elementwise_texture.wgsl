@@ -9,6 +9,11 @@
 @group(0) @binding(2) var in1: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(8) var<storage, read_write> out0: array<vec4<f32>>;
 
+// The unary kernels' op, fixed per pipeline (elementwise.rs builds one per op): llvmpipe runs
+// every case of a switch on a uniform value, masked, so with p.op a GELU also paid for the nine
+// other ops. Resolved when the pipeline is made, the switch keeps only its case.
+override UNARY_OP: u32 = 0u;
+
 // Elements 4q .. 4q + 3 of the output (those past n are padding).
 fn store_texel(q: u32, v: vec4<f32>) {
     out0[q] = v;
@@ -22,7 +27,7 @@ fn unary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups)
         return;
     }
     let x = flat_texel(in0, q, p.texels_per_row);
-    store_texel(q, vec4<f32>(unary_forward(p.op, x.x), unary_forward(p.op, x.y), unary_forward(p.op, x.z), unary_forward(p.op, x.w)));
+    store_texel(q, vec4<f32>(unary_forward(UNARY_OP, x.x), unary_forward(UNARY_OP, x.y), unary_forward(UNARY_OP, x.z), unary_forward(UNARY_OP, x.w)));
 }
 
 // out0 = dx = dy * op'(x), with x = in0 and dy = in1.
@@ -34,7 +39,7 @@ fn unary_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wo
     }
     let x = flat_texel(in0, q, p.texels_per_row);
     let dy = flat_texel(in1, q, p.texels_per_row);
-    let d = vec4<f32>(unary_derivative(p.op, x.x), unary_derivative(p.op, x.y), unary_derivative(p.op, x.z), unary_derivative(p.op, x.w));
+    let d = vec4<f32>(unary_derivative(UNARY_OP, x.x), unary_derivative(UNARY_OP, x.y), unary_derivative(UNARY_OP, x.z), unary_derivative(UNARY_OP, x.w));
     store_texel(q, dy * d);
 }
 

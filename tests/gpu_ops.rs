@@ -342,8 +342,8 @@ fn unary_ops_and_their_backwards() {
     }
 }
 
-/// The flat-texture kernels (CPU adapters) and the buffer kernels (GPUs) give the same values,
-/// bit for bit, and the CPU reference's, on tensors large enough for the texture kernels: one
+/// The flat-texture kernels (CPU adapters, a unary pipeline per op) and the buffer kernels (GPUs)
+/// give the same values, bit for bit, and the CPU reference's, on tensors large enough for the texture kernels: one
 /// ending mid-texel, one over several texture rows and dispatch groups.
 #[test]
 fn elementwise_texture_and_buffer_kernels_agree() {
@@ -353,7 +353,8 @@ fn elementwise_texture_and_buffer_kernels_agree() {
     for shape in [&[16387][..], &[5, 13001]] {
         let (x, dy) = (rng.host(shape).map(|v| v * 6.0), rng.host(shape));
         let (xg, dyg) = (x.to_gpu(g).unwrap(), dy.to_gpu(g).unwrap());
-        for op in [Unary::Gelu, Unary::Silu, Unary::Affine { alpha: -1.5, beta: 0.25 }, Unary::Exp] {
+        // Every op: each has its own texture pipeline.
+        for op in [Unary::Relu, Unary::Gelu, Unary::Silu, Unary::Abs, Unary::Square, Unary::Affine { alpha: -1.5, beta: 0.25 }, Unary::Tanh, Unary::QuickGelu, Unary::GeluErf, Unary::Exp] {
             let [tex, buf] = [KernelFlavor::Cpu, KernelFlavor::Gpu].map(|f| ew::unary_for(&xg, op, f).unwrap());
             assert_close(&format!("{op:?} {shape:?}"), &tex.to_vec().unwrap(), &ew::unary_cpu(&x, op).data);
             assert_eq!(bits(tex), bits(buf), "{op:?} {shape:?}: the kernel families differ");

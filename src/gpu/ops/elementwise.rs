@@ -174,10 +174,45 @@ struct Params {
 const UNARY: Kernel = Kernel::new(&ELEMENTWISE, "unary", 1, 1);
 const UNARY_BACKWARD: Kernel = Kernel::new(&ELEMENTWISE, "unary_backward", 2, 1);
 const BINARY: Kernel = Kernel::new(&ELEMENTWISE, "binary", 2, 1);
-/// Their flat-texture twins (binary: operands of the output's shape only).
-const UNARY_TEXTURE: Kernel = Kernel { shader: &ELEMENTWISE_TEXTURE, entry: "unary", reads: 1, writes: 1, constants: &[], io: Io::TexturesIn(1) };
-const UNARY_BACKWARD_TEXTURE: Kernel = Kernel { shader: &ELEMENTWISE_TEXTURE, entry: "unary_backward", reads: 2, writes: 1, constants: &[], io: Io::TexturesIn(2) };
+/// Their flat-texture twins (binary: operands of the output's shape only). The unary ones come
+/// one per op ([`Unary::code`]), which the shader's `UNARY_OP` fixes when the pipeline is made.
+const UNARY_TEXTURE: [Kernel; UNARY_OPS] = per_unary_op("unary", 1);
+const UNARY_BACKWARD_TEXTURE: [Kernel; UNARY_OPS] = per_unary_op("unary_backward", 2);
 const BINARY_TEXTURE: Kernel = Kernel { shader: &ELEMENTWISE_TEXTURE, entry: "binary", reads: 2, writes: 1, constants: &[], io: Io::TexturesIn(2) };
+
+/// Number of unary op codes.
+const UNARY_OPS: usize = 10;
+
+/// The texture kernel `entry` for every unary op code, in code order.
+const fn per_unary_op(entry: &'static str, reads: u32) -> [Kernel; UNARY_OPS] {
+    const OP: [&[(&str, f64)]; UNARY_OPS] = [
+        &[("UNARY_OP", 0.0)],
+        &[("UNARY_OP", 1.0)],
+        &[("UNARY_OP", 2.0)],
+        &[("UNARY_OP", 3.0)],
+        &[("UNARY_OP", 4.0)],
+        &[("UNARY_OP", 5.0)],
+        &[("UNARY_OP", 6.0)],
+        &[("UNARY_OP", 7.0)],
+        &[("UNARY_OP", 8.0)],
+        &[("UNARY_OP", 9.0)],
+    ];
+    const fn kernel(entry: &'static str, reads: u32, constants: &'static [(&'static str, f64)]) -> Kernel {
+        Kernel { shader: &ELEMENTWISE_TEXTURE, entry, reads, writes: 1, constants, io: Io::TexturesIn(reads) }
+    }
+    [
+        kernel(entry, reads, OP[0]),
+        kernel(entry, reads, OP[1]),
+        kernel(entry, reads, OP[2]),
+        kernel(entry, reads, OP[3]),
+        kernel(entry, reads, OP[4]),
+        kernel(entry, reads, OP[5]),
+        kernel(entry, reads, OP[6]),
+        kernel(entry, reads, OP[7]),
+        kernel(entry, reads, OP[8]),
+        kernel(entry, reads, OP[9]),
+    ]
+}
 
 /// Runs `kernel` on `inputs` into `out` (4 elements per invocation), or its flat-texture twin
 /// where the kernels of `flavor` read the inputs from textures.
@@ -208,7 +243,7 @@ pub fn unary(x: &Tensor, op: Unary) -> anyhow::Result<Tensor> {
 /// [`unary`] with the kernels of adapter family `flavor` (tests run both on any adapter).
 pub fn unary_for(x: &Tensor, op: Unary, flavor: KernelFlavor) -> anyhow::Result<Tensor> {
     let out = Tensor::uninit(x.gpu(), x.shape())?;
-    launch_elementwise((&UNARY, &UNARY_TEXTURE), unary_params(x.numel(), op), &[x], &out, flavor);
+    launch_elementwise((&UNARY, &UNARY_TEXTURE[op.code().0 as usize]), unary_params(x.numel(), op), &[x], &out, flavor);
     Ok(out)
 }
 
@@ -221,7 +256,7 @@ pub fn unary_backward(x: &Tensor, dy: &Tensor, op: Unary) -> anyhow::Result<Tens
 pub fn unary_backward_for(x: &Tensor, dy: &Tensor, op: Unary, flavor: KernelFlavor) -> anyhow::Result<Tensor> {
     ensure!(x.shape() == dy.shape(), "unary backward: x {:?} and dy {:?} differ in shape", x.shape(), dy.shape());
     let out = Tensor::uninit(x.gpu(), x.shape())?;
-    launch_elementwise((&UNARY_BACKWARD, &UNARY_BACKWARD_TEXTURE), unary_params(x.numel(), op), &[x, dy], &out, flavor);
+    launch_elementwise((&UNARY_BACKWARD, &UNARY_BACKWARD_TEXTURE[op.code().0 as usize]), unary_params(x.numel(), op), &[x, dy], &out, flavor);
     Ok(out)
 }
 
