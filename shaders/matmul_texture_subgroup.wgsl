@@ -42,31 +42,35 @@ struct Params {
 @group(0) @binding(2) var b: texture_storage_2d<rgba32float, read>;
 // Only the `_bias` entry points read it: C = op(A) . op(B) + bias, bias [N] added to every row
 // (`_bias_gelu`: then GELU, tanh form, as the element-wise kernel computes it).
-@group(0) @binding(3) var<storage, read> bias: array<f32>;
+@group(0) @binding(3) var bias: texture_storage_2d<rgba32float, read>;
 // Only the `_bias_gated` entry points read them: C = residual + (op(A) . op(B) + bias) * gate,
 // residual [M, N], gate [M / gate_rows, N] (a DiT block's gated residual, gate per batch item).
-@group(0) @binding(4) var<storage, read> residual: array<f32>;
-@group(0) @binding(5) var<storage, read> gate: array<f32>;
+// These three hold their rows as the operands do, texel (q, row) = columns 4q .. 4q + 3, zero
+// past N: llvmpipe loads a texel as one vector, a storage buffer one lane and one value at a
+// time (the gated epilogue reads 1,024 values per invocation of 32 rows).
+@group(0) @binding(4) var residual: texture_storage_2d<rgba32float, read>;
+@group(0) @binding(5) var gate: texture_storage_2d<rgba32float, read>;
 @group(0) @binding(8) var<storage, read_write> c: array<f32>;
 
-// bias[col .. col + 3], clamped to the last column (clamped lanes are never stored).
-fn bias_at(col: u32) -> vec4<f32> {
-    let last = p.n - 1u;
-    return vec4<f32>(bias[min(col, last)], bias[min(col + 1u, last)], bias[min(col + 2u, last)], bias[min(col + 3u, last)]);
+// Texel column of C's columns col .. col + 3 (col a multiple of 4), clamped to the last one
+// (clamped lanes are never stored).
+fn texel_column(col: u32) -> i32 {
+    return i32(min(col / 4u, (p.n + 3u) / 4u - 1u));
 }
 
-// residual[row, col .. col + 3], clamped to the matrix (clamped lanes are never stored).
+// bias[col .. col + 3].
+fn bias_at(col: u32) -> vec4<f32> {
+    return textureLoad(bias, vec2<i32>(texel_column(col), 0));
+}
+
+// residual[row, col .. col + 3], the row clamped to the matrix (clamped lanes are never stored).
 fn residual_at(row: u32, col: u32) -> vec4<f32> {
-    let start = min(row, p.m - 1u) * p.n;
-    let last = p.n - 1u;
-    return vec4<f32>(residual[start + min(col, last)], residual[start + min(col + 1u, last)], residual[start + min(col + 2u, last)], residual[start + min(col + 3u, last)]);
+    return textureLoad(residual, vec2<i32>(texel_column(col), i32(min(row, p.m - 1u))));
 }
 
 // gate[row / gate_rows, col .. col + 3], clamped likewise.
 fn gate_at(row: u32, col: u32) -> vec4<f32> {
-    let start = (min(row, p.m - 1u) / p.gate_rows) * p.n;
-    let last = p.n - 1u;
-    return vec4<f32>(gate[start + min(col, last)], gate[start + min(col + 1u, last)], gate[start + min(col + 2u, last)], gate[start + min(col + 3u, last)]);
+    return textureLoad(gate, vec2<i32>(texel_column(col), i32(min(row, p.m - 1u) / p.gate_rows)));
 }
 
 // GELU (tanh form) of each component, with elementwise.wgsl's constants and clamp.

@@ -80,8 +80,8 @@ const fn kernels(shader: &'static crate::gpu::shaders::Shader, entry: &'static s
 struct TextureKernels {
     /// By transposes (index: 2·trans_a + trans_b).
     plain: [Kernel; 4],
-    /// x · Wᵀ + b (inputs: A's and B's textures, the bias buffer), then GELU, or the gated
-    /// residual (two more inputs: the residual and the gate).
+    /// x · Wᵀ + b (inputs: A's, B's and the bias's textures), then GELU, or the gated residual
+    /// (two more textures: the residual and the gate).
     bias: Kernel,
     bias_gelu: Kernel,
     bias_gated: Kernel,
@@ -110,7 +110,7 @@ const TEXTURE: [[TextureKernels; 2]; 2] = [
 
 const fn texture_kernels(shader: &'static Shader, [nn, nt, tn, tt, bias, bias_gelu, bias_gated]: [&'static str; 7]) -> TextureKernels {
     const fn kernel(shader: &'static Shader, entry: &'static str, reads: u32) -> Kernel {
-        Kernel { shader, entry, reads, writes: 1, constants: &[], io: Io::TexturesIn(2) }
+        Kernel { shader, entry, reads, writes: 1, constants: &[], io: Io::TexturesIn(reads) }
     }
     TextureKernels {
         plain: [kernel(shader, nn, 2), kernel(shader, nt, 2), kernel(shader, tn, 2), kernel(shader, tt, 2)],
@@ -371,15 +371,17 @@ fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Fold
     let mut reads = vec![wgpu::BindingResource::TextureView(a_tex.view()), wgpu::BindingResource::TextureView(b_tex.view())];
     let mut cost = Cost { flops: Some(f.flops()), bytes: a_tex.bytes() + b_tex.bytes() + out.buffer().size() };
     let mut params = f.params();
+    // The epilogue's operands, as rows of texels like B's (kept: a bias until its layer is
+    // updated, across a whole sampling loop).
+    let mut epilogue_textures = Vec::new();
     let kernel = match bias {
         Some(bias) => {
-            reads.push(bias.buffer().as_entire_binding());
-            cost.bytes += bias.buffer().size();
+            epilogue_textures.push(stored_texture(gpu, bias, (1, n), 1));
             match epilogue {
                 Epilogue::BiasGelu(_) => &kernels.bias_gelu,
                 Epilogue::BiasGated { base, gate, gate_rows, .. } => {
-                    reads.extend([base.buffer().as_entire_binding(), gate.buffer().as_entire_binding()]);
-                    cost.bytes += base.buffer().size() + gate.buffer().size();
+                    epilogue_textures.push(stored_texture(gpu, base, (m, n), m));
+                    epilogue_textures.push(stored_texture(gpu, gate, (m / gate_rows, n), m / gate_rows));
                     params.gate_rows = gate_rows as u32;
                     &kernels.bias_gated
                 }
@@ -388,6 +390,8 @@ fn texture_matmul(a: &Tensor, b: &Tensor, trans_a: bool, trans_b: bool, f: &Fold
         }
         None => &kernels.plain[2 * trans_a as usize + trans_b as usize],
     };
+    reads.extend(epilogue_textures.iter().map(|t| wgpu::BindingResource::TextureView(t.view())));
+    cost.bytes += epilogue_textures.iter().map(|t| t.bytes()).sum::<u64>();
     gpu.launch_bound(kernel, &params, &reads, &[out.buffer().as_entire_binding()], groups, cost);
     bias.is_some()
 }
