@@ -1,6 +1,6 @@
 // The element-wise kernels of elementwise.wgsl for CPU adapters, reading flat textures
 // (flat_texture.wgsl, appended) and writing a storage buffer: one texel, 4 elements, per
-// invocation, stored as one vec4 (llvmpipe stores a vec4 about twice as fast as four scalars; a
+// invocation, stored as one vec4 (llvmpipe stores a vec4 ~1.7x as fast as four scalars; a
 // tensor's buffer is a whole number of texels, so the last texel's spare lanes land in its
 // padding). Binary ops only for operands of the output's shape. elementwise_common.wgsl
 // (appended) has the arithmetic, so the values are those of the buffer kernels.

@@ -2,11 +2,11 @@
 // modulation's gradients for CPU adapters: norm.wgsl's kernels with the same sums in the same order,
 // reading x, dy and the per-feature or per-item vectors from flat textures (flat_texture.wgsl,
 // appended; llvmpipe loads a texel as one vector where it loads a storage buffer one value at a
-// time, ~8x slower). The row kernels run one row per invocation in workgroups of ROW_GROUP
-// (norm.rs has the same constant) so that a few rows (one window's 25 at batch-1 sampling) still
-// spread over every core; the modulation's gradients one (batch item, texel of 4 features) per
-// invocation in workgroups of 64. Rows of a multiple of 4 values only (a row starts on a texel).
-// norm_common.wgsl (appended) has the parameters.
+// time, ~14x slower per vec4). The row kernels run one row per invocation in workgroups of
+// ROW_GROUP (norm.rs has the same constant) so that a few rows (one window's 25 at batch-1
+// sampling) still spread over every core; the modulation's gradients one (batch item, texel of
+// 4 features) per invocation in workgroups of 64. Rows of a multiple of 4 values only (a row
+// starts on a texel). norm_common.wgsl (appended) has the parameters.
 
 @group(0) @binding(1) var x_tex: texture_storage_2d<rgba32float, read>;
 // The backward's dy; the forward binds x here again (unread).
@@ -18,12 +18,17 @@
 @group(0) @binding(4) var shift_tex: texture_storage_2d<rgba32float, read>;
 // The backward kernels' (mean, rstd) statistics per row, at the forward's shift binding.
 @group(0) @binding(4) var<storage, read> stats: array<f32>;
-// Texels, as vec4s (llvmpipe stores a vec4 about twice as fast as four scalars).
+// Texels, as vec4s (llvmpipe stores a vec4 ~1.7x as fast as four scalars).
 @group(0) @binding(8) var<storage, read_write> out0: array<vec4<f32>>;
 // Forward: the statistics. Modulation gradients: dshift.
 @group(0) @binding(9) var<storage, read_write> out1: array<f32>;
 
 const ROW_GROUP: u32 = 8u;
+
+// The form (0 plain, 1 per feature, 2 per-item modulation: Params.affine), fixed per pipeline
+// (norm.rs builds one per form): llvmpipe runs both sides of a branch on a uniform value, masked,
+// so reading the form from the uniform made every form load the others' vectors too.
+override AFFINE: u32 = 0u;
 
 fn row_of(gid: vec3<u32>, groups: vec3<u32>) -> u32 {
     return gid.x + gid.y * groups.x * ROW_GROUP;
@@ -40,10 +45,10 @@ fn shift_four(i: u32) -> vec4<f32> {
 
 // The factor between normalised values j .. j + 3 of a row of `item` and the output.
 fn output_factor4(item: u32, j: u32) -> vec4<f32> {
-    if p.affine == 1u {
+    if AFFINE == 1u {
         return factor_four(j);
     }
-    if p.affine == 2u {
+    if AFFINE == 2u {
         return 1.0 + factor_four(item + j);
     }
     return vec4<f32>(1.0);
@@ -86,9 +91,9 @@ fn layer_norm_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
     for (var c = 0u; c < texels; c++) {
         let j = 4u * c;
         var y = (flat_texel(x_tex, first + c, p.texels_per_row) - mean) * rstd;
-        if p.affine == 1u {
+        if AFFINE == 1u {
             y = y * factor_four(j) + shift_four(j);
-        } else if p.affine == 2u {
+        } else if AFFINE == 2u {
             y = y * (1.0 + factor_four(item + j)) + shift_four(item + j);
         }
         store4(4u * (first + c), y);

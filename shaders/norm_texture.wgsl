@@ -7,7 +7,7 @@
 @group(0) @binding(2) var in1: texture_storage_2d<rgba32float, read>;
 // The gated residual's per-item gate.
 @group(0) @binding(3) var gate_tex: texture_storage_2d<rgba32float, read>;
-// Texels, as vec4s (llvmpipe stores a vec4 about twice as fast as four scalars; a tensor's
+// Texels, as vec4s (llvmpipe stores a vec4 ~1.7x as fast as four scalars; a tensor's
 // buffer is a whole number of texels, so the last texel's spare values land in its padding).
 @group(0) @binding(8) var<storage, read_write> out0: array<vec4<f32>>;
 

@@ -1,6 +1,6 @@
 // The optimiser kernels of optim.wgsl for CPU adapters: they read their tensors from flat
 // textures (flat_texture.wgsl, appended) and write storage buffers, a texel's 4 values as one
-// vec4 (llvmpipe stores a vec4 about twice as fast as four scalars; a tensor's buffer is a whole
+// vec4 (llvmpipe stores a vec4 ~1.7x as fast as four scalars; a tensor's buffer is a whole
 // number of texels, so the last texel's values past the tensor's n elements land in its padding).
 // optim_common.wgsl (appended) has the shared arithmetic. Values past n are never summed.
 

@@ -38,9 +38,21 @@ const GATE_GRAD_TEXTURE: Kernel = Kernel { shader: &NORM_TEXTURE, entry: "gate_g
 /// Layer norm, its input gradient and the modulation's gradients from flat textures of x (and
 /// dy) and of the per-feature or per-item vectors, the buffer kernels' arithmetic (CPU adapters;
 /// rows of a multiple of 4 values). The backward kernels read the row statistics from a buffer.
-const LAYER_NORM_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_rows", reads: 4, writes: 2, constants: &[], io: Io::TexturesIn(4) };
-const LAYER_NORM_BACKWARD_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_backward_rows", reads: 4, writes: 1, constants: &[], io: Io::TexturesIn(3) };
+/// The forward and the input gradient come one per form (index: `Params::affine`), which the
+/// shader's `AFFINE` fixes when the pipeline is made.
+const LAYER_NORM_ROWS: [Kernel; 3] = per_form("layer_norm_rows", 2, 4);
+const LAYER_NORM_BACKWARD_ROWS: [Kernel; 3] = per_form("layer_norm_backward_rows", 1, 3);
 const LAYER_NORM_PARAM_GRADS_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_param_grads_rows", reads: 4, writes: 2, constants: &[], io: Io::TexturesIn(3) };
+/// The row kernel `entry` (4 inputs, the first `textures` of them textures) for each layer-norm
+/// form, in `Params::affine` order.
+const fn per_form(entry: &'static str, writes: u32, textures: u32) -> [Kernel; 3] {
+    const FORM: [&[(&str, f64)]; 3] = [&[("AFFINE", 0.0)], &[("AFFINE", 1.0)], &[("AFFINE", 2.0)]];
+    const fn kernel(entry: &'static str, writes: u32, textures: u32, constants: &'static [(&'static str, f64)]) -> Kernel {
+        Kernel { shader: &LAYER_NORM_TEXTURE, entry, reads: 4, writes, constants, io: Io::TexturesIn(textures) }
+    }
+    [kernel(entry, writes, textures, FORM[0]), kernel(entry, writes, textures, FORM[1]), kernel(entry, writes, textures, FORM[2])]
+}
+
 /// Rows per workgroup of the row kernels (`ROW_GROUP` of layer_norm_texture.wgsl, kept equal by
 /// a test): one SIMD batch of llvmpipe, so that one window's 25 rows are 4 workgroups.
 const ROW_GROUP: u32 = 8;
@@ -164,7 +176,7 @@ fn launch_layer_norm(p: Params, x: &Tensor, modulation: Option<[&Tensor; 2]>, ou
             let cost = Cost { flops: None, bytes: textures.iter().map(|t| t.bytes()).sum::<u64>() + writes.iter().map(|w| w.size()).sum::<u64>() };
             let p = Params { texels_per_row: FLAT_TEXELS_PER_ROW, ..p };
             let writes = writes.map(wgpu::Buffer::as_entire_binding);
-            gpu.launch_bound(&LAYER_NORM_ROWS, &p, &reads, &writes, gpu.groups_1d(rows, ROW_GROUP), cost);
+            gpu.launch_bound(&LAYER_NORM_ROWS[p.affine as usize], &p, &reads, &writes, gpu.groups_1d(rows, ROW_GROUP), cost);
         }
         None => {
             let [m1, m2] = modulation.map_or([x.buffer(), x.buffer()], |[a, b]| [a.buffer(), b.buffer()]);
@@ -186,7 +198,7 @@ fn launch_layer_norm_backward(p: Params, x: &Tensor, stats: &Tensor, factor: Opt
             let bytes = textures.iter().map(|t| t.bytes()).sum::<u64>() + stats.buffer().size() + dx.buffer().size();
             let p = Params { texels_per_row: FLAT_TEXELS_PER_ROW, ..p };
             let groups = gpu.groups_1d(rows, ROW_GROUP);
-            gpu.launch_bound(&LAYER_NORM_BACKWARD_ROWS, &p, &reads, &[dx.buffer().as_entire_binding()], groups, Cost { flops: None, bytes });
+            gpu.launch_bound(&LAYER_NORM_BACKWARD_ROWS[p.affine as usize], &p, &reads, &[dx.buffer().as_entire_binding()], groups, Cost { flops: None, bytes });
         }
         None => {
             let factor = factor.unwrap_or(x).buffer();
