@@ -60,8 +60,10 @@ impl KernelBenchOptions {
     fn matmul_flops(&self) -> f64 {
         if self.quick { 1.0e9 } else { 4.0e9 }
     }
+    /// Timed training steps: 10, as the PyTorch peer times (its `--train-iters`); 2 steps of a
+    /// d512 step's ~2 s moved by ±30 % between runs on the noisy 2-core VM.
     fn train_steps(&self) -> usize {
-        if self.quick { 1 } else { 2 }
+        if self.quick { 1 } else { 10 }
     }
     /// Timed sampling steps at `batch` (scaled to SAMPLE_STEPS): the whole loop at batch 1, as
     /// the PyTorch peer times it (a loop's set-up, its weights' texture copies and the first
