@@ -137,18 +137,14 @@ fn layer_norm_backward_rows(@builtin(global_invocation_id) gid: vec3<u32>, @buil
 @compute @workgroup_size(64)
 fn layer_norm_param_grads_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let c = index(gid, groups);
-    let texels = p.dim / 4u;
-    let batch = p.rows / p.tokens;
-    if c >= batch * texels {
+    if c >= item_texel_count() {
         return;
     }
-    let b = c / texels;
-    let jq = c % texels;
     var ds = vec4<f32>(0.0);
     var dh = vec4<f32>(0.0);
     for (var t = 0u; t < p.tokens; t++) {
-        let r = b * p.tokens + t;
-        let q = r * texels + jq;
+        let r = item_token_row(c, t);
+        let q = item_token_texel(c, t);
         let g = flat_texel(dy_tex, q, p.texels_per_row);
         let xh = (flat_texel(x_tex, q, p.texels_per_row) - stats[2u * r]) * stats[2u * r + 1u];
         ds += g * xh;

@@ -36,3 +36,18 @@ fn shares_row(first: u32) -> bool {
 fn item_base(r: u32) -> u32 {
     return (r / max(p.tokens, 1u)) * p.dim;
 }
+
+// The kernels with one invocation c per (batch item, texel of 4 features) of a [B, D] result
+// (D a multiple of 4), summing over the item's tokens: how many invocations there are, the row
+// of the item's token t, and the flat texel of c's features in that row.
+fn item_texel_count() -> u32 {
+    return (p.rows / p.tokens) * (p.dim / 4u);
+}
+
+fn item_token_row(c: u32, t: u32) -> u32 {
+    return (c / (p.dim / 4u)) * p.tokens + t;
+}
+
+fn item_token_texel(c: u32, t: u32) -> u32 {
+    return item_token_row(c, t) * (p.dim / 4u) + c % (p.dim / 4u);
+}

@@ -43,16 +43,12 @@ fn gated_residual(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wo
 @compute @workgroup_size(64)
 fn gate_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
     let c = index(gid, groups);
-    let texels = p.dim / 4u;
-    let batch = p.rows / p.tokens;
-    if c >= batch * texels {
+    if c >= item_texel_count() {
         return;
     }
-    let b = c / texels;
-    let jq = c % texels;
     var dg = vec4<f32>(0.0);
     for (var t = 0u; t < p.tokens; t++) {
-        let q = (b * p.tokens + t) * texels + jq;
+        let q = item_token_texel(c, t);
         dg += texel(in1, q) * texel(in0, q);
     }
     out0[c] = dg;

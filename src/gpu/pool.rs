@@ -23,7 +23,9 @@ pub(crate) struct BufferPool {
     idle: HashMap<u64, Vec<wgpu::Buffer>>,
 }
 
-/// Rounds `bytes` up to its size class: 2^k, 1.25·2^k, 1.5·2^k or 1.75·2^k, at least 256.
+/// Rounds `bytes` up to its size class: 2^k, 1.25·2^k, 1.5·2^k or 1.75·2^k, at least 256. Every
+/// class is a multiple of 64 bytes, so a tensor's buffer holds whole 16-byte texels: the CPU
+/// adapters' texture kernels store the last texel whole, its values past the tensor in padding.
 pub(crate) fn size_class(bytes: u64) -> u64 {
     let bytes = bytes.max(MIN_BYTES);
     let pow = 1u64 << (63 - bytes.leading_zeros());
@@ -76,6 +78,7 @@ mod tests {
             let c = size_class(bytes);
             assert!(c >= bytes && (c as f64) <= bytes as f64 * 1.25 + 1.0, "{bytes} -> {c}");
             assert_eq!(size_class(c), c, "a class maps to itself");
+            assert_eq!(c % 64, 0, "{bytes} -> {c}: not whole 16-byte texels");
         }
     }
 }
