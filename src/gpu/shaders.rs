@@ -67,6 +67,7 @@ pub(crate) enum Io {
 }
 
 /// A compute entry point with its binding counts and pipeline-overridable constants.
+#[derive(Clone, Copy)]
 pub(crate) struct Kernel {
     pub shader: &'static Shader,
     pub entry: &'static str,
@@ -79,6 +80,19 @@ pub(crate) struct Kernel {
 impl Kernel {
     pub(crate) const fn new(shader: &'static Shader, entry: &'static str, reads: u32, writes: u32) -> Kernel {
         Kernel { shader, entry, reads, writes, constants: &[], io: Io::Buffers }
+    }
+
+    /// `self` once per entry of `constants`, each its own pipeline: how a kernel gets one
+    /// pipeline per value of a WGSL `override` (llvmpipe runs every side of a branch on a uniform
+    /// value, so a value fixed when the pipeline is made drops the other sides).
+    pub(crate) const fn per_constants<const N: usize>(self, constants: [&'static [(&'static str, f64)]; N]) -> [Kernel; N] {
+        let mut kernels = [self; N];
+        let mut i = 0;
+        while i < N {
+            kernels[i].constants = constants[i];
+            i += 1;
+        }
+        kernels
     }
 }
 

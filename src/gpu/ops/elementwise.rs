@@ -176,42 +176,29 @@ const UNARY_BACKWARD: Kernel = Kernel::new(&ELEMENTWISE, "unary_backward", 2, 1)
 const BINARY: Kernel = Kernel::new(&ELEMENTWISE, "binary", 2, 1);
 /// Their flat-texture twins (binary: operands of the output's shape only). The unary ones come
 /// one per op ([`Unary::code`]), which the shader's `UNARY_OP` fixes when the pipeline is made.
-const UNARY_TEXTURE: [Kernel; UNARY_OPS] = per_unary_op("unary", 1);
-const UNARY_BACKWARD_TEXTURE: [Kernel; UNARY_OPS] = per_unary_op("unary_backward", 2);
+const UNARY_TEXTURE: [Kernel; UNARY_OPS] = unary_texture("unary", 1).per_constants(UNARY_OP);
+const UNARY_BACKWARD_TEXTURE: [Kernel; UNARY_OPS] = unary_texture("unary_backward", 2).per_constants(UNARY_OP);
 const BINARY_TEXTURE: Kernel = Kernel { shader: &ELEMENTWISE_TEXTURE, entry: "binary", reads: 2, writes: 1, constants: &[], io: Io::TexturesIn(2) };
 
 /// Number of unary op codes.
 const UNARY_OPS: usize = 10;
 
-/// The texture kernel `entry` for every unary op code, in code order.
-const fn per_unary_op(entry: &'static str, reads: u32) -> [Kernel; UNARY_OPS] {
-    const OP: [&[(&str, f64)]; UNARY_OPS] = [
-        &[("UNARY_OP", 0.0)],
-        &[("UNARY_OP", 1.0)],
-        &[("UNARY_OP", 2.0)],
-        &[("UNARY_OP", 3.0)],
-        &[("UNARY_OP", 4.0)],
-        &[("UNARY_OP", 5.0)],
-        &[("UNARY_OP", 6.0)],
-        &[("UNARY_OP", 7.0)],
-        &[("UNARY_OP", 8.0)],
-        &[("UNARY_OP", 9.0)],
-    ];
-    const fn kernel(entry: &'static str, reads: u32, constants: &'static [(&'static str, f64)]) -> Kernel {
-        Kernel { shader: &ELEMENTWISE_TEXTURE, entry, reads, writes: 1, constants, io: Io::TexturesIn(reads) }
-    }
-    [
-        kernel(entry, reads, OP[0]),
-        kernel(entry, reads, OP[1]),
-        kernel(entry, reads, OP[2]),
-        kernel(entry, reads, OP[3]),
-        kernel(entry, reads, OP[4]),
-        kernel(entry, reads, OP[5]),
-        kernel(entry, reads, OP[6]),
-        kernel(entry, reads, OP[7]),
-        kernel(entry, reads, OP[8]),
-        kernel(entry, reads, OP[9]),
-    ]
+/// The shader's `UNARY_OP` for every op code, in code order.
+const UNARY_OP: [&[(&str, f64)]; UNARY_OPS] = [
+    &[("UNARY_OP", 0.0)],
+    &[("UNARY_OP", 1.0)],
+    &[("UNARY_OP", 2.0)],
+    &[("UNARY_OP", 3.0)],
+    &[("UNARY_OP", 4.0)],
+    &[("UNARY_OP", 5.0)],
+    &[("UNARY_OP", 6.0)],
+    &[("UNARY_OP", 7.0)],
+    &[("UNARY_OP", 8.0)],
+    &[("UNARY_OP", 9.0)],
+];
+
+const fn unary_texture(entry: &'static str, reads: u32) -> Kernel {
+    Kernel { shader: &ELEMENTWISE_TEXTURE, entry, reads, writes: 1, constants: &[], io: Io::TexturesIn(reads) }
 }
 
 /// Runs `kernel` on `inputs` into `out` (4 elements per invocation), or its flat-texture twin

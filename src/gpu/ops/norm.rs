@@ -40,17 +40,15 @@ const GATE_GRAD_TEXTURE: Kernel = Kernel { shader: &NORM_TEXTURE, entry: "gate_g
 /// rows of a multiple of 4 values). The backward kernels read the row statistics from a buffer.
 /// The forward and the input gradient come one per form (index: `Params::affine`), which the
 /// shader's `AFFINE` fixes when the pipeline is made.
-const LAYER_NORM_ROWS: [Kernel; 3] = per_form("layer_norm_rows", 2, 4);
-const LAYER_NORM_BACKWARD_ROWS: [Kernel; 3] = per_form("layer_norm_backward_rows", 1, 3);
-const LAYER_NORM_PARAM_GRADS_ROWS: Kernel = Kernel { shader: &LAYER_NORM_TEXTURE, entry: "layer_norm_param_grads_rows", reads: 4, writes: 2, constants: &[], io: Io::TexturesIn(3) };
-/// The row kernel `entry` (4 inputs, the first `textures` of them textures) for each layer-norm
-/// form, in `Params::affine` order.
-const fn per_form(entry: &'static str, writes: u32, textures: u32) -> [Kernel; 3] {
-    const FORM: [&[(&str, f64)]; 3] = [&[("AFFINE", 0.0)], &[("AFFINE", 1.0)], &[("AFFINE", 2.0)]];
-    const fn kernel(entry: &'static str, writes: u32, textures: u32, constants: &'static [(&'static str, f64)]) -> Kernel {
-        Kernel { shader: &LAYER_NORM_TEXTURE, entry, reads: 4, writes, constants, io: Io::TexturesIn(textures) }
-    }
-    [kernel(entry, writes, textures, FORM[0]), kernel(entry, writes, textures, FORM[1]), kernel(entry, writes, textures, FORM[2])]
+const LAYER_NORM_ROWS: [Kernel; 3] = row_kernel("layer_norm_rows", 2, 4).per_constants(AFFINE);
+const LAYER_NORM_BACKWARD_ROWS: [Kernel; 3] = row_kernel("layer_norm_backward_rows", 1, 3).per_constants(AFFINE);
+const LAYER_NORM_PARAM_GRADS_ROWS: Kernel = row_kernel("layer_norm_param_grads_rows", 2, 3);
+/// The shader's `AFFINE` for each layer-norm form, in `Params::affine` order.
+const AFFINE: [&[(&str, f64)]; 3] = [&[("AFFINE", 0.0)], &[("AFFINE", 1.0)], &[("AFFINE", 2.0)]];
+
+/// The row kernel `entry`: 4 inputs, the first `textures` of them textures.
+const fn row_kernel(entry: &'static str, writes: u32, textures: u32) -> Kernel {
+    Kernel { shader: &LAYER_NORM_TEXTURE, entry, reads: 4, writes, constants: &[], io: Io::TexturesIn(textures) }
 }
 
 /// Rows per workgroup of the row kernels (`ROW_GROUP` of layer_norm_texture.wgsl, kept equal by
