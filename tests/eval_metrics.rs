@@ -142,7 +142,7 @@ fn hand_block_pressed_one_centimetre_into_a_large_box() {
     let per_hand = hand_points_local(&skel, false).len() as f32;
     let layer = (HAND_POINT_LATTICE[0] * HAND_POINT_LATTICE[1]) as f32;
     let want = 10.0 * layer / (2.0 * per_hand);
-    let got = hand_penetration_mm(&[frame.clone()], &obj, &skel);
+    let got = hand_penetration_mm(std::slice::from_ref(&frame), &obj, &skel);
     assert!((got - want).abs() < 1e-2, "P_hand {got} vs {want} mm");
     let pts = hand_points_world(&frame, &hand_points_local(&skel, true), &hand_points_local(&skel, false));
     assert_eq!(pts.len(), 2 * per_hand as usize);

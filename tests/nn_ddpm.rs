@@ -58,7 +58,7 @@ fn linear_schedule_matches_hand_computed_values() {
     assert!((s.betas[0] - 1e-4).abs() < 1e-9);
     assert!((s.betas[999] - 0.02).abs() < 1e-8);
     assert!((s.betas[1] - 1.199_199_2e-4).abs() < 1e-10);
-    assert!((s.alphas_cumprod[1] - 0.999_780_09).abs() < 1e-7);
+    assert!((s.alphas_cumprod[1] - 0.999_780_1).abs() < 1e-7);
     assert!((s.posterior_variance[1] - 5.453_187_7e-5).abs() < 1e-9);
     // 200 steps scale both ends by 1000/200.
     let short = NoiseSchedule::new(BetaKind::Linear, 200).unwrap();

@@ -82,8 +82,8 @@ fn script_converts_pickles_that_the_importer_reads() {
     let rest = Skeleton::neutral().rest_positions();
     let f = Frame::from_vector(ds.train.frame(0, 4)).expect("frame");
     let pelvis = Vec3::new(0.08, 0.0, Skeleton::neutral().pelvis_rest_height());
-    for j in 0..24 {
-        assert!((f.joint_pos[j] - (pelvis + rest[j])).length() < 1e-4, "joint {j}: {}", f.joint_pos[j]);
+    for (j, (got, offset)) in f.joint_pos.iter().zip(&rest).enumerate() {
+        assert!((*got - (pelvis + *offset)).length() < 1e-4, "joint {j}: {got}");
     }
     assert!((f.obj_pos - Vec3::new(2.0, 0.0, 0.8)).length() < 1e-4, "centroid of the mesh at obj_trans: {}", f.obj_pos);
 }

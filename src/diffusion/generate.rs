@@ -99,7 +99,7 @@ impl Task {
     /// The object targets of the window starting at frame `start` (window frames 29, 59, 89,
     /// 119), and whether frame 119's height is given (the window reaches the goal).
     pub fn window_targets(&self, start: usize) -> ([Vec3; 4], bool) {
-        let reaches_goal = start + WINDOW_LEN - 1 >= self.frames - 1;
+        let reaches_goal = start + WINDOW_LEN >= self.frames;
         let targets = std::array::from_fn(|k| {
             let f = start + CONDITION_FRAMES[k + 1];
             let [x, y] = self.object_xy(f);

@@ -76,9 +76,8 @@ pub fn measure(frames: &[f32], fps: f32, object: &ObjectModel, skel: &Skeleton, 
     for (t, f) in decoded.iter().enumerate() {
         q.min_object_height_m = q.min_object_height_m.min(object.lowest_z(f.obj_rot, f.obj_pos));
         palm_check(f, object, &mut q);
-        for j in 1..NUM_JOINTS {
-            let parent = PARENTS[j].unwrap_or(0);
-            let len = f.joint_pos[j].distance(f.joint_pos[parent]);
+        for (j, parent) in PARENTS.iter().enumerate().skip(1) {
+            let len = f.joint_pos[j].distance(f.joint_pos[parent.unwrap_or(0)]);
             q.max_bone_error_m = q.max_bone_error_m.max((len - skel.bone_length(j)).abs());
         }
         if t == 0 {

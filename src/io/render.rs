@@ -515,10 +515,13 @@ impl Canvas {
     }
 }
 
+/// One series of a line chart: its name, colour and (x, y) points.
+pub type Series<'a> = (&'a str, Rgba, &'a [(f32, f32)]);
+
 /// A line chart of named series of (x, y) points on shared axes, with the y range printed at the
 /// left, the x range below and a legend; y is log-scaled when every value is positive and the
 /// range spans more than a decade (loss curves).
-pub fn line_plot(series: &[(&str, Rgba, &[(f32, f32)])], x_label: &str, width: u32, height: u32) -> Result<Image> {
+pub fn line_plot(series: &[Series], x_label: &str, width: u32, height: u32) -> Result<Image> {
     let points = || series.iter().flat_map(|(_, _, p)| p.iter()).filter(|(x, y)| x.is_finite() && y.is_finite());
     anyhow::ensure!(points().next().is_some(), "nothing to plot: every series is empty");
     let (mut x0, mut x1, mut y0, mut y1) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);

@@ -121,12 +121,12 @@ mod tests {
         let given = GlobalPose { positions: [Vec3::new(0.0, 0.0, 1.0); NUM_JOINTS], rotations };
         let (root, local) = inverse(&given);
         let pose = forward(&skel, root, &local);
-        for j in 0..NUM_ROT_JOINTS {
-            assert!(same_rotation(pose.rotations[j], rotations[j]), "joint {j}");
+        for (j, (got, want)) in pose.rotations.iter().zip(&rotations).enumerate() {
+            assert!(same_rotation(*got, *want), "joint {j}");
         }
         // Bones follow the skeleton: each child sits at its parent plus the parent-rotated offset.
-        for j in 1..NUM_JOINTS {
-            let parent = PARENTS[j].expect("non-root");
+        for (j, parent) in PARENTS.iter().enumerate().skip(1) {
+            let parent = parent.expect("non-root");
             let expected = pose.positions[parent] + rotations[rotation_joint(parent)] * skel.offsets[j];
             assert!((pose.positions[j] - expected).length() < 1e-5, "joint {j}");
         }

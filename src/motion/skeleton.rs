@@ -227,8 +227,8 @@ mod tests {
 
     #[test]
     fn parents_precede_children() {
-        for j in 1..NUM_JOINTS {
-            assert!(PARENTS[j].expect("non-root has parent") < j, "joint {j}");
+        for (j, parent) in PARENTS.iter().enumerate().skip(1) {
+            assert!(parent.expect("non-root has parent") < j, "joint {j}");
         }
         assert!(PARENTS[0].is_none());
     }

@@ -28,12 +28,12 @@ pub fn gae(rewards: &[f32], values: &[f32], dones: &[f32], envs: usize, gamma: f
     let mut advantages = vec![0.0f32; rewards.len()];
     let mut next = vec![0.0f64; envs];
     for t in (0..steps).rev() {
-        for e in 0..envs {
+        for (e, next) in next.iter_mut().enumerate() {
             let i = t * envs + e;
             let keep = 1.0 - dones[i] as f64;
             let delta = rewards[i] as f64 + g * keep * values[i + envs] as f64 - values[i] as f64;
-            next[e] = delta + gl * keep * next[e];
-            advantages[i] = next[e] as f32;
+            *next = delta + gl * keep * *next;
+            advantages[i] = *next as f32;
         }
     }
     let returns = advantages.iter().zip(values).map(|(&a, &v)| a + v).collect();

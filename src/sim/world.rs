@@ -269,8 +269,8 @@ impl World {
     pub fn set_slot_pd_targets(&mut self, slot: usize, local: &[Quat]) {
         assert_eq!(local.len(), NUM_JOINTS, "one PD target per body");
         let s = &mut self.slots[slot];
-        for j in 1..NUM_JOINTS {
-            s.targets[j] = local[j].normalize();
+        for (j, target) in local.iter().enumerate().skip(1) {
+            s.targets[j] = target.normalize();
             if let (PdMode::SoftLock | PdMode::Motor, Some(h)) = (self.pd, s.joints[j]) {
                 let anchor = s.humanoid.bodies[j].offset;
                 if let Some(joint) = self.physics.impulse_joints.get_mut(h, false) {
