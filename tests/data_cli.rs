@@ -52,6 +52,10 @@ fn synth_then_info_and_check_report_the_dataset() {
     let by_body: u64 = check["overlap_frames_by_body"].as_object().expect("by body").values().map(|v| v.as_u64().unwrap_or(0)).sum();
     assert_eq!(check["body_overlap_frames"].as_u64(), Some(by_body));
     assert!(check["body_overlap_sequences"].as_u64().expect("sequences") <= 17);
+    let (free_frames, free_sequences) = (check["free_hand_overlap_frames"].as_u64().expect("frames"), check["free_hand_overlap_sequences"].as_u64().expect("sequences"));
+    assert!(free_sequences <= 17 && free_frames >= free_sequences, "{free_frames} frames in {free_sequences} sequences");
+    // A frame counts exactly when a free hand reaches beyond the 10 mm tolerance.
+    assert_eq!(free_frames > 0, check["max_free_hand_overlap_m"].as_f64().expect("depth") > 0.01);
 
     let again = stderr(&hoi(&["data", "synth", "--out", p(&out), "--sequences", "2"]));
     assert!(again.contains("already holds a dataset") && again.contains("--force"), "{again}");

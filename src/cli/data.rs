@@ -197,6 +197,9 @@ fn check(a: CheckArgs) -> Result<()> {
         "max_body_overlap_m": total.max_body_overlap_m,
         "deepest_overlap_body": JOINT_NAMES[total.deepest_overlap_body],
         "overlap_frames_by_body": overlap_by_body(&total),
+        "free_hand_overlap_frames": total.free_hand_overlap_frames,
+        "free_hand_overlap_sequences": total.free_hand_overlap_sequences,
+        "max_free_hand_overlap_m": total.max_free_hand_overlap_m,
         "objects": objects,
         "kinds": kinds,
     });
@@ -230,6 +233,13 @@ fn check(a: CheckArgs) -> Result<()> {
         );
         println!("| deepest such overlap (mm) | {:.1} ({}) |", total.max_body_overlap_m * 1000.0, JOINT_NAMES[total.deepest_overlap_body]);
         let by_body: Vec<String> = overlap_by_body(&total).iter().map(|(name, n)| format!("{name} {n}")).collect();
+        println!(
+            "| hand blocks > {:.0} mm inside the object with their contact label off (frames / sequences; reaches and releases through it) | {} / {} |",
+            BODY_OVERLAP_TOLERANCE_M * 1000.0,
+            total.free_hand_overlap_frames,
+            total.free_hand_overlap_sequences
+        );
+        println!("| deepest such hand overlap (mm) | {:.1} |", total.max_free_hand_overlap_m * 1000.0);
         if !by_body.is_empty() {
             println!("overlap frames by deepest body: {}", by_body.join(", "));
         }

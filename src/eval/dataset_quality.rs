@@ -1,7 +1,8 @@
 //! Per-sequence quality numbers of generated (or any) interaction data, measured on the stored
 //! frames: palms on the object's surface while in contact, the object's lowest point against the
 //! floor, joint speeds and jumps, stance-foot slide, bone lengths against the skeleton, and bodies
-//! other than the hands inside the object (in the simulator's collision shapes).
+//! inside the object (in the simulator's collision shapes): those other than the hands at any
+//! time, the hand blocks while their contact label is off.
 
 use crate::data::synth::object::ObjectModel;
 use crate::data::dataset::{Dataset, Split};
@@ -11,7 +12,7 @@ use crate::geometry::objects::object as catalogue_object;
 use crate::motion::features::{Frame, FRAME_DIM};
 use crate::motion::kinematics::frames_to_states;
 use crate::sim::humanoid::HumanoidDesc;
-use crate::sim::overlap::OverlapProbe;
+use crate::sim::overlap::{deepest_non_hand, hand_depths, OverlapProbe};
 use crate::sim::world::ObjectDesc;
 use crate::motion::skeleton::{Skeleton, ANKLES, NUM_JOINTS, PALMS, PARENTS, TOES};
 use anyhow::{Context, Result};
@@ -62,6 +63,14 @@ pub struct SequenceQuality {
     pub deepest_overlap_body: usize,
     /// Per body: frames where it is the one reaching deepest beyond the tolerance.
     pub overlap_frames_by_body: [usize; NUM_JOINTS],
+    /// Frames where a hand block whose contact label is off reaches more than
+    /// [`BODY_OVERLAP_TOLERANCE_M`] into the object: a reach or a release sweeping through it,
+    /// which in physics pushes the object before the grasp (or after it).
+    pub free_hand_overlap_frames: usize,
+    /// Sequences with at least one such frame.
+    pub free_hand_overlap_sequences: usize,
+    /// Deepest such reach over all frames.
+    pub max_free_hand_overlap_m: f32,
 }
 
 /// Measures one sequence of 220-float frames (`frames.len()` a multiple of 220) whose object has
@@ -121,8 +130,9 @@ fn palm_check(f: &Frame, object: &ObjectModel, q: &mut SequenceQuality) {
 }
 
 fn overlap_check(frames: &[Frame], fps: f32, probe: &OverlapProbe, q: &mut SequenceQuality) {
-    for state in frames_to_states(frames, fps) {
-        let (depth, body) = probe.deepest_non_hand(&state);
+    for (frame, state) in frames.iter().zip(frames_to_states(frames, fps)) {
+        let depths = probe.depths(&state);
+        let (depth, body) = deepest_non_hand(&depths);
         if depth > BODY_OVERLAP_TOLERANCE_M {
             q.body_overlap_frames += 1;
             q.overlap_frames_by_body[body] += 1;
@@ -130,9 +140,14 @@ fn overlap_check(frames: &[Frame], fps: f32, probe: &OverlapProbe, q: &mut Seque
         if depth > q.max_body_overlap_m {
             (q.max_body_overlap_m, q.deepest_overlap_body) = (depth, body);
         }
+        // Contact labels 0 and 1 are the left and right hand, as hand_depths orders them.
+        let free_hand = hand_depths(&depths).iter().zip(frame.contact).filter(|(_, label)| *label < 0.5).map(|(d, _)| *d).fold(0.0, f32::max);
+        q.free_hand_overlap_frames += usize::from(free_hand > BODY_OVERLAP_TOLERANCE_M);
+        q.max_free_hand_overlap_m = q.max_free_hand_overlap_m.max(free_hand);
     }
     q.overlap_measured_sequences = 1;
     q.body_overlap_sequences = usize::from(q.body_overlap_frames > 0);
+    q.free_hand_overlap_sequences = usize::from(q.free_hand_overlap_frames > 0);
 }
 
 /// Quality over many sequences: sums of counts, extremes of the rest.
@@ -159,6 +174,9 @@ pub fn combine(all: &[SequenceQuality]) -> SequenceQuality {
         if q.max_body_overlap_m > total.max_body_overlap_m {
             (total.max_body_overlap_m, total.deepest_overlap_body) = (q.max_body_overlap_m, q.deepest_overlap_body);
         }
+        total.free_hand_overlap_frames += q.free_hand_overlap_frames;
+        total.free_hand_overlap_sequences += q.free_hand_overlap_sequences;
+        total.max_free_hand_overlap_m = total.max_free_hand_overlap_m.max(q.max_free_hand_overlap_m);
     }
     total
 }

@@ -57,11 +57,17 @@ impl OverlapProbe {
         depth
     }
 
-    /// The deepest penetration of a body other than the hands, and which body it is.
-    pub fn deepest_non_hand(&self, state: &SimState) -> (f32, usize) {
-        let depth = self.depths(state);
-        (0..NUM_JOINTS).filter(|j| !HAND_BODIES.contains(j)).map(|j| (depth[j], j)).fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a })
-    }
+}
+
+/// The deepest of `depth` (from [`OverlapProbe::depths`]) over the bodies other than the hands,
+/// and which body it is.
+pub fn deepest_non_hand(depth: &[f32; NUM_JOINTS]) -> (f32, usize) {
+    (0..NUM_JOINTS).filter(|j| !HAND_BODIES.contains(j)).map(|j| (depth[j], j)).fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a })
+}
+
+/// How deep each hand block (its wrist or palm half) reaches into the object: [left, right].
+pub fn hand_depths(depth: &[f32; NUM_JOINTS]) -> [f32; 2] {
+    [depth[joint::LEFT_WRIST].max(depth[joint::LEFT_PALM]), depth[joint::RIGHT_WRIST].max(depth[joint::RIGHT_PALM])]
 }
 
 #[cfg(test)]
@@ -102,12 +108,12 @@ mod tests {
             assert!((depth[joint::LEFT_KNEE] - want).abs() < 1e-3, "gap {gap}: shin depth {} want {want}", depth[joint::LEFT_KNEE]);
             let others = (0..NUM_JOINTS).filter(|&j| j != joint::LEFT_KNEE).map(|j| depth[j]).fold(0.0f32, f32::max);
             assert_eq!(others, 0.0, "gap {gap}: only the shin touches the cube");
-            assert_eq!(probe.deepest_non_hand(&state), if want > 0.0 { (depth[joint::LEFT_KNEE], joint::LEFT_KNEE) } else { (0.0, 0) });
+            assert_eq!(deepest_non_hand(&depth), if want > 0.0 { (depth[joint::LEFT_KNEE], joint::LEFT_KNEE) } else { (0.0, 0) });
         }
     }
 
     #[test]
-    fn a_cube_in_the_hand_is_not_a_non_hand_overlap() {
+    fn a_cube_in_the_hand_is_a_hand_overlap_only() {
         let (probe, mut state, humanoid) = standing_with_cube();
         // The cube's top 1 cm above the lowest point of the right palm body (fingers hang down).
         let b = &state.bodies[joint::RIGHT_PALM];
@@ -123,6 +129,7 @@ mod tests {
         state.object = BodyState { pos: centre.extend(lowest.z + 0.01 - HALF), ..BodyState::REST };
         let depth = probe.depths(&state);
         assert!(depth[joint::RIGHT_PALM] > 0.005, "palm depth {}", depth[joint::RIGHT_PALM]);
-        assert_eq!(probe.deepest_non_hand(&state), (0.0, 0), "depths {depth:?}");
+        assert_eq!(deepest_non_hand(&depth), (0.0, 0), "depths {depth:?}");
+        assert_eq!(hand_depths(&depth), [0.0, depth[joint::RIGHT_WRIST].max(depth[joint::RIGHT_PALM])]);
     }
 }
