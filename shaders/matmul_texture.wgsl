@@ -83,10 +83,10 @@ fn store(base: u32, row: u32, col: u32, v: vec4<f32>) {
     }
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nn(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let row0 = wg.y * 32u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -125,9 +125,9 @@ fn matmul_texture_nn(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     let ra30 = i32(min(row0 + 30u, p.m - 1u));
     let ra31 = i32(min(row0 + 31u, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0 = i32(min(cq0, n4 - 1u));
     let cb1 = i32(min(cq1, n4 - 1u));
     let cb2 = i32(min(cq2, n4 - 1u));
@@ -474,10 +474,10 @@ fn matmul_texture_nn(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     store(0u, row0 + 31u, 4u * cq3, c31_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let row0 = wg.y * 32u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -516,9 +516,9 @@ fn matmul_texture_nt(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     let ra30 = i32(min(row0 + 30u, p.m - 1u));
     let ra31 = i32(min(row0 + 31u, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -893,10 +893,10 @@ fn matmul_texture_nt(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     store(0u, row0 + 31u, 4u * cq3, c31_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_tn(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let row0 = wg.y * 32u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -911,9 +911,9 @@ fn matmul_texture_tn(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     let ra6 = i32(min(row0 / 4u + 6u, m4 - 1u));
     let ra7 = i32(min(row0 / 4u + 7u, m4 - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0 = i32(min(cq0, n4 - 1u));
     let cb1 = i32(min(cq1, n4 - 1u));
     let cb2 = i32(min(cq2, n4 - 1u));
@@ -1292,10 +1292,10 @@ fn matmul_texture_tn(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     store(0u, row0 + 31u, 4u * cq3, c31_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_tt(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let row0 = wg.y * 32u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -1310,9 +1310,9 @@ fn matmul_texture_tt(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     let ra6 = i32(min(row0 / 4u + 6u, m4 - 1u));
     let ra7 = i32(min(row0 / 4u + 7u, m4 - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -1719,10 +1719,10 @@ fn matmul_texture_tt(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     store(0u, row0 + 31u, 4u * cq3, c31_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt_bias(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let row0 = wg.y * 32u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -1761,9 +1761,9 @@ fn matmul_texture_nt_bias(@builtin(local_invocation_id) lid: vec3<u32>, @builtin
     let ra30 = i32(min(row0 + 30u, p.m - 1u));
     let ra31 = i32(min(row0 + 31u, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -2142,10 +2142,10 @@ fn matmul_texture_nt_bias(@builtin(local_invocation_id) lid: vec3<u32>, @builtin
     store(0u, row0 + 31u, 4u * cq3, c31_3 + bias3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt_bias_gelu(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let row0 = wg.y * 32u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -2184,9 +2184,9 @@ fn matmul_texture_nt_bias_gelu(@builtin(local_invocation_id) lid: vec3<u32>, @bu
     let ra30 = i32(min(row0 + 30u, p.m - 1u));
     let ra31 = i32(min(row0 + 31u, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -2565,10 +2565,10 @@ fn matmul_texture_nt_bias_gelu(@builtin(local_invocation_id) lid: vec3<u32>, @bu
     store(0u, row0 + 31u, 4u * cq3, gelu_tanh4(c31_3 + bias3));
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt_bias_gated(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let row0 = wg.y * 32u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -2607,9 +2607,9 @@ fn matmul_texture_nt_bias_gated(@builtin(local_invocation_id) lid: vec3<u32>, @b
     let ra30 = i32(min(row0 + 30u, p.m - 1u));
     let ra31 = i32(min(row0 + 31u, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -2988,10 +2988,10 @@ fn matmul_texture_nt_bias_gated(@builtin(local_invocation_id) lid: vec3<u32>, @b
     store(0u, row0 + 31u, 4u * cq3, residual_at(row0 + 31u, 4u * cq3) + (c31_3 + bias3) * gate_at(row0 + 31u, 4u * cq3));
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nn_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let row0 = wg.y * 28u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -3026,9 +3026,9 @@ fn matmul_texture_nn_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     let ra26 = i32(min(row0 + 26u, p.m - 1u));
     let ra27 = i32(min(row0 + 27u, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0 = i32(min(cq0, n4 - 1u));
     let cb1 = i32(min(cq1, n4 - 1u));
     let cb2 = i32(min(cq2, n4 - 1u));
@@ -3335,10 +3335,10 @@ fn matmul_texture_nn_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     store(0u, row0 + 27u, 4u * cq3, c27_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let row0 = wg.y * 28u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -3373,9 +3373,9 @@ fn matmul_texture_nt_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     let ra26 = i32(min(row0 + 26u, p.m - 1u));
     let ra27 = i32(min(row0 + 27u, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -3710,10 +3710,10 @@ fn matmul_texture_nt_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     store(0u, row0 + 27u, 4u * cq3, c27_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_tn_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let row0 = wg.y * 28u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -3727,9 +3727,9 @@ fn matmul_texture_tn_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     let ra5 = i32(min(row0 / 4u + 5u, m4 - 1u));
     let ra6 = i32(min(row0 / 4u + 6u, m4 - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0 = i32(min(cq0, n4 - 1u));
     let cb1 = i32(min(cq1, n4 - 1u));
     let cb2 = i32(min(cq2, n4 - 1u));
@@ -4064,10 +4064,10 @@ fn matmul_texture_tn_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     store(0u, row0 + 27u, 4u * cq3, c27_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_tt_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let row0 = wg.y * 28u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -4081,9 +4081,9 @@ fn matmul_texture_tt_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     let ra5 = i32(min(row0 / 4u + 5u, m4 - 1u));
     let ra6 = i32(min(row0 / 4u + 6u, m4 - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -4446,10 +4446,10 @@ fn matmul_texture_tt_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     store(0u, row0 + 27u, 4u * cq3, c27_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt_bias_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let row0 = wg.y * 28u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -4484,9 +4484,9 @@ fn matmul_texture_nt_bias_r28(@builtin(local_invocation_id) lid: vec3<u32>, @bui
     let ra26 = i32(min(row0 + 26u, p.m - 1u));
     let ra27 = i32(min(row0 + 27u, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -4825,10 +4825,10 @@ fn matmul_texture_nt_bias_r28(@builtin(local_invocation_id) lid: vec3<u32>, @bui
     store(0u, row0 + 27u, 4u * cq3, c27_3 + bias3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt_bias_gelu_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let row0 = wg.y * 28u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -4863,9 +4863,9 @@ fn matmul_texture_nt_bias_gelu_r28(@builtin(local_invocation_id) lid: vec3<u32>,
     let ra26 = i32(min(row0 + 26u, p.m - 1u));
     let ra27 = i32(min(row0 + 27u, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -5204,10 +5204,10 @@ fn matmul_texture_nt_bias_gelu_r28(@builtin(local_invocation_id) lid: vec3<u32>,
     store(0u, row0 + 27u, 4u * cq3, gelu_tanh4(c27_3 + bias3));
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt_bias_gated_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let row0 = wg.y * 28u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -5242,9 +5242,9 @@ fn matmul_texture_nt_bias_gated_r28(@builtin(local_invocation_id) lid: vec3<u32>
     let ra26 = i32(min(row0 + 26u, p.m - 1u));
     let ra27 = i32(min(row0 + 27u, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));

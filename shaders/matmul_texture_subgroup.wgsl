@@ -89,10 +89,10 @@ fn store(base: u32, row: u32, col: u32, v: vec4<f32>) {
     }
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nn(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let row0 = wg.y * 32u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -103,9 +103,9 @@ fn matmul_texture_nn(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     let ra_lane2 = i32(min(row0 + 16u + lane, p.m - 1u));
     let ra_lane3 = i32(min(row0 + 24u + lane, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0 = i32(min(cq0, n4 - 1u));
     let cb1 = i32(min(cq1, n4 - 1u));
     let cb2 = i32(min(cq2, n4 - 1u));
@@ -456,10 +456,10 @@ fn matmul_texture_nn(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     store(0u, row0 + 31u, 4u * cq3, c31_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let row0 = wg.y * 32u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -470,9 +470,9 @@ fn matmul_texture_nt(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     let ra_lane2 = i32(min(row0 + 16u + lane, p.m - 1u));
     let ra_lane3 = i32(min(row0 + 24u + lane, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -851,10 +851,10 @@ fn matmul_texture_nt(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     store(0u, row0 + 31u, 4u * cq3, c31_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_tn(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let row0 = wg.y * 32u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -862,9 +862,9 @@ fn matmul_texture_tn(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     // (or texel columns, transposed) and texel columns of B (or rows of single columns).
     let ra_lane = i32(min(row0 / 4u + lane, m4 - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0 = i32(min(cq0, n4 - 1u));
     let cb1 = i32(min(cq1, n4 - 1u));
     let cb2 = i32(min(cq2, n4 - 1u));
@@ -1247,10 +1247,10 @@ fn matmul_texture_tn(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     store(0u, row0 + 31u, 4u * cq3, c31_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_tt(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let row0 = wg.y * 32u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -1258,9 +1258,9 @@ fn matmul_texture_tt(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     // (or texel columns, transposed) and texel columns of B (or rows of single columns).
     let ra_lane = i32(min(row0 / 4u + lane, m4 - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -1671,10 +1671,10 @@ fn matmul_texture_tt(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(work
     store(0u, row0 + 31u, 4u * cq3, c31_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt_bias(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let row0 = wg.y * 32u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -1685,9 +1685,9 @@ fn matmul_texture_nt_bias(@builtin(local_invocation_id) lid: vec3<u32>, @builtin
     let ra_lane2 = i32(min(row0 + 16u + lane, p.m - 1u));
     let ra_lane3 = i32(min(row0 + 24u + lane, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -2070,10 +2070,10 @@ fn matmul_texture_nt_bias(@builtin(local_invocation_id) lid: vec3<u32>, @builtin
     store(0u, row0 + 31u, 4u * cq3, c31_3 + bias3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt_bias_gelu(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let row0 = wg.y * 32u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -2084,9 +2084,9 @@ fn matmul_texture_nt_bias_gelu(@builtin(local_invocation_id) lid: vec3<u32>, @bu
     let ra_lane2 = i32(min(row0 + 16u + lane, p.m - 1u));
     let ra_lane3 = i32(min(row0 + 24u + lane, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -2469,10 +2469,10 @@ fn matmul_texture_nt_bias_gelu(@builtin(local_invocation_id) lid: vec3<u32>, @bu
     store(0u, row0 + 31u, 4u * cq3, gelu_tanh4(c31_3 + bias3));
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt_bias_gated(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let row0 = wg.y * 32u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -2483,9 +2483,9 @@ fn matmul_texture_nt_bias_gated(@builtin(local_invocation_id) lid: vec3<u32>, @b
     let ra_lane2 = i32(min(row0 + 16u + lane, p.m - 1u));
     let ra_lane3 = i32(min(row0 + 24u + lane, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -2868,10 +2868,10 @@ fn matmul_texture_nt_bias_gated(@builtin(local_invocation_id) lid: vec3<u32>, @b
     store(0u, row0 + 31u, 4u * cq3, residual_at(row0 + 31u, 4u * cq3) + (c31_3 + bias3) * gate_at(row0 + 31u, 4u * cq3));
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nn_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let row0 = wg.y * 28u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -2882,9 +2882,9 @@ fn matmul_texture_nn_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     let ra_lane2 = i32(min(row0 + 16u + lane, p.m - 1u));
     let ra_lane3 = i32(min(row0 + 24u + lane, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0 = i32(min(cq0, n4 - 1u));
     let cb1 = i32(min(cq1, n4 - 1u));
     let cb2 = i32(min(cq2, n4 - 1u));
@@ -3195,10 +3195,10 @@ fn matmul_texture_nn_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     store(0u, row0 + 27u, 4u * cq3, c27_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let row0 = wg.y * 28u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -3209,9 +3209,9 @@ fn matmul_texture_nt_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     let ra_lane2 = i32(min(row0 + 16u + lane, p.m - 1u));
     let ra_lane3 = i32(min(row0 + 24u + lane, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -3550,10 +3550,10 @@ fn matmul_texture_nt_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     store(0u, row0 + 27u, 4u * cq3, c27_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_tn_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let row0 = wg.y * 28u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -3561,9 +3561,9 @@ fn matmul_texture_tn_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     // (or texel columns, transposed) and texel columns of B (or rows of single columns).
     let ra_lane = i32(min(row0 / 4u + lane, m4 - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0 = i32(min(cq0, n4 - 1u));
     let cb1 = i32(min(cq1, n4 - 1u));
     let cb2 = i32(min(cq2, n4 - 1u));
@@ -3902,10 +3902,10 @@ fn matmul_texture_tn_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     store(0u, row0 + 27u, 4u * cq3, c27_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_tt_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let row0 = wg.y * 28u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -3913,9 +3913,9 @@ fn matmul_texture_tt_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     // (or texel columns, transposed) and texel columns of B (or rows of single columns).
     let ra_lane = i32(min(row0 / 4u + lane, m4 - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -4282,10 +4282,10 @@ fn matmul_texture_tt_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(
     store(0u, row0 + 27u, 4u * cq3, c27_3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt_bias_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let row0 = wg.y * 28u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -4296,9 +4296,9 @@ fn matmul_texture_nt_bias_r28(@builtin(local_invocation_id) lid: vec3<u32>, @bui
     let ra_lane2 = i32(min(row0 + 16u + lane, p.m - 1u));
     let ra_lane3 = i32(min(row0 + 24u + lane, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -4641,10 +4641,10 @@ fn matmul_texture_nt_bias_r28(@builtin(local_invocation_id) lid: vec3<u32>, @bui
     store(0u, row0 + 27u, 4u * cq3, c27_3 + bias3);
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt_bias_gelu_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let row0 = wg.y * 28u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -4655,9 +4655,9 @@ fn matmul_texture_nt_bias_gelu_r28(@builtin(local_invocation_id) lid: vec3<u32>,
     let ra_lane2 = i32(min(row0 + 16u + lane, p.m - 1u));
     let ra_lane3 = i32(min(row0 + 24u + lane, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));
@@ -5000,10 +5000,10 @@ fn matmul_texture_nt_bias_gelu_r28(@builtin(local_invocation_id) lid: vec3<u32>,
     store(0u, row0 + 27u, 4u * cq3, gelu_tanh4(c27_3 + bias3));
 }
 
-@compute @workgroup_size(16, 1, 1)
+@compute @workgroup_size(8, 1, 1)
 fn matmul_texture_nt_bias_gated_r28(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     let row0 = wg.y * 28u;
-    let first_cq = wg.x * 64u + lid.x;
+    let first_cq = wg.x * 32u + lid.x;
     let m4 = (p.m + 3u) / 4u;
     let n4 = (p.n + 3u) / 4u;
     let k4 = i32((p.k + 3u) / 4u);
@@ -5014,9 +5014,9 @@ fn matmul_texture_nt_bias_gated_r28(@builtin(local_invocation_id) lid: vec3<u32>
     let ra_lane2 = i32(min(row0 + 16u + lane, p.m - 1u));
     let ra_lane3 = i32(min(row0 + 24u + lane, p.m - 1u));
     let cq0 = first_cq + 0u;
-    let cq1 = first_cq + 16u;
-    let cq2 = first_cq + 32u;
-    let cq3 = first_cq + 48u;
+    let cq1 = first_cq + 8u;
+    let cq2 = first_cq + 16u;
+    let cq3 = first_cq + 24u;
     let cb0_0 = i32(min(4u * cq0 + 0u, p.n - 1u));
     let cb0_1 = i32(min(4u * cq0 + 1u, p.n - 1u));
     let cb0_2 = i32(min(4u * cq0 + 2u, p.n - 1u));

@@ -136,8 +136,14 @@ fn texture_row_block(m: usize) -> usize {
 /// vec4 column groups of C per invocation, `TEXTURE_GROUP` groups apart so that neighbouring
 /// invocations read neighbouring texels of B.
 pub(crate) const TEXTURE_COL4: usize = 4;
-/// Invocations per workgroup of the texture kernel (along the columns of C).
-pub(crate) const TEXTURE_GROUP: usize = 16;
+/// Invocations per workgroup of the texture kernel (along the columns of C). One workgroup covers
+/// `4 * TEXTURE_COL4 * TEXTURE_GROUP` = 128 columns: with 16 it covered 256, so N = 128 products
+/// (d128, the PPO tracker's hidden layer) computed half clamped columns, N = 384 a quarter, and a
+/// batch-1 product of N <= 256 ran as one workgroup on one core. Measured interleaved on the 2-core
+/// VM (llvmpipe, 2026-12-25): d128 training step 376 -> 193-267 ms, d256 51-54 -> 59-63 windows/s,
+/// d256 batch-1 sampling 2.35-2.79 -> 1.80-2.08 s per window, d512 unchanged within noise; outputs
+/// bit-identical (the same products, only scheduled differently).
+pub(crate) const TEXTURE_GROUP: usize = 8;
 
 /// Fewest rows of C for which lavapipe takes the texture kernel. Measured on the 2-core VM with
 /// weight textures kept between products: a batch-1 DiT sampling step (25 rows) is ~25 % faster
