@@ -44,6 +44,10 @@ struct Params {
     rank: u32,   // binary ops: number of output dimensions (<= 8)
     same: u32,   // binary ops: 1 when a, b and the output all have the same shape
     texels_per_row: u32, // texture kernels: texel q of a flat tensor is (q % this, q / this)
+    a_period: u32, // binary_repeating: output element i reads a[(i / a_repeat) % a_period]
+    b_period: u32,
+    a_repeat: u32,
+    b_repeat: u32,
     _pad1: u32,
     shape: array<vec4<u32>, 2>,     // output shape
     a_strides: array<vec4<u32>, 2>, // element strides of a per output dimension (0 = broadcast)

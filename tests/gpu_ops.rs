@@ -370,6 +370,46 @@ fn elementwise_texture_and_buffer_kernels_agree() {
     }
 }
 
+/// Operands whose sizes other than 1 are one run of the output's dimensions (the loss weights
+/// [F] and the per-window noise factors [B, 1, 1] over [B, T, F], a scalar's gradient spread
+/// over a tensor) take the repeating flat-texture kernel on CPU adapters, with the buffer
+/// kernel's values bit for bit and the CPU reference's; other broadcasts do not take it. Its
+/// own context, so that no other test's dispatches land in the profile.
+#[test]
+fn repeating_broadcasts_take_the_texture_kernel_with_the_buffer_kernels_values() {
+    let g = &Gpu::new().unwrap();
+    let mut rng = Rng::new(37);
+    let bits = |t: &hoi_gpu::gpu::Tensor| t.to_vec().unwrap().iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
+    let ran_repeating = |run: &dyn Fn(KernelFlavor) -> hoi_gpu::gpu::Tensor| {
+        g.start_profile().unwrap();
+        let tex = run(KernelFlavor::Cpu);
+        let repeating = g.finish_profile().unwrap().iter().any(|r| r.kernel == "binary_repeating");
+        (tex, run(KernelFlavor::Gpu), repeating)
+    };
+    let cases: [(&[usize], &[usize], bool); 7] = [
+        (&[32, 25, 221], &[221], true), (&[221], &[8, 10, 221], true), (&[1, 1], &[90, 221], true), (&[90, 1, 221], &[1, 221], true),
+        (&[32, 25, 221], &[32, 1, 1], true), (&[3, 50, 11, 13], &[1, 50, 1, 1], true), (&[90, 1, 221], &[90, 2, 1], false),
+    ];
+    for (sa, sb, repeating) in cases {
+        let (a, b) = (rng.host(sa), rng.host(sb));
+        let (ag, bg) = (a.to_gpu(g).unwrap(), b.to_gpu(g).unwrap());
+        for op in [Binary::Add, Binary::Sub, Binary::Mul] {
+            let (tex, buf, took) = ran_repeating(&|f| ew::binary_for(&ag, &bg, op, f).unwrap());
+            assert_eq!(took, repeating, "{op:?} {sa:?} {sb:?}: repeating kernel taken");
+            assert_close(&format!("{op:?} {sa:?} {sb:?}"), &tex.to_vec().unwrap(), &ew::binary_cpu(&a, &b, op).unwrap().data);
+            assert_eq!(bits(&tex), bits(&buf), "{op:?} {sa:?} {sb:?}: the kernel families differ");
+        }
+    }
+    for (sx, shape, repeating) in [(&[1][..], &[32, 25, 221][..], true), (&[1, 1, 221], &[32, 25, 221], true), (&[32, 1, 1], &[32, 25, 221], true), (&[90, 1, 221], &[90, 3, 221], false)] {
+        let x = rng.host(sx);
+        let xg = x.to_gpu(g).unwrap();
+        let (tex, buf, took) = ran_repeating(&|f| ew::broadcast_to_for(&xg, shape, f).unwrap());
+        assert_eq!(took, repeating, "broadcast_to {sx:?} -> {shape:?}: repeating kernel taken");
+        assert_close(&format!("broadcast_to {sx:?} -> {shape:?}"), &tex.to_vec().unwrap(), &ew::broadcast_to_cpu(&x, shape).unwrap().data);
+        assert_eq!(bits(&tex), bits(&buf), "broadcast_to {sx:?} -> {shape:?}: the kernel families differ");
+    }
+}
+
 #[test]
 fn gelu_survives_extreme_inputs() {
     let g = gpu();

@@ -209,7 +209,7 @@ pub(crate) const FLAT_TEXELS_PER_ROW: u32 = 1024;
 
 /// Smallest tensor the flat-texture kernels take: below it the copies cost more than the buffer
 /// kernels' slower loads.
-const MIN_FLAT_TEXTURE_ELEMENTS: usize = 16384;
+pub(crate) const MIN_FLAT_TEXTURE_ELEMENTS: usize = 16384;
 
 /// Flat textures of all of `tensors` when the kernels of `flavor` read textures (CPU adapters,
 /// tensors of at least [`MIN_FLAT_TEXTURE_ELEMENTS`] that fit one); None: read the buffers.

@@ -1,13 +1,14 @@
 //! Element-wise ops: activations (ReLU, GELU tanh form and exact, SiLU, tanh, QuickGELU), exp,
 //! abs, square, affine `alpha·x + beta`, and broadcasting add/sub/mul (numpy rules, up to 8 dimensions).
-//! On CPU adapters large operands of the output's shape are read from flat textures
-//! (`elementwise_texture.wgsl`, about twice the buffers' rate on lavapipe); the values are the same.
+//! On CPU adapters large operands of the output's shape, and broadcasts that repeat along the
+//! output (`repetition`), are read from flat textures (`elementwise_texture.wgsl`, about twice
+//! the buffers' rate on lavapipe; ~5x for the broadcasts); the values are the same.
 
 use crate::gpu::device::{Cost, KernelFlavor};
 use crate::gpu::host::HostTensor;
 use crate::gpu::shaders::{Io, Kernel, ELEMENTWISE, ELEMENTWISE_TEXTURE};
 use crate::gpu::tensor::{numel, Tensor};
-use crate::gpu::texture::{flat_textures_for, FLAT_TEXELS_PER_ROW};
+use crate::gpu::texture::{flat_textures_for, flat_textures_of_at_least, FLAT_TEXELS_PER_ROW, MIN_FLAT_TEXTURE_ELEMENTS};
 use anyhow::{bail, ensure};
 
 /// Highest rank the broadcasting kernels handle.
@@ -165,6 +166,10 @@ struct Params {
     rank: u32,
     same: u32,
     texels_per_row: u32,
+    a_period: u32,
+    b_period: u32,
+    a_repeat: u32,
+    b_repeat: u32,
     _pad: u32,
     shape: [u32; MAX_RANK],
     a_strides: [u32; MAX_RANK],
@@ -179,6 +184,8 @@ const BINARY: Kernel = Kernel::new(&ELEMENTWISE, "binary", 2, 1);
 const UNARY_TEXTURE: [Kernel; UNARY_OPS] = unary_texture("unary", 1).per_constants(UNARY_OP);
 const UNARY_BACKWARD_TEXTURE: [Kernel; UNARY_OPS] = unary_texture("unary_backward", 2).per_constants(UNARY_OP);
 const BINARY_TEXTURE: Kernel = Kernel { shader: &ELEMENTWISE_TEXTURE, entry: "binary", reads: 2, writes: 1, constants: &[], io: Io::TexturesIn(2) };
+/// The texture kernel for operands that repeat along the output ([`repetition`]).
+const BINARY_REPEATING_TEXTURE: Kernel = Kernel { shader: &ELEMENTWISE_TEXTURE, entry: "binary_repeating", reads: 2, writes: 1, constants: &[], io: Io::TexturesIn(2) };
 
 /// Number of unary op codes.
 const UNARY_OPS: usize = 10;
@@ -305,10 +312,40 @@ pub fn binary_for(a: &Tensor, b: &Tensor, op: Binary, flavor: KernelFlavor) -> a
     if params.same == 1 {
         launch_elementwise((&BINARY, &BINARY_TEXTURE), params, &[a, b], &out, flavor);
     } else {
-        let gpu = a.gpu();
-        gpu.launch(&BINARY, &params, &[a.buffer(), b.buffer()], &[out.buffer()], gpu.groups_1d(numel(&shape).div_ceil(4), 256));
+        launch_broadcast(params, a, b, &out, flavor);
     }
     Ok(out)
+}
+
+/// How an operand of shape `s` repeats along the flat output of shape `out` when its sizes other
+/// than 1 are one run of the output's dimensions: output element i reads its element
+/// (i / repeat) % period, as `(repeat, period)`. A bias [F] over [B, T, F] is (1, F), per-window
+/// factors [B, 1, 1] (T · F, B), a scalar (1, 1); None for any other broadcast.
+fn repetition(s: &[usize], out: &[usize]) -> Option<(usize, usize)> {
+    let offset = out.len().checked_sub(s.len())?;
+    let first = s.iter().position(|&d| d != 1).unwrap_or(s.len());
+    let last = s.iter().rposition(|&d| d != 1).map_or(first, |l| l + 1);
+    (s[first..last] == out[offset + first..offset + last]).then(|| (numel(&out[offset + last..]), numel(&s[first..last])))
+}
+
+/// A broadcasting binary op into `out`: on flat textures where the kernels of `flavor` read
+/// them, the output is large enough and both operands repeat along it ([`repetition`]); else
+/// the buffer kernel, which walks every dimension per element.
+fn launch_broadcast(params: Params, a: &Tensor, b: &Tensor, out: &Tensor, flavor: KernelFlavor) {
+    let gpu = out.gpu();
+    let groups = gpu.groups_1d(out.numel().div_ceil(4), 256);
+    let repeats = repetition(a.shape(), out.shape()).zip(repetition(b.shape(), out.shape()));
+    let textures = repeats.filter(|_| out.numel() >= MIN_FLAT_TEXTURE_ELEMENTS).and_then(|_| flat_textures_of_at_least(gpu, flavor, &[a, b], 0));
+    match (repeats, textures) {
+        (Some(((a_repeat, a_period), (b_repeat, b_period))), Some(textures)) => {
+            let [a_repeat, a_period, b_repeat, b_period] = [a_repeat, a_period, b_repeat, b_period].map(|v| v as u32);
+            let params = Params { texels_per_row: FLAT_TEXELS_PER_ROW, a_period, b_period, a_repeat, b_repeat, ..params };
+            let reads: Vec<_> = textures.iter().map(|t| t.binding()).collect();
+            let cost = Cost { flops: None, bytes: textures.iter().map(|t| t.bytes()).sum::<u64>() + out.buffer().size() };
+            gpu.launch_bound(&BINARY_REPEATING_TEXTURE, &params, &reads, &[out.buffer().as_entire_binding()], groups, cost);
+        }
+        _ => gpu.launch(&BINARY, &params, &[a.buffer(), b.buffer()], &[out.buffer()], groups),
+    }
 }
 
 pub fn add(a: &Tensor, b: &Tensor) -> anyhow::Result<Tensor> {
@@ -325,12 +362,16 @@ pub fn mul(a: &Tensor, b: &Tensor) -> anyhow::Result<Tensor> {
 
 /// Repeats `x` along its size-1 (or missing leading) dimensions to `shape` on the GPU.
 pub fn broadcast_to(x: &Tensor, shape: &[usize]) -> anyhow::Result<Tensor> {
+    broadcast_to_for(x, shape, x.gpu().flavor())
+}
+
+/// [`broadcast_to`] with the kernels of adapter family `flavor`.
+pub fn broadcast_to_for(x: &Tensor, shape: &[usize], flavor: KernelFlavor) -> anyhow::Result<Tensor> {
     let full = broadcast_shape(x.shape(), shape)?;
     ensure!(full == shape, "cannot broadcast {:?} to {shape:?}", x.shape());
     let params = binary_params(x.shape(), x.shape(), shape, COPY_A)?;
     let out = Tensor::uninit(x.gpu(), shape)?;
-    let gpu = x.gpu();
-    gpu.launch(&BINARY, &Params { same: 0, ..params }, &[x.buffer(), x.buffer()], &[out.buffer()], gpu.groups_1d(numel(shape).div_ceil(4), 256));
+    launch_broadcast(Params { same: 0, ..params }, x, x, &out, flavor);
     Ok(out)
 }
 
