@@ -379,7 +379,6 @@ fn elementwise_texture_and_buffer_kernels_agree() {
 fn repeating_broadcasts_take_the_texture_kernel_with_the_buffer_kernels_values() {
     let g = &Gpu::new().unwrap();
     let mut rng = Rng::new(37);
-    let bits = |t: &hoi_gpu::gpu::Tensor| t.to_vec().unwrap().iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
     let ran_repeating = |run: &dyn Fn(KernelFlavor) -> hoi_gpu::gpu::Tensor| {
         g.start_profile().unwrap();
         let tex = run(KernelFlavor::Cpu);
@@ -397,7 +396,7 @@ fn repeating_broadcasts_take_the_texture_kernel_with_the_buffer_kernels_values()
             let (tex, buf, took) = ran_repeating(&|f| ew::binary_for(&ag, &bg, op, f).unwrap());
             assert_eq!(took, repeating, "{op:?} {sa:?} {sb:?}: repeating kernel taken");
             assert_close(&format!("{op:?} {sa:?} {sb:?}"), &tex.to_vec().unwrap(), &ew::binary_cpu(&a, &b, op).unwrap().data);
-            assert_eq!(bits(&tex), bits(&buf), "{op:?} {sa:?} {sb:?}: the kernel families differ");
+            assert_eq!(bits(&tex.to_vec().unwrap()), bits(&buf.to_vec().unwrap()), "{op:?} {sa:?} {sb:?}: the kernel families differ");
         }
     }
     for (sx, shape, repeating) in [(&[1][..], &[32, 25, 221][..], true), (&[1, 1, 221], &[32, 25, 221], true), (&[32, 1, 1], &[32, 25, 221], true), (&[90, 1, 221], &[90, 3, 221], false)] {
@@ -406,7 +405,7 @@ fn repeating_broadcasts_take_the_texture_kernel_with_the_buffer_kernels_values()
         let (tex, buf, took) = ran_repeating(&|f| ew::broadcast_to_for(&xg, shape, f).unwrap());
         assert_eq!(took, repeating, "broadcast_to {sx:?} -> {shape:?}: repeating kernel taken");
         assert_close(&format!("broadcast_to {sx:?} -> {shape:?}"), &tex.to_vec().unwrap(), &ew::broadcast_to_cpu(&x, shape).unwrap().data);
-        assert_eq!(bits(&tex), bits(&buf), "broadcast_to {sx:?} -> {shape:?}: the kernel families differ");
+        assert_eq!(bits(&tex.to_vec().unwrap()), bits(&buf.to_vec().unwrap()), "broadcast_to {sx:?} -> {shape:?}: the kernel families differ");
     }
 }
 

@@ -330,21 +330,25 @@ fn repetition(s: &[usize], out: &[usize]) -> Option<(usize, usize)> {
 
 /// A broadcasting binary op into `out`: on flat textures where the kernels of `flavor` read
 /// them, the output is large enough and both operands repeat along it ([`repetition`]); else
-/// the buffer kernel, which walks every dimension per element.
+/// the buffer kernel, which walks every dimension per element. An operand passed as both `a`
+/// and `b` (`broadcast_to`) is copied into one texture, bound twice.
 fn launch_broadcast(params: Params, a: &Tensor, b: &Tensor, out: &Tensor, flavor: KernelFlavor) {
     let gpu = out.gpu();
     let groups = gpu.groups_1d(out.numel().div_ceil(4), 256);
-    let repeats = repetition(a.shape(), out.shape()).zip(repetition(b.shape(), out.shape()));
-    let textures = repeats.filter(|_| out.numel() >= MIN_FLAT_TEXTURE_ELEMENTS).and_then(|_| flat_textures_of_at_least(gpu, flavor, &[a, b], 0));
-    match (repeats, textures) {
-        (Some(((a_repeat, a_period), (b_repeat, b_period))), Some(textures)) => {
+    let operands: &[&Tensor] = if std::ptr::eq(a, b) { &[a] } else { &[a, b] };
+    let textured = repetition(a.shape(), out.shape())
+        .zip(repetition(b.shape(), out.shape()))
+        .filter(|_| out.numel() >= MIN_FLAT_TEXTURE_ELEMENTS)
+        .and_then(|repeats| Some((repeats, flat_textures_of_at_least(gpu, flavor, operands, 0)?)));
+    match textured {
+        Some((((a_repeat, a_period), (b_repeat, b_period)), textures)) => {
             let [a_repeat, a_period, b_repeat, b_period] = [a_repeat, a_period, b_repeat, b_period].map(|v| v as u32);
             let params = Params { texels_per_row: FLAT_TEXELS_PER_ROW, a_period, b_period, a_repeat, b_repeat, ..params };
-            let reads: Vec<_> = textures.iter().map(|t| t.binding()).collect();
+            let (first, last) = (&textures[0], &textures[textures.len() - 1]);
             let cost = Cost { flops: None, bytes: textures.iter().map(|t| t.bytes()).sum::<u64>() + out.buffer().size() };
-            gpu.launch_bound(&BINARY_REPEATING_TEXTURE, &params, &reads, &[out.buffer().as_entire_binding()], groups, cost);
+            gpu.launch_bound(&BINARY_REPEATING_TEXTURE, &params, &[first.binding(), last.binding()], &[out.buffer().as_entire_binding()], groups, cost);
         }
-        _ => gpu.launch(&BINARY, &params, &[a.buffer(), b.buffer()], &[out.buffer()], groups),
+        None => gpu.launch(&BINARY, &params, &[a.buffer(), b.buffer()], &[out.buffer()], groups),
     }
 }
 
